@@ -1,0 +1,58 @@
+//! Argument parsing shared by the subcommands.
+
+use super::{EXIT_FAILURE, EXIT_INVALID_INPUT};
+use anyhow::{bail, Context, Result};
+use flexloop::scene::{self, Scene};
+use flexloop::statics::StaticsError;
+use std::path::Path;
+
+/// Parses a comma-separated list of numbers, naming the flag and the bad entry on error.
+pub fn number_list(flag: &str, text: &str) -> Result<Vec<f64>> {
+    text.split(',')
+        .enumerate()
+        .map(|(i, s)| {
+            let s = s.trim();
+            let v: f64 = s.parse().with_context(|| {
+                format!(
+                    "{flag}: entry {} `{s}` is not a number; give comma-separated numbers",
+                    i + 1
+                )
+            })?;
+            if !v.is_finite() {
+                bail!("{flag}: entry {} `{s}` is not finite", i + 1);
+            }
+            Ok(v)
+        })
+        .collect()
+}
+
+/// Reads the actuator angles from `--q`, converting degrees when asked.
+pub fn actuator_angles(scene: &Scene, text: &str, degrees: bool) -> Result<Vec<f64>> {
+    let mut q = number_list("--q", text)?;
+    let expected = scene.mechanism.actuated_joint_count();
+    if q.len() != expected {
+        bail!(
+            "--q has {} angles but scene `{}` has {expected} actuated joints ({}); list them left chain first",
+            q.len(),
+            scene.name,
+            scene.mechanism.actuated_joint_names().join(", ")
+        );
+    }
+    if degrees {
+        q.iter_mut().for_each(|v| *v = v.to_radians());
+    }
+    Ok(q)
+}
+
+/// Loads a scene; its error already names file, line and column.
+pub fn load_scene(path: &Path) -> Result<Scene> {
+    Ok(scene::load(path)?)
+}
+
+/// Maps an error to the exit status: solver failures on valid input are 1, the rest 2.
+pub fn exit_code(e: &anyhow::Error) -> i32 {
+    match e.downcast_ref::<StaticsError>() {
+        Some(StaticsError::NotConverged { .. }) => EXIT_FAILURE,
+        _ => EXIT_INVALID_INPUT,
+    }
+}

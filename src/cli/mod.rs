@@ -1,0 +1,52 @@
+//! Command-line front end: one file per subcommand. It only turns flags into library calls and
+//! prints their results; errors get `anyhow` context here.
+
+mod args;
+mod stiffness;
+
+use clap::{Parser, Subcommand};
+
+/// flexloop: simulation testbed for elastic closed-loop robots and their flexibility control.
+#[derive(Debug, Parser)]
+#[command(name = "flexloop", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Equilibrium, internal force and stiffness at every control point for given actuator angles.
+    Stiffness(stiffness::StiffnessArgs),
+}
+
+/// Exit status for bad input (scene, flags, geometry).
+pub const EXIT_INVALID_INPUT: i32 = 2;
+/// Exit status for a computation that failed on valid input.
+pub const EXIT_FAILURE: i32 = 1;
+
+/// Runs the command line and returns the process exit status.
+pub fn run() -> i32 {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            let code = if e.use_stderr() {
+                EXIT_INVALID_INPUT
+            } else {
+                0
+            };
+            let _ = e.print();
+            return code;
+        }
+    };
+    let result = match cli.command {
+        Command::Stiffness(a) => stiffness::run(&a),
+    };
+    match result {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            args::exit_code(&e)
+        }
+    }
+}

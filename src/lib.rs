@@ -1,0 +1,9 @@
+//! flexloop: a physics-simulation testbed for hyper-redundant elastic closed-loop robots and
+//! the flexibility control that shapes their stiffness (Matsuura, Iwatsuki, Okada).
+//!
+//! Data flows one way: scene → mechanism → statics → control → actuators → record/viz.
+#![warn(missing_docs)]
+
+pub mod mechanism; // geometry, kinematics, closure and Jacobians of the elastic closed loop
+pub mod scene; // scene files (TOML) and their validation into a mechanism
+pub mod statics; // equilibrium, internal force, compliance and stiffness

@@ -1,0 +1,208 @@
+//! Geometry and kinematics of the elastic closed loop: two actuator chains from two ground
+//! pivots and the spring part (a chain of elastic joints) that joins their tips
+//! (`shared/spec/mechanics.md`, "Geometry").
+//!
+//! All quantities are SI (m, rad, kg). The mechanism's own frame has the ground link along +x and
+//! the robot on the +y side of it.
+
+mod chain;
+mod drive;
+mod spring_part;
+
+pub use chain::{ActuatorChain, ChainPose};
+pub use drive::DriveModel;
+pub use spring_part::{LoopGeometry, SpringPart};
+
+use nalgebra::Vector2;
+use thiserror::Error;
+
+/// A point of the plane, in metres.
+pub type Point = Vector2<f64>;
+
+/// Where a control point sits: on spring link `link` (0-based), at `fraction` of its length
+/// from the link's first joint (0.5 = the paper's midpoint).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlPoint {
+    /// Spring link carrying the point, 0-based.
+    pub link: usize,
+    /// Position along the link, 0 at its first joint, 1 at its second.
+    pub fraction: f64,
+}
+
+/// Errors of the kinematic model: actuator angles that do not fit the mechanism.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum MechanismError {
+    /// The actuator vector has the wrong length.
+    #[error("expected {expected} actuator angles (left chain first, then right), got {got}")]
+    WrongJointCount {
+        /// Number of actuated joints of the mechanism.
+        expected: usize,
+        /// Number given.
+        got: usize,
+    },
+    /// A commanded angle is outside its joint's limits; it is refused, never clipped.
+    #[error(
+        "actuated joint {joint} = {value_deg:.4}° is outside its limits [{min_deg:.4}°, {max_deg:.4}°]; command an angle inside them"
+    )]
+    JointOutOfLimits {
+        /// Joint name, e.g. `L1` or `R2`.
+        joint: String,
+        /// Commanded angle, degrees.
+        value_deg: f64,
+        /// Lower limit, degrees.
+        min_deg: f64,
+        /// Upper limit, degrees.
+        max_deg: f64,
+    },
+    /// An actuator angle is NaN or infinite.
+    #[error("actuated joint {joint} is not a finite number ({value})")]
+    NotFinite {
+        /// Joint name.
+        joint: String,
+        /// The offending value.
+        value: f64,
+    },
+}
+
+/// The whole elastic closed-loop mechanism: actuator chains, spring part and control points.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mechanism {
+    /// Left actuator chain (joints `J_L1..J_LNl`), rooted at `O_L`.
+    pub left: ActuatorChain,
+    /// Right actuator chain (joints `J_R1..J_RNr`), rooted at `O_R`.
+    pub right: ActuatorChain,
+    /// The spring part joining the two chain tips.
+    pub spring: SpringPart,
+    /// Control points `P_1..`, in the paper's numbering order.
+    pub control_points: Vec<ControlPoint>,
+}
+
+/// The spring part's boundary, set by the actuators: left tip `A` with the direction of the
+/// left tip link (`φ_Nl`), right tip `B` with the direction of the right tip link (`ρ_Nr`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tips {
+    /// Left chain tip `A` (= elastic joint `J_1`).
+    pub a: Point,
+    /// Absolute direction of the left tip link, `φ_Nl` (rad).
+    pub phi: f64,
+    /// Right chain tip `B` (= last elastic joint).
+    pub b: Point,
+    /// Absolute direction of the right tip link, `ρ_Nr` (rad), pointing from its elbow to `B`.
+    pub rho: f64,
+}
+
+impl Mechanism {
+    /// Number of actuated joints, left chain first.
+    pub fn actuated_joint_count(&self) -> usize {
+        self.left.joint_count() + self.right.joint_count()
+    }
+
+    /// Names of the actuated joints in `q` order (`L1, L2, .., R1, R2, ..`).
+    pub fn actuated_joint_names(&self) -> Vec<String> {
+        (1..=self.left.joint_count())
+            .map(|i| format!("L{i}"))
+            .chain((1..=self.right.joint_count()).map(|i| format!("R{i}")))
+            .collect()
+    }
+
+    /// Splits `q` into the left and right chain's angles, checking count and finiteness.
+    pub fn split_q<'a>(&self, q: &'a [f64]) -> Result<(&'a [f64], &'a [f64]), MechanismError> {
+        if q.len() != self.actuated_joint_count() {
+            return Err(MechanismError::WrongJointCount {
+                expected: self.actuated_joint_count(),
+                got: q.len(),
+            });
+        }
+        for (name, &v) in self.actuated_joint_names().iter().zip(q) {
+            if !v.is_finite() {
+                return Err(MechanismError::NotFinite {
+                    joint: name.clone(),
+                    value: v,
+                });
+            }
+        }
+        Ok(q.split_at(self.left.joint_count()))
+    }
+
+    /// Refuses actuator angles outside the joint limits (`mechanics.md`: refused, not clipped).
+    pub fn check_joint_limits(&self, q: &[f64]) -> Result<(), MechanismError> {
+        let (ql, qr) = self.split_q(q)?;
+        let names = self.actuated_joint_names();
+        let limits = self.left.limits().chain(self.right.limits());
+        for ((name, &v), (lo, hi)) in names.iter().zip(ql.iter().chain(qr)).zip(limits) {
+            if v < lo || v > hi {
+                return Err(MechanismError::JointOutOfLimits {
+                    joint: name.clone(),
+                    value_deg: v.to_degrees(),
+                    min_deg: lo.to_degrees(),
+                    max_deg: hi.to_degrees(),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Forward kinematics of both actuator chains.
+    pub fn chain_poses(&self, q: &[f64]) -> Result<(ChainPose, ChainPose), MechanismError> {
+        let (ql, qr) = self.split_q(q)?;
+        Ok((self.left.forward(ql), self.right.forward(qr)))
+    }
+
+    /// The spring part's boundary for actuator angles `q`.
+    pub fn tips(&self, q: &[f64]) -> Result<Tips, MechanismError> {
+        let (l, r) = self.chain_poses(q)?;
+        Ok(Tips {
+            a: l.tip(),
+            phi: l.tip_direction,
+            b: r.tip(),
+            rho: r.tip_direction,
+        })
+    }
+
+    /// Mirror image of `q` about the y axis (x → −x) for a mechanism symmetric about it:
+    /// the left chain takes the right chain's mirrored angles and vice versa.
+    ///
+    /// First joints are absolute (`q → π − q`), the others relative (`q → −q`).
+    pub fn mirror_q(&self, q: &[f64]) -> Result<Vec<f64>, MechanismError> {
+        let (ql, qr) = self.split_q(q)?;
+        let mirror = |chain: &[f64]| -> Vec<f64> {
+            chain
+                .iter()
+                .enumerate()
+                .map(|(i, &v)| if i == 0 { std::f64::consts::PI - v } else { -v })
+                .collect()
+        };
+        let mut out = mirror(qr);
+        out.extend(mirror(ql));
+        Ok(out)
+    }
+
+    /// Total length of the spring part (its reach when straight), m.
+    pub fn spring_reach(&self) -> f64 {
+        self.spring.link_lengths.iter().sum()
+    }
+}
+
+/// Wraps an angle into (−π, π].
+pub fn wrap_angle(a: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    let mut w = a.rem_euclid(TAU);
+    if w > PI {
+        w -= TAU;
+    }
+    w
+}
+
+#[cfg(test)]
+mod tests {
+    use super::wrap_angle;
+    use std::f64::consts::PI;
+
+    #[test]
+    fn wrap_angle_lands_in_half_open_interval() {
+        assert_eq!(wrap_angle(PI), PI);
+        assert_eq!(wrap_angle(-PI), PI);
+        assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-15);
+        assert!((wrap_angle(0.1) - 0.1).abs() < 1e-15);
+    }
+}

@@ -1,0 +1,289 @@
+//! Scene files: TOML descriptions of a mechanism and its drives, read and validated into the
+//! SI model the rest of flexloop uses. Every error names the file, line and column and says
+//! what would fix it.
+
+pub mod spec;
+
+use crate::mechanism::{ActuatorChain, ControlPoint, DriveModel, Mechanism, Point, SpringPart};
+use spec::{ChainSpec, SceneFile, SpringPartSpec};
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+use toml::Spanned;
+
+/// A scene read from a file.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    /// Where it was read from.
+    pub path: PathBuf,
+    /// Its `[scene] name`.
+    pub name: String,
+    /// Its `[scene] description`.
+    pub description: String,
+    /// The robot's mechanism, SI.
+    pub mechanism: Mechanism,
+    /// The drive of every actuated joint.
+    pub drive: DriveModel,
+}
+
+/// Why a scene could not be read.
+#[derive(Debug, Error)]
+pub enum SceneError {
+    /// The file could not be read.
+    #[error("{path}: cannot read the scene file: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file's contents are malformed or impossible.
+    #[error("{path}:{line}:{column}: {message}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// What is wrong and how to fix it.
+        message: String,
+    },
+}
+
+/// Reads and validates a scene file.
+pub fn load(path: impl AsRef<Path>) -> Result<Scene, SceneError> {
+    let path = path.as_ref();
+    let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse(&text, path)
+}
+
+/// Parses and validates scene text; `path` is used in error messages.
+pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
+    let ctx = Context { text, path };
+    let file: SceneFile = toml::from_str(text).map_err(|e| {
+        let span = e.span().unwrap_or(0..0);
+        ctx.error(span, &with_fix(e.message()))
+    })?;
+    let m = &file.mechanism;
+    let half = 0.5 * m.base_width.0;
+    let left = ctx.chain(&m.left_chain, Point::new(-half, 0.0), "left_chain")?;
+    let right = ctx.chain(&m.right_chain, Point::new(half, 0.0), "right_chain")?;
+    let spring = ctx.spring_part(&m.spring_part)?;
+    let control_points = match &m.control_points {
+        None => (0..spring.free_count())
+            .map(|link| ControlPoint {
+                link,
+                fraction: 0.5,
+            })
+            .collect(),
+        Some(list) => {
+            if list.get_ref().is_empty() {
+                return Err(ctx.error(
+                    list.span(),
+                    "the control point list is empty: give at least one [[mechanism.control_points]] or leave the key out for the midpoint of every spring link",
+                ));
+            }
+            let mut out = Vec::new();
+            for cp in list.get_ref() {
+                let link = *cp.link.get_ref();
+                if link == 0 || link > spring.free_count() {
+                    return Err(ctx.error(
+                        cp.link.span(),
+                        &format!(
+                            "control point on spring link {link}, but the spring part has links 1..={}: name one of them",
+                            spring.free_count()
+                        ),
+                    ));
+                }
+                out.push(ControlPoint {
+                    link: link - 1,
+                    fraction: cp.fraction.0,
+                });
+            }
+            out
+        }
+    };
+    let a = &file.actuators;
+    let drive = DriveModel {
+        motor_rated_power: a.motor_rated_power_w.0,
+        motor_rated_speed: a.motor_rated_speed_rpm.0 * std::f64::consts::TAU / 60.0,
+        gear_ratio: a.gear_ratio.0,
+        gear_efficiency: a.gear_efficiency.0,
+        encoder_pulses_per_rev: a.encoder_pulses_per_rev.0,
+        encoder_quadrature: a.encoder_quadrature.0,
+    };
+    Ok(Scene {
+        path: path.to_path_buf(),
+        name: file.scene.name,
+        description: file.scene.description,
+        mechanism: Mechanism {
+            left,
+            right,
+            spring,
+            control_points,
+        },
+        drive,
+    })
+}
+
+/// Adds the usual fix to serde's messages.
+fn with_fix(message: &str) -> String {
+    let fix = if message.starts_with("unknown field") {
+        "; remove or rename the key (the README's scene format lists every key)"
+    } else if message.starts_with("missing field") {
+        "; add the key (the README's scene format lists every key)"
+    } else if message.starts_with("invalid type") || message.starts_with("invalid value") {
+        "; write a value of the expected type"
+    } else {
+        ""
+    };
+    format!("{message}{fix}")
+}
+
+struct Context<'a> {
+    text: &'a str,
+    path: &'a Path,
+}
+
+impl Context<'_> {
+    fn error(&self, span: Range<usize>, message: &str) -> SceneError {
+        let start = span.start.min(self.text.len());
+        let before = &self.text[..start];
+        let line = before.matches('\n').count() + 1;
+        let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+        let column = self.text[line_start..start].chars().count() + 1;
+        let source_line = self.text[line_start..].lines().next().unwrap_or("").trim();
+        let message = if source_line.is_empty() {
+            message.to_string()
+        } else {
+            format!("{message} (at `{source_line}`)")
+        };
+        SceneError::Invalid {
+            path: self.path.to_path_buf(),
+            line,
+            column,
+            message,
+        }
+    }
+
+    fn same_length<T>(
+        &self,
+        list: &Spanned<Vec<T>>,
+        expected: usize,
+        what: &str,
+        of: &str,
+    ) -> Result<(), SceneError> {
+        let got = list.get_ref().len();
+        if got != expected {
+            return Err(self.error(
+                list.span(),
+                &format!("{what} has {got} entries but {of}: give exactly {expected}"),
+            ));
+        }
+        Ok(())
+    }
+
+    fn chain(
+        &self,
+        spec: &ChainSpec,
+        pivot: Point,
+        name: &str,
+    ) -> Result<ActuatorChain, SceneError> {
+        let n = spec.link_lengths.get_ref().len();
+        if n == 0 {
+            return Err(self.error(
+                spec.link_lengths.span(),
+                &format!("the {name} has no links: give at least one link length (m)"),
+            ));
+        }
+        let of = format!("the {name} has {n} links");
+        self.same_length(&spec.joint_min_deg, n, "joint_min_deg", &of)?;
+        self.same_length(&spec.joint_max_deg, n, "joint_max_deg", &of)?;
+        self.same_length(&spec.link_masses, n, "link_masses", &of)?;
+        self.same_length(&spec.link_inertias, n, "link_inertias", &of)?;
+        let min: Vec<f64> = spec.joint_min_deg.get_ref().iter().map(|v| v.0).collect();
+        let max: Vec<f64> = spec.joint_max_deg.get_ref().iter().map(|v| v.0).collect();
+        for (i, (lo, hi)) in min.iter().zip(&max).enumerate() {
+            if lo >= hi {
+                return Err(self.error(
+                    spec.joint_max_deg.span(),
+                    &format!(
+                        "joint {} of the {name}: joint_max_deg {hi} is not above joint_min_deg {lo}; make the upper limit the larger",
+                        i + 1
+                    ),
+                ));
+            }
+        }
+        Ok(ActuatorChain {
+            pivot,
+            link_lengths: values(&spec.link_lengths),
+            joint_min: min.iter().map(|d| d.to_radians()).collect(),
+            joint_max: max.iter().map(|d| d.to_radians()).collect(),
+            link_masses: values(&spec.link_masses),
+            link_inertias: values(&spec.link_inertias),
+        })
+    }
+
+    fn spring_part(&self, spec: &SpringPartSpec) -> Result<SpringPart, SceneError> {
+        let links = spec.link_lengths.get_ref().len();
+        if links < 3 {
+            return Err(self.error(
+                spec.link_lengths.span(),
+                &format!(
+                    "the spring part has {links} links; closure takes 2 degrees of freedom, so give at least 3 links (4 elastic joints) to leave it any freedom"
+                ),
+            ));
+        }
+        let joints = links + 1;
+        let of = format!("the spring part has {links} links");
+        let of_joints = format!("the spring part has {joints} elastic joints ({links} links + 1)");
+        let spring_rates = match (&spec.spring_rates, &spec.spring_rates_n_mm_per_deg) {
+            (Some(si), None) => {
+                self.same_length(si, joints, "spring_rates", &of_joints)?;
+                values(si)
+            }
+            (None, Some(cat)) => {
+                self.same_length(cat, joints, "spring_rates_n_mm_per_deg", &of_joints)?;
+                // N·mm/deg → N·m/rad: × 1e-3 m/mm × 180/π deg/rad.
+                values(cat).iter().map(|k| k * 1e-3 * 180.0 / std::f64::consts::PI).collect()
+            }
+            (Some(si), Some(_)) => {
+                return Err(self.error(
+                    si.span(),
+                    "both spring_rates (N·m/rad) and spring_rates_n_mm_per_deg are given: keep one",
+                ))
+            }
+            (None, None) => {
+                return Err(self.error(
+                    spec.link_lengths.span(),
+                    "the spring part has no spring rates: add spring_rates (N·m/rad) or spring_rates_n_mm_per_deg",
+                ))
+            }
+        };
+        let rest_angles = match &spec.rest_angles_deg {
+            Some(r) => {
+                self.same_length(r, joints, "rest_angles_deg", &of_joints)?;
+                r.get_ref().iter().map(|v| v.0.to_radians()).collect()
+            }
+            None => vec![0.0; joints],
+        };
+        self.same_length(&spec.link_masses, links, "link_masses", &of)?;
+        self.same_length(&spec.link_inertias, links, "link_inertias", &of)?;
+        Ok(SpringPart {
+            link_lengths: values(&spec.link_lengths),
+            spring_rates,
+            rest_angles,
+            link_masses: values(&spec.link_masses),
+            link_inertias: values(&spec.link_inertias),
+            joint_damping: spec.joint_damping.0,
+        })
+    }
+}
+
+fn values(list: &Spanned<Vec<spec::Positive>>) -> Vec<f64> {
+    list.get_ref().iter().map(|v| v.0).collect()
+}

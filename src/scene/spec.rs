@@ -1,0 +1,197 @@
+//! The scene file's schema, as serde types. Field documentation is the scene format's reference.
+//!
+//! Numbers that must be positive, finite or a fraction are checked while the file is read, so
+//! that an error points at the offending value's line and column.
+
+use serde::de::{self, Deserializer};
+use serde::Deserialize;
+use toml::Spanned;
+
+/// The whole scene file.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneFile {
+    /// `[scene]`: name and description.
+    pub scene: SceneInfo,
+    /// `[mechanism]`: the elastic closed-loop robot.
+    pub mechanism: MechanismSpec,
+    /// `[actuators]`: motor, gear and encoder data (defaults: the paper's prototype).
+    #[serde(default)]
+    pub actuators: ActuatorSpec,
+}
+
+/// `[scene]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneInfo {
+    /// Short name, used in reports.
+    pub name: String,
+    /// Free text.
+    #[serde(default)]
+    pub description: String,
+}
+
+/// `[mechanism]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MechanismSpec {
+    /// Distance between the ground pivots `O_L = (−b/2, 0)` and `O_R = (b/2, 0)`, m.
+    pub base_width: Positive,
+    /// `[mechanism.left_chain]`.
+    pub left_chain: ChainSpec,
+    /// `[mechanism.right_chain]`.
+    pub right_chain: ChainSpec,
+    /// `[mechanism.spring_part]`.
+    pub spring_part: SpringPartSpec,
+    /// `[[mechanism.control_points]]`; default: the midpoint of every spring link.
+    #[serde(default)]
+    pub control_points: Option<Spanned<Vec<ControlPointSpec>>>,
+}
+
+/// An actuator chain.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChainSpec {
+    /// Link lengths from the ground pivot outward, m.
+    pub link_lengths: Spanned<Vec<Positive>>,
+    /// Lower joint limits, degrees (first joint absolute from +x, the others relative).
+    pub joint_min_deg: Spanned<Vec<Finite>>,
+    /// Upper joint limits, degrees.
+    pub joint_max_deg: Spanned<Vec<Finite>>,
+    /// Link masses, kg.
+    pub link_masses: Spanned<Vec<Positive>>,
+    /// Link moments of inertia about their centres, kg·m².
+    pub link_inertias: Spanned<Vec<Positive>>,
+}
+
+/// The spring part.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpringPartSpec {
+    /// Spring link lengths `s_1..s_(Ne−1)`, m.
+    pub link_lengths: Spanned<Vec<Positive>>,
+    /// Spring rates of the `Ne` elastic joints, N·m/rad (give this or the next).
+    #[serde(default)]
+    pub spring_rates: Option<Spanned<Vec<Positive>>>,
+    /// Spring rates of the `Ne` elastic joints, N·mm/deg (the catalogue unit).
+    #[serde(default)]
+    pub spring_rates_n_mm_per_deg: Option<Spanned<Vec<Positive>>>,
+    /// Rest angles of the springs, degrees; default all 0.
+    #[serde(default)]
+    pub rest_angles_deg: Option<Spanned<Vec<Finite>>>,
+    /// Spring link masses, kg.
+    pub link_masses: Spanned<Vec<Positive>>,
+    /// Spring link moments of inertia about their centres, kg·m².
+    pub link_inertias: Spanned<Vec<Positive>>,
+    /// Viscous damping of each elastic joint, N·m·s/rad (simulation only).
+    #[serde(default)]
+    pub joint_damping: NonNegative,
+}
+
+/// A control point on a spring link.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlPointSpec {
+    /// Spring link, counted from 1 at the left tip.
+    pub link: Spanned<usize>,
+    /// Position along the link, 0 at its first joint, 1 at its second; default 0.5.
+    #[serde(default = "half")]
+    pub fraction: Fraction,
+}
+
+fn half() -> Fraction {
+    Fraction(0.5)
+}
+
+/// `[actuators]`: the drive of every actuated joint.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActuatorSpec {
+    /// Rated motor power, W.
+    pub motor_rated_power_w: Positive,
+    /// Rated motor speed, rpm.
+    pub motor_rated_speed_rpm: Positive,
+    /// Gear reduction ratio.
+    pub gear_ratio: Positive,
+    /// Gear efficiency, 0..1.
+    pub gear_efficiency: Fraction,
+    /// Encoder pulses per motor revolution.
+    pub encoder_pulses_per_rev: PositiveCount,
+    /// Counts per pulse (4 for quadrature x4 decoding).
+    pub encoder_quadrature: PositiveCount,
+}
+
+impl Default for ActuatorSpec {
+    /// The paper's prototype: 5 W DC motor, 100:1 harmonic drive, 512 ppr encoder read x4.
+    /// Rated speed and gear efficiency are not in the paper: 8 600 rpm (a typical 5 W
+    /// precious-metal-brush motor) and 0.7 (harmonic drive at rated load).
+    fn default() -> Self {
+        ActuatorSpec {
+            motor_rated_power_w: Positive(5.0),
+            motor_rated_speed_rpm: Positive(8600.0),
+            gear_ratio: Positive(100.0),
+            gear_efficiency: Fraction(0.7),
+            encoder_pulses_per_rev: PositiveCount(512),
+            encoder_quadrature: PositiveCount(4),
+        }
+    }
+}
+
+macro_rules! checked_number {
+    ($name:ident, $inner:ty, $doc:literal, $check:expr, $want:literal) => {
+        #[doc = $doc]
+        #[derive(Debug, Clone, Copy, PartialEq, Default)]
+        pub struct $name(pub $inner);
+
+        impl<'de> Deserialize<'de> for $name {
+            fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                let v = <$inner>::deserialize(d)?;
+                let ok: fn($inner) -> bool = $check;
+                if ok(v) {
+                    Ok($name(v))
+                } else {
+                    Err(de::Error::custom(format!(
+                        concat!("{} is not allowed here: the value must be ", $want),
+                        v
+                    )))
+                }
+            }
+        }
+    };
+}
+
+checked_number!(
+    Positive,
+    f64,
+    "A finite number greater than zero.",
+    |v| v.is_finite() && v > 0.0,
+    "a finite number greater than 0"
+);
+checked_number!(
+    NonNegative,
+    f64,
+    "A finite number of at least zero.",
+    |v| v.is_finite() && v >= 0.0,
+    "a finite number of at least 0"
+);
+checked_number!(
+    Finite,
+    f64,
+    "Any finite number.",
+    |v| v.is_finite(),
+    "a finite number"
+);
+checked_number!(
+    Fraction,
+    f64,
+    "A number in [0, 1].",
+    |v| (0.0..=1.0).contains(&v),
+    "a number from 0 to 1"
+);
+checked_number!(
+    PositiveCount,
+    u32,
+    "A whole number of at least 1.",
+    |v| v >= 1,
+    "a whole number of at least 1"
+);
