@@ -1,0 +1,174 @@
+//! `flexloop stiffness` end to end: JSON schema, table, and exit status 2 on bad input.
+
+mod common;
+
+use common::flexloop;
+use serde_json::Value;
+
+const SCENE: &str = "scenes/paper-10r.toml";
+
+#[test]
+fn json_output_is_one_object_with_the_documented_fields() {
+    let (code, out, err) = flexloop(&[
+        "stiffness",
+        "--scene",
+        SCENE,
+        "--q",
+        "80,-20,95,40",
+        "--deg",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(out.trim().lines().count(), 1);
+    let v: Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(v["q"].as_array().unwrap().len(), 4);
+    assert!((v["q"][0].as_f64().unwrap() - 80f64.to_radians()).abs() < 1e-15);
+    assert_eq!(v["theta_e"].as_array().unwrap().len(), 6);
+    assert!(v["energy"].as_f64().unwrap() > 0.0);
+    assert_eq!(v["internal_force"].as_array().unwrap().len(), 2);
+    assert_eq!(v["stable"], Value::Bool(true));
+    assert!(v["iterations"].as_u64().is_some());
+    let points = v["control_points"].as_array().unwrap();
+    assert_eq!(points.len(), 5);
+    for (i, p) in points.iter().enumerate() {
+        assert_eq!(p["index"].as_u64().unwrap() as usize, i + 1);
+        assert_eq!(p["position"].as_array().unwrap().len(), 2);
+        assert_eq!(p["compliance"].as_array().unwrap().len(), 2);
+        assert!(p["probe_stiffness_y"].as_f64().unwrap() > 0.0);
+        let end = i == 0 || i == 4;
+        assert_eq!(p["stiffness"].is_null(), end, "P{}", i + 1);
+    }
+}
+
+#[test]
+fn degrees_and_radians_give_the_same_answer() {
+    let q_rad: Vec<String> = [80.0f64, -20.0, 95.0, 40.0]
+        .iter()
+        .map(|d| d.to_radians().to_string())
+        .collect();
+    let (_, a, _) = flexloop(&[
+        "stiffness",
+        "--scene",
+        SCENE,
+        "--q",
+        &q_rad.join(","),
+        "--json",
+    ]);
+    let (_, b, _) = flexloop(&[
+        "stiffness",
+        "--scene",
+        SCENE,
+        "--q",
+        "80,-20,95,40",
+        "--deg",
+        "--json",
+    ]);
+    let (a, b): (Value, Value) = (
+        serde_json::from_str(&a).unwrap(),
+        serde_json::from_str(&b).unwrap(),
+    );
+    let ta = a["theta_e"][2].as_f64().unwrap();
+    let tb = b["theta_e"][2].as_f64().unwrap();
+    assert!((ta - tb).abs() < 1e-12);
+}
+
+#[test]
+fn paper_eq12_mode_is_named_and_differs_from_exact() {
+    let (code, out, err) = flexloop(&[
+        "stiffness",
+        "--scene",
+        SCENE,
+        "--q",
+        "80,-20,95,40",
+        "--deg",
+        "--method",
+        "paper-eq12",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v: Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["method"], "paper-eq12");
+    let (_, exact, _) = flexloop(&[
+        "stiffness",
+        "--scene",
+        SCENE,
+        "--q",
+        "80,-20,95,40",
+        "--deg",
+        "--json",
+    ]);
+    let e: Value = serde_json::from_str(&exact).unwrap();
+    let s12 = v["control_points"][2]["probe_stiffness_y"]
+        .as_f64()
+        .unwrap();
+    let se = e["control_points"][2]["probe_stiffness_y"]
+        .as_f64()
+        .unwrap();
+    // The internal force of 2 N is not negligible: dropping it changes the centre's stiffness.
+    assert!((s12 - se).abs() / se > 0.01, "eq12 {s12} vs exact {se}");
+}
+
+#[test]
+fn table_output_lists_every_control_point() {
+    let (code, out, _) = flexloop(&[
+        "stiffness",
+        "--scene",
+        SCENE,
+        "--q",
+        "90,-30,90,30",
+        "--deg",
+    ]);
+    assert_eq!(code, 0);
+    for p in ["P1", "P2", "P3", "P4", "P5", "internal force", "stable"] {
+        assert!(out.contains(p), "missing {p} in\n{out}");
+    }
+}
+
+fn assert_invalid(args: &[&str], needle: &str) {
+    let (code, out, err) = flexloop(args);
+    assert_eq!(code, 2, "stdout {out} stderr {err}");
+    assert!(out.is_empty(), "nothing on stdout: {out}");
+    assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+    assert!(err.contains(needle), "expected `{needle}` in: {err}");
+}
+
+#[test]
+fn bad_input_exits_2_with_one_line() {
+    assert_invalid(
+        &["stiffness", "--scene", SCENE, "--q", "180,0,0,0", "--deg"],
+        "cannot close",
+    );
+    assert_invalid(
+        &["stiffness", "--scene", SCENE, "--q", "1,x,1,1"],
+        "entry 2 `x`",
+    );
+    assert_invalid(
+        &["stiffness", "--scene", SCENE, "--q", "1,1,1"],
+        "4 actuated joints",
+    );
+    assert_invalid(
+        &["stiffness", "--scene", SCENE, "--q", "-10,0,90,0", "--deg"],
+        "L1",
+    );
+    assert_invalid(
+        &["stiffness", "--scene", "nope.toml", "--q", "1,1,1,1"],
+        "nope.toml",
+    );
+}
+
+#[test]
+fn malformed_scene_exits_2_naming_file_line_and_column() {
+    let dir = std::env::temp_dir().join(format!("flexloop-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("bad.toml");
+    let text = std::fs::read_to_string(common::crate_path(SCENE))
+        .unwrap()
+        .replace("base_width = 0.25", "base_width = -1");
+    std::fs::write(&path, text).unwrap();
+    let p = path.to_str().unwrap();
+    assert_invalid(
+        &["stiffness", "--scene", p, "--q", "1,1,1,1"],
+        &format!("{p}:10:14"),
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

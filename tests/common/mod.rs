@@ -1,0 +1,43 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)]
+
+use flexloop::scene::{self, Scene};
+use std::path::PathBuf;
+
+/// Path of a file under the crate root.
+pub fn crate_path(rel: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
+}
+
+/// The paper's prototype, `scenes/paper-10r.toml`.
+pub fn paper_scene() -> Scene {
+    scene::load(crate_path("scenes/paper-10r.toml")).expect("the bundled scene loads")
+}
+
+/// Degrees to radians, element-wise.
+pub fn deg(q: &[f64]) -> Vec<f64> {
+    q.iter().map(|v| v.to_radians()).collect()
+}
+
+/// Asymmetric configurations of the prototype (degrees), each closing with an arch above the
+/// ground, used by the finite-difference and solver tests.
+pub const ASYMMETRIC_DEG: [[f64; 4]; 4] = [
+    [80.0, -20.0, 95.0, 40.0],
+    [100.0, -50.0, 70.0, 20.0],
+    [70.0, -10.0, 100.0, 60.0],
+    [110.0, -60.0, 85.0, 45.0],
+];
+
+/// Runs the `flexloop` binary with arguments; returns (status, stdout, stderr).
+pub fn flexloop(args: &[&str]) -> (i32, String, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_flexloop"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("the flexloop binary runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
