@@ -111,11 +111,24 @@ pub struct Equilibrium {
 
 /// One evaluation of the loop at a closed `θ`: the quantities a Newton step needs.
 pub(crate) struct Evaluation {
+    /// Energy less the loads' work, J.
     pub merit: f64,
+    /// Spring energy, J.
     pub energy: f64,
+    /// Least-squares closure multipliers, N.
     pub multipliers: Point,
-    pub z: DMatrix<f64>,
-    pub reduced_gradient: DVector<f64>,
+    /// Closure Jacobian `G`.
+    pub closure_jacobian: DMatrix<f64>,
+    /// Projected gradient `(I − G⁺G)∇(E − f·p) = ∇(E − f·p) + Gᵀλ`; its norm equals the
+    /// reduced-gradient norm `‖Zᵀ∇‖` for any orthonormal null-space basis `Z`.
+    pub projected_gradient: DVector<f64>,
+}
+
+impl Evaluation {
+    /// `‖Zᵀ∇(E − f·p)‖`, N·m.
+    pub fn reduced_gradient_norm(&self) -> f64 {
+        self.projected_gradient.norm()
+    }
 }
 
 /// Solves for the equilibrium at actuator angles `q`.
@@ -275,15 +288,15 @@ pub(crate) fn evaluate(
             geo.point_jacobian(cp).transpose() * DVector::from_column_slice(load.force.as_slice());
     }
     let g = geo.closure_jacobian();
-    let z = null_space_basis(&g)?;
     let multipliers = least_squares_multipliers(&g, &gradient)?;
-    let reduced_gradient = z.transpose() * &gradient;
+    let projected_gradient =
+        gradient + g.transpose() * DVector::from_column_slice(multipliers.as_slice());
     Some(Evaluation {
         merit,
         energy,
         multipliers,
-        z,
-        reduced_gradient,
+        closure_jacobian: g,
+        projected_gradient,
     })
 }
 
@@ -317,38 +330,41 @@ fn newton(
     };
     let mut ev = evaluate(mech, tips, &theta, loads).ok_or_else(singular)?;
     for iteration in 0..options.max_iterations {
-        let rnorm = ev.reduced_gradient.norm() / k_max;
+        let rnorm = ev.reduced_gradient_norm() / k_max;
         if !rnorm.is_finite() {
             return Err(singular());
         }
         if rnorm <= options.tolerance {
             return Ok((theta, iteration));
         }
+        let z = null_space_basis(&ev.closure_jacobian).ok_or_else(singular)?;
+        let reduced_gradient = z.transpose() * &ev.projected_gradient;
         let h = lagrangian_hessian(mech, tips, &theta, loads, ev.multipliers);
-        let hr = ev.z.transpose() * &h * &ev.z;
+        let hr = z.transpose() * &h * &z;
         let d = match options.target {
-            Target::Minimum => {
-                // Newton step with the reduced Hessian's eigenvalues made positive.
-                let eig = SymmetricEigen::new(hr);
-                let floor = 1e-8 * k_max;
-                let vt_r = eig.eigenvectors.transpose() * &ev.reduced_gradient;
-                let scaled = DVector::from_fn(vt_r.len(), |i, _| {
-                    -vt_r[i] / eig.eigenvalues[i].abs().max(floor)
-                });
-                &eig.eigenvectors * scaled
-            }
-            Target::Stationary => hr
-                .lu()
-                .solve(&(-&ev.reduced_gradient))
-                .ok_or_else(singular)?,
+            Target::Minimum => match hr.clone().cholesky() {
+                Some(chol) => -chol.solve(&reduced_gradient),
+                None => {
+                    // Not positive definite: Newton step with the reduced Hessian's eigenvalues
+                    // replaced by their magnitudes, so the step still descends.
+                    let eig = SymmetricEigen::new(hr);
+                    let floor = 1e-8 * k_max;
+                    let vt_r = eig.eigenvectors.transpose() * &reduced_gradient;
+                    let scaled = DVector::from_fn(vt_r.len(), |i, _| {
+                        -vt_r[i] / eig.eigenvalues[i].abs().max(floor)
+                    });
+                    &eig.eigenvectors * scaled
+                }
+            },
+            Target::Stationary => hr.lu().solve(&(-&reduced_gradient)).ok_or_else(singular)?,
         };
-        let mut step = &ev.z * d;
+        let mut step = &z * d;
         // Keep each step within half a radian so the closure restoration stays local.
         let norm = step.norm();
         if norm > 0.5 {
             step *= 0.5 / norm;
         }
-        let slope = ev.reduced_gradient.dot(&(ev.z.transpose() * &step));
+        let slope = ev.projected_gradient.dot(&step);
         let mut alpha = 1.0;
         let mut accepted = None;
         for _ in 0..40 {
@@ -365,7 +381,7 @@ fn newton(
                             tev.merit <= ev.merit + 1e-4 * alpha * slope + slack
                         }
                         Target::Stationary => {
-                            tev.reduced_gradient.norm() < ev.reduced_gradient.norm() || alpha < 1e-3
+                            tev.reduced_gradient_norm() < ev.reduced_gradient_norm() || alpha < 1e-3
                         }
                     };
                     if ok {
@@ -392,7 +408,7 @@ fn newton(
     }
     Err(StaticsError::NotConverged {
         iterations: options.max_iterations,
-        reduced_gradient: ev.reduced_gradient.norm() / k_max,
+        reduced_gradient: ev.reduced_gradient_norm() / k_max,
         tolerance: options.tolerance,
     })
 }
@@ -411,8 +427,9 @@ fn finish(
         reach: mech.spring_reach(),
     };
     let ev = evaluate(mech, &tips, &theta, loads).ok_or_else(singular)?;
+    let z = null_space_basis(&ev.closure_jacobian).ok_or_else(singular)?;
     let h = lagrangian_hessian(mech, &tips, &theta, loads, ev.multipliers);
-    let hr = ev.z.transpose() * &h * &ev.z;
+    let hr = z.transpose() * &h * &z;
     let min_eig = SymmetricEigen::new(hr)
         .eigenvalues
         .iter()
@@ -428,7 +445,7 @@ fn finish(
         internal_force: ev.multipliers,
         energy: ev.energy,
         iterations,
-        reduced_gradient: ev.reduced_gradient.norm() / k_max,
+        reduced_gradient: ev.reduced_gradient_norm() / k_max,
         min_reduced_eigenvalue: min_eig,
         stable: min_eig > 1e-9 * k_max,
         loads: loads.to_vec(),

@@ -27,15 +27,15 @@ pub(crate) fn run(
     let mut gain = 1.0 / k_sum;
     let mut ev = evaluate(mech, tips, &theta, loads).ok_or_else(singular)?;
     for iteration in 0..options.max_iterations {
-        let rnorm = ev.reduced_gradient.norm() / k_max;
+        let rnorm = ev.reduced_gradient_norm() / k_max;
         if !rnorm.is_finite() {
             return Err(singular());
         }
         if rnorm <= options.tolerance {
             return Ok((theta, iteration));
         }
-        // (I − G⁺G)(−∇E) = −Z Zᵀ∇E for an orthonormal null-space basis Z.
-        let step = -(&ev.z * &ev.reduced_gradient);
+        // Eq. 4: (I − G⁺G)(−∇E), with G⁺ = Gᵀ(GGᵀ)⁻¹ (the evaluation's projected gradient).
+        let step = -&ev.projected_gradient;
         loop {
             let trial: Vec<f64> = theta
                 .iter()
@@ -65,7 +65,7 @@ pub(crate) fn run(
     }
     Err(StaticsError::NotConverged {
         iterations: options.max_iterations,
-        reduced_gradient: ev.reduced_gradient.norm() / k_max,
+        reduced_gradient: ev.reduced_gradient_norm() / k_max,
         tolerance: options.tolerance,
     })
 }
