@@ -237,4 +237,90 @@ impl<'a> LoopGeometry<'a> {
     pub fn point_hessian_weighted(&self, cp: ControlPoint, f: Point) -> DMatrix<f64> {
         self.partial_sum_hessian(cp.link + 1, cp.fraction, f)
     }
+
+    /// Directional derivative of [`Self::closure_jacobian`] when the link directions change by
+    /// `dpsi` (column i: `Σ_(k≥i) −s_k u(ψ_k) dψ_k`).
+    pub fn closure_jacobian_derivative(&self, dpsi: &[f64]) -> DMatrix<f64> {
+        self.partial_sum_jacobian_derivative(self.n(), 1.0, dpsi)
+    }
+
+    /// Directional derivative of [`Self::point_jacobian`] for link-direction changes `dpsi`.
+    pub fn point_jacobian_derivative(&self, cp: ControlPoint, dpsi: &[f64]) -> DMatrix<f64> {
+        self.partial_sum_jacobian_derivative(cp.link + 1, cp.fraction, dpsi)
+    }
+
+    fn partial_sum_jacobian_derivative(
+        &self,
+        upto: usize,
+        last_weight: f64,
+        dpsi: &[f64],
+    ) -> DMatrix<f64> {
+        let mut j = DMatrix::zeros(2, self.n());
+        let mut acc = Point::zeros();
+        for k in (0..upto).rev() {
+            // d u'(ψ) = −u(ψ) dψ
+            acc -= self.weight(k, upto, last_weight) * dpsi[k] * self.u[k];
+            j[(0, k)] = acc.x;
+            j[(1, k)] = acc.y;
+        }
+        j
+    }
+
+    /// Directional derivative of `Σ_i f_i ∂²x_i/∂θ∂θ` (see [`Self::closure_hessian_weighted`])
+    /// when the weights change by `df` and the link directions by `dpsi`.
+    fn partial_sum_hessian_derivative(
+        &self,
+        upto: usize,
+        last_weight: f64,
+        f: Point,
+        df: Point,
+        dpsi: &[f64],
+    ) -> DMatrix<f64> {
+        let n = self.n();
+        let mut suffix = vec![0.0; n + 1];
+        for k in (0..n).rev() {
+            let term = if k < upto {
+                let du = Point::new(-self.u[k].y, self.u[k].x) * dpsi[k];
+                -self.weight(k, upto, last_weight) * (df.dot(&self.u[k]) + f.dot(&du))
+            } else {
+                0.0
+            };
+            suffix[k] = suffix[k + 1] + term;
+        }
+        DMatrix::from_fn(n, n, |i, j| suffix[i.max(j)])
+    }
+
+    /// Directional derivative of [`Self::closure_hessian_weighted`] for multiplier change
+    /// `dlambda` and link-direction change `dpsi`.
+    pub fn closure_hessian_weighted_derivative(
+        &self,
+        lambda: Point,
+        dlambda: Point,
+        dpsi: &[f64],
+    ) -> DMatrix<f64> {
+        self.partial_sum_hessian_derivative(self.n(), 1.0, lambda, dlambda, dpsi)
+    }
+
+    /// Directional derivative of [`Self::point_hessian_weighted`] for a fixed force and
+    /// link-direction change `dpsi`.
+    pub fn point_hessian_weighted_derivative(
+        &self,
+        cp: ControlPoint,
+        f: Point,
+        dpsi: &[f64],
+    ) -> DMatrix<f64> {
+        self.partial_sum_hessian_derivative(cp.link + 1, cp.fraction, f, Point::zeros(), dpsi)
+    }
+
+    /// Directional derivative of a control point's position for link-direction changes `dpsi`
+    /// (the chain tip `A` held).
+    pub fn point_position_derivative(&self, cp: ControlPoint, dpsi: &[f64]) -> Point {
+        let mut d = Point::zeros();
+        for k in 0..=cp.link {
+            d += self.weight(k, cp.link + 1, cp.fraction)
+                * dpsi[k]
+                * Point::new(-self.u[k].y, self.u[k].x);
+        }
+        d
+    }
 }
