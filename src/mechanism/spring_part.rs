@@ -316,10 +316,8 @@ impl<'a> LoopGeometry<'a> {
     /// (the chain tip `A` held).
     pub fn point_position_derivative(&self, cp: ControlPoint, dpsi: &[f64]) -> Point {
         let mut d = Point::zeros();
-        for k in 0..=cp.link {
-            d += self.weight(k, cp.link + 1, cp.fraction)
-                * dpsi[k]
-                * Point::new(-self.u[k].y, self.u[k].x);
+        for (k, (u, dp)) in self.u.iter().zip(dpsi).enumerate().take(cp.link + 1) {
+            d += self.weight(k, cp.link + 1, cp.fraction) * dp * Point::new(-u.y, u.x);
         }
         d
     }
