@@ -2,6 +2,7 @@
 
 use super::{EXIT_FAILURE, EXIT_INVALID_INPUT};
 use anyhow::{bail, Context, Result};
+use flexloop::control::PlanError;
 use flexloop::scene::{self, Scene};
 use flexloop::statics::StaticsError;
 use std::path::Path;
@@ -53,6 +54,13 @@ pub fn load_scene(path: &Path) -> Result<Scene> {
 pub fn exit_code(e: &anyhow::Error) -> i32 {
     match e.downcast_ref::<StaticsError>() {
         Some(StaticsError::NotConverged { .. }) => EXIT_FAILURE,
+        _ if matches!(
+            e.downcast_ref::<PlanError>(),
+            Some(PlanError::Statics(StaticsError::NotConverged { .. }))
+        ) =>
+        {
+            EXIT_FAILURE
+        }
         _ => EXIT_INVALID_INPUT,
     }
 }

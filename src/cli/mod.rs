@@ -2,6 +2,7 @@
 //! prints their results; errors get `anyhow` context here.
 
 mod args;
+mod plan;
 mod stiffness;
 
 use clap::{Parser, Subcommand};
@@ -18,6 +19,8 @@ struct Cli {
 enum Command {
     /// Equilibrium, internal force and stiffness at every control point for given actuator angles.
     Stiffness(stiffness::StiffnessArgs),
+    /// Plan actuator angles for a stiffness distribution while holding a main control point.
+    Plan(plan::PlanArgs),
 }
 
 /// Exit status for bad input (scene, flags, geometry).
@@ -41,6 +44,7 @@ pub fn run() -> i32 {
     };
     let result = match cli.command {
         Command::Stiffness(a) => stiffness::run(&a),
+        Command::Plan(a) => plan::run(&a),
     };
     match result {
         Ok(()) => 0,

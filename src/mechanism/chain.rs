@@ -79,12 +79,16 @@ impl ActuatorChain {
     /// Jacobian of the tip position with respect to the chain's joint angles (2 × N).
     /// The tip direction's derivative is 1 for every joint.
     pub fn tip_jacobian(&self, pose: &ChainPose) -> DMatrix<f64> {
-        let tip = pose.tip();
-        let n = self.joint_count();
-        let mut j = DMatrix::zeros(2, n);
-        for i in 0..n {
-            // ∂tip/∂q_i = ẑ × (tip − joint_i)
-            let r = tip - pose.joints[i];
+        self.joint_jacobian(pose, self.joint_count())
+    }
+
+    /// Jacobian of `pose.joints[m]` (the end of link m; `m = N` is the tip) with respect to the
+    /// chain's joint angles (2 × N): `∂p_m/∂q_i = ẑ × (p_m − p_(i−1))` for `i ≤ m`, else 0.
+    pub fn joint_jacobian(&self, pose: &ChainPose, m: usize) -> DMatrix<f64> {
+        let p = pose.joints[m];
+        let mut j = DMatrix::zeros(2, self.joint_count());
+        for i in 0..m {
+            let r = p - pose.joints[i];
             j[(0, i)] = -r.y;
             j[(1, i)] = r.x;
         }

@@ -4,7 +4,9 @@
 
 pub mod spec;
 
+use crate::control::{PlanRequest, PlannerLimits, StiffnessTarget};
 use crate::mechanism::{ActuatorChain, ControlPoint, DriveModel, Mechanism, Point, SpringPart};
+use nalgebra::{Matrix2, Vector2};
 use spec::{ChainSpec, SceneFile, SpringPartSpec};
 use std::ops::Range;
 use std::path::{Path, PathBuf};
@@ -24,6 +26,21 @@ pub struct Scene {
     pub mechanism: Mechanism,
     /// The drive of every actuated joint.
     pub drive: DriveModel,
+    /// Planner limits of the `[control]` section.
+    pub planner_limits: PlannerLimits,
+    /// Relative tolerance within which a stiffness target counts as met.
+    pub tolerance: f64,
+    /// Named stiffness distributions of the `[control]` section.
+    pub distributions: Vec<Distribution>,
+}
+
+/// A named stiffness distribution with its held main point.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Distribution {
+    /// Its name.
+    pub name: String,
+    /// The planning request it stands for.
+    pub request: PlanRequest,
 }
 
 /// Why a scene could not be read.
@@ -116,6 +133,13 @@ pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
         encoder_pulses_per_rev: a.encoder_pulses_per_rev.0,
         encoder_quadrature: a.encoder_quadrature.0,
     };
+    let c = &file.control;
+    let tolerance = c.tolerance.0;
+    let distributions = c
+        .distributions
+        .iter()
+        .map(|d| ctx.distribution(d, control_points.len(), tolerance))
+        .collect::<Result<Vec<_>, _>>()?;
     Ok(Scene {
         path: path.to_path_buf(),
         name: file.scene.name,
@@ -127,6 +151,12 @@ pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
             control_points,
         },
         drive,
+        planner_limits: PlannerLimits {
+            stability_margin: c.stability_margin.0,
+            ground_clearance: c.ground_clearance.0,
+        },
+        tolerance,
+        distributions,
     })
 }
 
@@ -168,6 +198,87 @@ impl Context<'_> {
             column,
             message,
         }
+    }
+
+    fn point_index(
+        &self,
+        p: &Spanned<usize>,
+        count: usize,
+        what: &str,
+    ) -> Result<usize, SceneError> {
+        let v = *p.get_ref();
+        if v == 0 || v > count {
+            return Err(self.error(
+                p.span(),
+                &format!("{what} P{v} does not exist: the control points are P1..P{count}"),
+            ));
+        }
+        Ok(v - 1)
+    }
+
+    fn distribution(
+        &self,
+        d: &spec::DistributionSpec,
+        count: usize,
+        tolerance: f64,
+    ) -> Result<Distribution, SceneError> {
+        let main_point = self.point_index(&d.main_point, count, "main point")?;
+        if d.targets.get_ref().is_empty() {
+            return Err(self.error(
+                d.targets.span(),
+                &format!(
+                    "distribution `{}` has no targets: give at least one",
+                    d.name
+                ),
+            ));
+        }
+        let mut targets = Vec::new();
+        for t in d.targets.get_ref() {
+            let point = self.point_index(&t.point, count, "stiffness target at")?;
+            let weight = t.weight.0;
+            let target = match (&t.direction, t.stiffness, &t.matrix) {
+                (Some(dir), Some(s), None) => {
+                    let v = Vector2::new(dir.get_ref()[0].0, dir.get_ref()[1].0);
+                    if v.norm() == 0.0 {
+                        return Err(self.error(dir.span(), "the probe direction is zero: give a direction such as [0.0, 1.0]"));
+                    }
+                    StiffnessTarget::Probe {
+                        point,
+                        direction: v.normalize(),
+                        stiffness: s.0,
+                        weight,
+                    }
+                }
+                (None, None, Some(m)) => {
+                    let [kxx, kxy, kyy] = m.get_ref().map(|v| v.0);
+                    let k = Matrix2::new(kxx, kxy, kxy, kyy);
+                    if k.cholesky().is_none() {
+                        return Err(self.error(m.span(), "the stiffness matrix [kxx, kxy, kyy] is not positive definite: kxx > 0 and kxx·kyy > kxy² are needed"));
+                    }
+                    StiffnessTarget::Matrix {
+                        point,
+                        stiffness: k,
+                        weight,
+                    }
+                }
+                _ => {
+                    return Err(self.error(
+                        t.point.span(),
+                        "a stiffness target takes either `direction` and `stiffness` (a probe stiffness) or `matrix` = [kxx, kxy, kyy]",
+                    ))
+                }
+            };
+            targets.push(target);
+        }
+        Ok(Distribution {
+            name: d.name.clone(),
+            request: PlanRequest {
+                main_point,
+                main_target: Point::new(d.main_target[0].0, d.main_target[1].0),
+                targets,
+                tolerance,
+            },
+        })
     }
 
     fn same_length<T>(

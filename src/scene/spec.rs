@@ -18,6 +18,72 @@ pub struct SceneFile {
     /// `[actuators]`: motor, gear and encoder data (defaults: the paper's prototype).
     #[serde(default)]
     pub actuators: ActuatorSpec,
+    /// `[control]`: planner limits and named stiffness distributions.
+    #[serde(default)]
+    pub control: ControlSpec,
+}
+
+/// `[control]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlSpec {
+    /// Smallest allowed eigenvalue of the reduced Hessian, N·m/rad (distance from snap-through).
+    pub stability_margin: NonNegative,
+    /// Smallest allowed height of every joint above the ground line, m.
+    pub ground_clearance: NonNegative,
+    /// Relative tolerance within which a stiffness target counts as met.
+    pub tolerance: Positive,
+    /// `[[control.distributions]]`: named stiffness distributions with a held main point.
+    pub distributions: Vec<DistributionSpec>,
+}
+
+impl Default for ControlSpec {
+    fn default() -> Self {
+        ControlSpec {
+            stability_margin: NonNegative(0.01),
+            ground_clearance: NonNegative(0.0),
+            tolerance: Positive(0.1),
+            distributions: Vec::new(),
+        }
+    }
+}
+
+/// A named stiffness distribution.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DistributionSpec {
+    /// Name, used by `flexloop plan --distribution NAME`.
+    pub name: String,
+    /// Main control point, counted from 1.
+    pub main_point: Spanned<usize>,
+    /// Where the main point is held, m.
+    pub main_target: [Finite; 2],
+    /// The stiffness targets.
+    pub targets: Spanned<Vec<TargetSpec>>,
+}
+
+/// One stiffness target: a probe stiffness along `direction`, or a full `matrix`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TargetSpec {
+    /// Control point, counted from 1.
+    pub point: Spanned<usize>,
+    /// Probe direction (normalised on reading); with `stiffness`.
+    #[serde(default)]
+    pub direction: Option<Spanned<[Finite; 2]>>,
+    /// Probe stiffness, N/m; with `direction`.
+    #[serde(default)]
+    pub stiffness: Option<Positive>,
+    /// Full stiffness matrix `[kxx, kxy, kyy]`, N/m; instead of `direction` and `stiffness`.
+    #[serde(default)]
+    pub matrix: Option<Spanned<[Finite; 3]>>,
+    /// Weight in the least squares (default 1).
+    #[serde(default = "one")]
+    pub weight: Positive,
+}
+
+fn one() -> Positive {
+    Positive(1.0)
 }
 
 /// `[scene]`.

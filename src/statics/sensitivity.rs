@@ -33,6 +33,12 @@ pub struct Sensitivity {
     pub min_eigenvalue: DVector<f64>,
     /// The compliance `C_k` of every control point at the equilibrium, m/N.
     pub compliance: Vec<Matrix2<f64>>,
+    /// `dψ/dq` of the spring link directions (n × nq), rad/rad.
+    pub link_directions: DMatrix<f64>,
+    /// `dA/dq` of the left tip (2 × nq), m/rad.
+    pub tip_a: DMatrix<f64>,
+    /// `dB/dq` of the right tip (2 × nq), m/rad.
+    pub tip_b: DMatrix<f64>,
 }
 
 /// Computes the sensitivities of a solved equilibrium.
@@ -125,6 +131,7 @@ pub fn sensitivity(mech: &Mechanism, eq: &Equilibrium) -> Result<Sensitivity, St
     let mut positions = vec![DMatrix::zeros(2, nq); mech.control_points.len()];
     let mut compliances = vec![Vec::with_capacity(nq); mech.control_points.len()];
     let mut min_eigenvalue = DVector::zeros(nq);
+    let mut link_directions = DMatrix::zeros(n, nq);
     for j in 0..nq {
         let dphi = dtau[(2, j)];
         let da = Point::new(dtau[(0, j)], dtau[(1, j)]);
@@ -133,6 +140,7 @@ pub fn sensitivity(mech: &Mechanism, eq: &Equilibrium) -> Result<Sensitivity, St
         for i in 0..n {
             acc += dtheta[(i, j)];
             dpsi.push(acc);
+            link_directions[(i, j)] = acc;
         }
         let dl = Point::new(dlambda[(0, j)], dlambda[(1, j)]);
         let dg = geo.closure_jacobian_derivative(&dpsi);
@@ -167,5 +175,8 @@ pub fn sensitivity(mech: &Mechanism, eq: &Equilibrium) -> Result<Sensitivity, St
         compliances,
         min_eigenvalue,
         compliance,
+        link_directions,
+        tip_a: dtau.rows(0, 2).into_owned(),
+        tip_b: dtau.rows(3, 2).into_owned(),
     })
 }

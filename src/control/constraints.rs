@@ -1,0 +1,189 @@
+//! The rules a planned configuration must keep (`mechanics.md`, joint limits of the default
+//! scene): joint limits, every joint on the robot's side of the ground line, the left tip left of
+//! the right tip, a closable loop, a stable equilibrium with a margin, and no two links crossing.
+//!
+//! The smooth rules are slacks `h(q) ≥ 0` with exact gradients, for the planner's barrier; link
+//! crossing is checked directly.
+
+use crate::mechanism::{LoopGeometry, Mechanism, Point};
+use crate::statics::{Equilibrium, Sensitivity};
+use nalgebra::DVector;
+
+/// Limits of the planner beyond the scene's joint limits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlannerLimits {
+    /// Smallest allowed eigenvalue of the reduced Hessian `Zᵀ H_L Z`, N·m/rad: how far from a
+    /// snap-through instability a plan must stay.
+    pub stability_margin: f64,
+    /// Smallest allowed height of every joint above the ground line, m.
+    pub ground_clearance: f64,
+}
+
+impl Default for PlannerLimits {
+    fn default() -> Self {
+        PlannerLimits {
+            stability_margin: 0.01,
+            ground_clearance: 0.0,
+        }
+    }
+}
+
+/// One smooth rule `value ≥ 0`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Slack {
+    /// What the rule is, e.g. `joint L1 lower limit`, `stability margin`.
+    pub name: String,
+    /// The slack; negative means violated.
+    pub value: f64,
+    /// Its natural scale (rad, m or N·m/rad): a slack below 1 % of it counts as binding.
+    pub scale: f64,
+    /// `d value / dq`.
+    pub gradient: DVector<f64>,
+}
+
+impl Slack {
+    /// Whether the rule is active at the solution (slack under 1 % of its scale).
+    pub fn is_binding(&self) -> bool {
+        self.value < 0.01 * self.scale
+    }
+}
+
+/// Every smooth rule at an equilibrium with its sensitivities.
+pub fn slacks(
+    mech: &Mechanism,
+    limits: &PlannerLimits,
+    eq: &Equilibrium,
+    sens: &Sensitivity,
+) -> Vec<Slack> {
+    let nq = eq.q.len();
+    let nl = mech.left.joint_count();
+    let mut out = Vec::new();
+    let names = mech.actuated_joint_names();
+    let bounds: Vec<(f64, f64)> = mech.left.limits().chain(mech.right.limits()).collect();
+    for (j, ((name, &(lo, hi)), &q)) in names.iter().zip(&bounds).zip(&eq.q).enumerate() {
+        let mut e = DVector::zeros(nq);
+        e[j] = 1.0;
+        out.push(Slack {
+            name: format!("joint {name} lower limit"),
+            value: q - lo,
+            scale: 1.0,
+            gradient: e.clone(),
+        });
+        out.push(Slack {
+            name: format!("joint {name} upper limit"),
+            value: hi - q,
+            scale: 1.0,
+            gradient: -e,
+        });
+    }
+    let length_scale = 0.01;
+    // Actuator chain joints above the ground (elbows and tips).
+    if let Ok((lp, rp)) = mech.chain_poses(&eq.q) {
+        for (side, chain, pose, offset) in [("L", &mech.left, &lp, 0), ("R", &mech.right, &rp, nl)]
+        {
+            for m in 1..pose.joints.len() {
+                let jac = chain.joint_jacobian(pose, m);
+                let mut g = DVector::zeros(nq);
+                for i in 0..chain.joint_count() {
+                    g[offset + i] = jac[(1, i)];
+                }
+                out.push(Slack {
+                    name: format!("joint after link {side}{m} above ground"),
+                    value: pose.joints[m].y - limits.ground_clearance,
+                    scale: length_scale,
+                    gradient: g,
+                });
+            }
+        }
+    }
+    // Elastic joints J_2..J_(Ne−1) above the ground.
+    let geo = LoopGeometry::new(&mech.spring, eq.tips, &eq.theta);
+    let joints = geo.joint_positions();
+    let psi = geo.link_directions();
+    for (i, joint) in joints.iter().enumerate().take(joints.len() - 1).skip(1) {
+        // y of J_(i+1) = A_y + Σ_(k<i) s_k sin ψ_k.
+        let mut g = DVector::from_fn(nq, |j, _| sens.tip_a[(1, j)]);
+        for (k, (s, p)) in mech.spring.link_lengths.iter().zip(psi).enumerate().take(i) {
+            for j in 0..nq {
+                g[j] += s * p.cos() * sens.link_directions[(k, j)];
+            }
+        }
+        out.push(Slack {
+            name: format!("elastic joint J{} above ground", i + 1),
+            value: joint.y - limits.ground_clearance,
+            scale: length_scale,
+            gradient: g,
+        });
+    }
+    let chord = eq.tips.b - eq.tips.a;
+    out.push(Slack {
+        name: "left tip left of right tip".into(),
+        value: chord.x,
+        scale: length_scale,
+        gradient: DVector::from_fn(nq, |j, _| sens.tip_b[(0, j)] - sens.tip_a[(0, j)]),
+    });
+    let d = chord.norm();
+    out.push(Slack {
+        name: "tips within the spring part's reach".into(),
+        value: mech.spring_reach() - d,
+        scale: length_scale,
+        gradient: DVector::from_fn(nq, |j, _| {
+            let dc = Point::new(
+                sens.tip_b[(0, j)] - sens.tip_a[(0, j)],
+                sens.tip_b[(1, j)] - sens.tip_a[(1, j)],
+            );
+            -chord.dot(&dc) / d
+        }),
+    });
+    out.push(Slack {
+        name: "stability margin".into(),
+        value: eq.min_reduced_eigenvalue - limits.stability_margin,
+        scale: mech.spring.max_rate(),
+        gradient: sens.min_eigenvalue.clone(),
+    });
+    out
+}
+
+/// The first pair of links that cross, if any (links named `L1`, `S3`, `R2`, ...).
+pub fn crossing_links(mech: &Mechanism, eq: &Equilibrium) -> Option<(String, String)> {
+    let (lp, rp) = mech.chain_poses(&eq.q).ok()?;
+    let geo = LoopGeometry::new(&mech.spring, eq.tips, &eq.theta);
+    let mut links: Vec<(String, Point, Point)> = Vec::new();
+    for (i, w) in lp.joints.windows(2).enumerate() {
+        links.push((format!("L{}", i + 1), w[0], w[1]));
+    }
+    for (i, w) in geo.joint_positions().windows(2).enumerate() {
+        links.push((format!("S{}", i + 1), w[0], w[1]));
+    }
+    for (i, w) in rp.joints.windows(2).enumerate() {
+        links.push((format!("R{}", i + 1), w[0], w[1]));
+    }
+    let count = links.len();
+    for a in 0..count {
+        for b in a + 1..count {
+            let (na, a0, a1) = &links[a];
+            let (nb, b0, b1) = &links[b];
+            let shares = |p: &Point| (p - b0).norm() < 1e-12 || (p - b1).norm() < 1e-12;
+            if shares(a0) || shares(a1) {
+                continue;
+            }
+            if segments_cross(*a0, *a1, *b0, *b1) {
+                return Some((na.clone(), nb.clone()));
+            }
+        }
+    }
+    None
+}
+
+fn segments_cross(p: Point, p2: Point, q: Point, q2: Point) -> bool {
+    let cross = |a: Point, b: Point| a.x * b.y - a.y * b.x;
+    let r = p2 - p;
+    let s = q2 - q;
+    let denom = cross(r, s);
+    if denom.abs() < 1e-15 {
+        return false;
+    }
+    let t = cross(q - p, s) / denom;
+    let u = cross(q - p, r) / denom;
+    (0.0..=1.0).contains(&t) && (0.0..=1.0).contains(&u)
+}

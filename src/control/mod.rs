@@ -1,0 +1,13 @@
+//! Flexibility control (paper Sec. 3.2): plan actuator angles for a stiffness distribution
+//! while holding a main control point, and the on-line control law with the error-history
+//! learning correction.
+
+pub mod constraints;
+pub mod planner;
+pub mod report;
+pub mod targets;
+
+pub use constraints::PlannerLimits;
+pub use planner::{Plan, PlanError, PlanRequest, Planner, TargetOutcome};
+pub use report::PlanReport;
+pub use targets::StiffnessTarget;
