@@ -18,10 +18,10 @@
 //! Derivatives are exact (`statics::sensitivity`).
 
 use super::constraints::{crossing_links, slacks, PlannerLimits, Slack};
-use super::targets::StiffnessTarget;
+use super::targets::{log_residuals, StiffnessTarget};
 use crate::mechanism::{LoopGeometry, Mechanism, Point};
 use crate::statics::{
-    self, sensitivity, Equilibrium, Sensitivity, SolveOptions, Start, StaticsError,
+    self, null_space_basis, sensitivity, Equilibrium, SolveOptions, Start, StaticsError,
 };
 use nalgebra::{DMatrix, DVector, Matrix2};
 use thiserror::Error;
@@ -105,7 +105,7 @@ pub enum PlanError {
 /// Main-point tolerance of a plan, m (the hard constraint holds to this).
 pub const MAIN_POINT_TOLERANCE: f64 = 1e-9;
 
-const SEEDS: usize = 600;
+const SEEDS: usize = 400;
 const RESTORED_SEEDS: usize = 24;
 const LOCAL_STARTS: usize = 6;
 const BARRIER_WEIGHTS: [f64; 5] = [1e-2, 1e-3, 1e-4, 1e-5, 1e-6];
@@ -221,17 +221,32 @@ impl<'a> Planner<'a> {
         self.validate(req)?;
         let mut closest = f64::INFINITY;
         // 1. Seeds.
-        let mut seeds: Vec<(f64, State)> = Vec::new();
+        // Screen by the main point's distance alone (no derivatives), then evaluate fully.
+        let mut seeds: Vec<(f64, Vec<f64>)> = Vec::new();
         for q in self.halton_seeds(SEEDS) {
-            if let Some(st) = self.evaluate(req, &q, Start::Scratch) {
-                let d = (st.main - req.main_target).norm();
-                closest = closest.min(d);
-                seeds.push((d, st));
+            let Ok(eq) =
+                statics::solve(self.mech, &q, Start::Scratch, &[], &SolveOptions::default())
+            else {
+                continue;
+            };
+            if eq.stable {
+                let geo = LoopGeometry::new(&self.mech.spring, eq.tips, &eq.theta);
+                let main = geo.point_position(self.mech.control_points[req.main_point]);
+                seeds.push(((main - req.main_target).norm(), q));
             }
         }
         seeds.sort_by(|a, b| a.0.total_cmp(&b.0));
         let mut restored: Vec<State> = Vec::new();
-        for (_, st) in seeds.into_iter().take(RESTORED_SEEDS) {
+        let mut tried = 0;
+        for (_, q) in seeds {
+            if tried == RESTORED_SEEDS {
+                break;
+            }
+            let Some(st) = self.evaluate(req, &q, Start::Scratch) else {
+                continue;
+            };
+            tried += 1;
+            closest = closest.min((st.main - req.main_target).norm());
             if let Some(r) = self.restore(req, st, &mut closest) {
                 let distinct = restored.iter().all(|o| {
                     o.q.iter()
@@ -384,7 +399,7 @@ impl<'a> Planner<'a> {
         {
             return None;
         }
-        let (residuals, residual_jacobian) = residuals(req, &sens);
+        let (residuals, residual_jacobian) = log_residuals(&req.targets, &sens);
         if residuals.iter().any(|r| !r.is_finite()) {
             return None;
         }
@@ -428,13 +443,12 @@ impl<'a> Planner<'a> {
             if e.norm() <= MAIN_POINT_TOLERANCE {
                 return self.on_scratch_branch(&st).then_some(st);
             }
-            let jm = &st.main_jacobian;
-            let gram = (jm * jm.transpose()).try_inverse()?;
-            let mut step = -(jm.transpose() * gram * DVector::from_column_slice(e.as_slice()));
-            let big = step.amax();
-            if big > 0.2 {
-                step *= 0.2 / big;
+            if e.norm() < 1e-4 {
+                // Close: chord iterations with the last Jacobian, equilibria only, then one full
+                // evaluation at the end.
+                return self.finish_restore(req, st);
             }
+            let mut step = self.min_norm_step(&st.main_jacobian, e)?;
             let mut next = None;
             for _ in 0..8 {
                 let q: Vec<f64> = st.q.iter().zip(step.iter()).map(|(a, b)| a + b).collect();
@@ -451,14 +465,58 @@ impl<'a> Planner<'a> {
         None
     }
 
+    /// `−J⁺ e`, capped at 0.2 rad per joint.
+    fn min_norm_step(&self, jm: &DMatrix<f64>, e: Point) -> Option<DVector<f64>> {
+        let gram = (jm * jm.transpose()).try_inverse()?;
+        let mut step = -(jm.transpose() * gram * DVector::from_column_slice(e.as_slice()));
+        let big = step.amax();
+        if big > 0.2 {
+            step *= 0.2 / big;
+        }
+        Some(step)
+    }
+
+    fn finish_restore(&self, req: &PlanRequest, st: State) -> Option<State> {
+        let jm = st.main_jacobian.clone();
+        let mut q = st.q.clone();
+        let mut theta = st.eq.theta.clone();
+        let mut e = st.main - req.main_target;
+        for _ in 0..20 {
+            if e.norm() <= MAIN_POINT_TOLERANCE {
+                let full = self.evaluate(req, &q, Start::Warm(&theta))?;
+                return self.on_scratch_branch(&full).then_some(full);
+            }
+            let step = self.min_norm_step(&jm, e)?;
+            let trial: Vec<f64> = q.iter().zip(step.iter()).map(|(a, b)| a + b).collect();
+            let eq = statics::solve(
+                self.mech,
+                &trial,
+                Start::Warm(&theta),
+                &[],
+                &SolveOptions::default(),
+            )
+            .ok()?;
+            let main = LoopGeometry::new(&self.mech.spring, eq.tips, &eq.theta)
+                .point_position(self.mech.control_points[req.main_point]);
+            let e_next = main - req.main_target;
+            if e_next.norm() >= e.norm() {
+                return None;
+            }
+            q = trial;
+            theta = eq.theta;
+            e = e_next;
+        }
+        None
+    }
+
     /// Levenberg–Marquardt in the manifold's tangent space with a decreasing log barrier.
     fn local_solve(&self, req: &PlanRequest, mut st: State, iterations: &mut usize) -> State {
         let nq = st.q.len();
         for mu in BARRIER_WEIGHTS {
-            let mut damping = 1e-3;
+            let mut damping: f64 = 1e-3;
             for _ in 0..80 {
                 *iterations += 1;
-                let Some(tangent) = null_space(&st.main_jacobian) else {
+                let Some(tangent) = null_space_basis(&st.main_jacobian) else {
                     return st;
                 };
                 let jr = &st.residual_jacobian;
@@ -473,9 +531,18 @@ impl<'a> Planner<'a> {
                 if g.norm() < 1e-12 {
                     break;
                 }
+                // Converged when even the undamped Gauss–Newton step promises next to nothing.
+                let predicted = h
+                    .clone()
+                    .cholesky()
+                    .map_or(f64::INFINITY, |c| 0.5 * g.dot(&c.solve(&g)));
+                if predicted < 1e-10 * (1.0 + st.merit(mu).abs()) {
+                    break;
+                }
                 let scale = h.trace().max(1e-12);
                 let mut accepted = false;
-                while damping < 1e8 {
+                let mut rejections = 0;
+                while damping < 1e8 && rejections < 6 {
                     let lhs = &h + DMatrix::identity(nq - 2, nq - 2) * (damping * scale);
                     let Some(y) = lhs.cholesky().map(|c| -c.solve(&g)) else {
                         damping *= 10.0;
@@ -499,7 +566,10 @@ impl<'a> Planner<'a> {
                             accepted = moved > 1e-12;
                             break;
                         }
-                        _ => damping *= 8.0,
+                        _ => {
+                            damping *= 8.0;
+                            rejections += 1;
+                        }
                     }
                 }
                 if !accepted {
@@ -509,43 +579,4 @@ impl<'a> Planner<'a> {
         }
         st
     }
-}
-
-/// Orthonormal basis of the null space of a 2 × nq Jacobian.
-fn null_space(j: &DMatrix<f64>) -> Option<DMatrix<f64>> {
-    let n = j.ncols();
-    let qr = j.transpose().qr();
-    let r = qr.r();
-    if r[(1, 1)].abs() <= 1e-12 * r[(0, 0)].abs() {
-        return None;
-    }
-    let mut qt = DMatrix::<f64>::identity(n, n);
-    qr.q_tr_mul(&mut qt);
-    Some(qt.rows(2, n - 2).transpose())
-}
-
-/// Weighted log-stiffness residuals `√w (ln s − ln s_d)` and their q-Jacobian:
-/// `d ln s = −nᵀ dC n / (nᵀ C n)`.
-fn residuals(req: &PlanRequest, sens: &Sensitivity) -> (DVector<f64>, DMatrix<f64>) {
-    let nq = sens.min_eigenvalue.len();
-    let mut r = Vec::new();
-    let mut rows: Vec<Vec<f64>> = Vec::new();
-    for t in &req.targets {
-        let sw = t.weight().sqrt();
-        let k = t.point();
-        for (n, desired) in t.probes() {
-            let c = (n.transpose() * sens.compliance[k] * n)[(0, 0)];
-            r.push(sw * (-(c.ln()) - desired.ln()));
-            rows.push(
-                (0..nq)
-                    .map(|j| -sw * (n.transpose() * sens.compliances[k][j] * n)[(0, 0)] / c)
-                    .collect(),
-            );
-        }
-    }
-    let m = r.len();
-    (
-        DVector::from_vec(r),
-        DMatrix::from_fn(m, nq, |i, j| rows[i][j]),
-    )
 }

@@ -3,7 +3,8 @@
 //! 1000 N/m weigh alike).
 
 use crate::mechanism::Point;
-use nalgebra::{Matrix2, Vector2};
+use crate::statics::Sensitivity;
+use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 
 /// A desired stiffness at one control point.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -73,7 +74,36 @@ impl StiffnessTarget {
     }
 }
 
-/// Probe compliance `nᵀCn` (m/N) and its derivative for a compliance derivative `dC`.
+/// Probe compliance `nᵀCn` (m/N); applied to `dC` it gives the derivative.
 pub fn probe_compliance(c: &Matrix2<f64>, n: Point) -> f64 {
     (n.transpose() * c * n)[(0, 0)]
+}
+
+/// Weighted log-stiffness residuals `√w (ln s − ln s_d)` of every target and their Jacobian
+/// with respect to the actuator angles: `d ln s = −nᵀ dC n / (nᵀ C n)`.
+pub fn log_residuals(
+    targets: &[StiffnessTarget],
+    sens: &Sensitivity,
+) -> (DVector<f64>, DMatrix<f64>) {
+    let nq = sens.min_eigenvalue.len();
+    let mut r = Vec::new();
+    let mut rows: Vec<Vec<f64>> = Vec::new();
+    for t in targets {
+        let sw = t.weight().sqrt();
+        let k = t.point();
+        for (n, desired) in t.probes() {
+            let c = probe_compliance(&sens.compliance[k], n);
+            r.push(sw * (-(c.ln()) - desired.ln()));
+            rows.push(
+                (0..nq)
+                    .map(|j| -sw * probe_compliance(&sens.compliances[k][j], n) / c)
+                    .collect(),
+            );
+        }
+    }
+    let m = r.len();
+    (
+        DVector::from_vec(r),
+        DMatrix::from_fn(m, nq, |i, j| rows[i][j]),
+    )
 }

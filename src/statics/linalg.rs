@@ -2,7 +2,8 @@
 
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 
-/// Orthonormal basis `Z` (n × (n − 2)) of the null space of a 2 × n constraint Jacobian `G`,
+/// Orthonormal basis `Z` (n × (n − 2)) of the null space of a 2 × n Jacobian `G` (closure, or a
+/// control point's),
 /// from the full Householder QR of `Gᵀ`. `None` when `G` has rank below 2 (a singular, e.g.
 /// stretched, loop), judged by `|R_22| ≤ 1e-12 · |R_11|`.
 pub fn null_space_basis(g: &DMatrix<f64>) -> Option<DMatrix<f64>> {

@@ -9,7 +9,7 @@ mod sensitivity;
 mod stiffness;
 
 pub use equilibrium::{arch_guess, solve, Equilibrium, SolveOptions, SolverKind, Start, Target};
-pub use linalg::sym2_eigenvalues;
+pub use linalg::{null_space_basis, sym2_eigenvalues};
 pub use report::{ControlPointReport, StiffnessReport};
 pub use sensitivity::{sensitivity, Sensitivity};
 pub use stiffness::{control_point_stiffness, probe_stiffness, PointStiffness, StiffnessMethod};

@@ -1,0 +1,185 @@
+//! The on-line flexibility controller with the error-history learning correction, against a
+//! plant whose model differs from the controller's: perturbed link lengths and spring rates, and
+//! encoder quantisation of 204 800 counts per joint turn.
+
+mod common;
+
+use common::paper_scene;
+use flexloop::control::{
+    ControlError, LearningGains, ModelPlant, OnlineController, Planner, Plant, StiffnessStep,
+};
+use flexloop::mechanism::{Mechanism, Point};
+use flexloop::statics::{solve, SolveOptions, Start};
+
+/// The rig as built: every length and rate off its drawing value by a fixed amount.
+fn as_built(m: &Mechanism) -> Mechanism {
+    let mut p = m.clone();
+    let scale = |v: &mut Vec<f64>, f: &[f64]| {
+        v.iter_mut()
+            .zip(f.iter().cycle())
+            .for_each(|(x, s)| *x *= s)
+    };
+    scale(&mut p.left.link_lengths, &[1.01, 0.992]);
+    scale(&mut p.right.link_lengths, &[0.995, 1.008]);
+    scale(
+        &mut p.spring.link_lengths,
+        &[1.004, 0.997, 1.005, 0.996, 1.003],
+    );
+    scale(
+        &mut p.spring.spring_rates,
+        &[1.10, 0.90, 1.05, 0.95, 1.08, 0.92],
+    );
+    p.left.pivot.x -= 0.001;
+    p
+}
+
+/// A short trajectory of the main point: 6 points over 10 mm to the right and 5 mm up.
+fn trajectory() -> Vec<Point> {
+    (0..6)
+        .map(|i| Point::new(0.0, 0.185) + Point::new(0.010, 0.005) * (i as f64 / 5.0))
+        .collect()
+}
+
+#[test]
+fn learning_cuts_the_main_point_error_tenfold_within_ten_trials() {
+    let scene = paper_scene();
+    let mech = &scene.mechanism;
+    let dist = scene.distributions.iter().find(|d| d.name == "ii").unwrap();
+    let plan = Planner::new(mech, scene.planner_limits)
+        .plan(&dist.request)
+        .unwrap();
+    let mut ctl = OnlineController::new(
+        mech,
+        dist.request.main_point,
+        dist.request.targets.clone(),
+        trajectory(),
+        &plan.q,
+        LearningGains::default(),
+        StiffnessStep::default(),
+    )
+    .unwrap();
+    let mut plant = ModelPlant::new(as_built(mech), scene.drive, dist.request.main_point);
+    let first = ctl.run_trial(&mut plant).unwrap();
+    assert!(
+        first.max_error > 1e-3,
+        "the plant should differ from the model: {}",
+        first.max_error
+    );
+    let mut errors = vec![first.max_error];
+    for _ in 1..10 {
+        errors.push(ctl.run_trial(&mut plant).unwrap().max_error);
+    }
+    println!("max main-point error per trial [m]: {errors:?}");
+    let best = errors.iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(
+        best <= first.max_error / 10.0,
+        "errors per trial: {errors:?}"
+    );
+    // The encoder resolution (3.07e-5 rad) bounds what learning can reach: ~0.2 m lever arms
+    // give a few µm.
+    assert!(
+        errors[9] < first.max_error / 10.0,
+        "errors per trial: {errors:?}"
+    );
+}
+
+#[test]
+fn stiffness_step_descends_the_objective_and_holds_the_main_point() {
+    let scene = paper_scene();
+    let mech = &scene.mechanism;
+    let dist = scene.distributions.iter().find(|d| d.name == "ii").unwrap();
+    let q0 = common::deg(&[100.0, -70.0, 110.0, 80.0]);
+    let ctl = OnlineController::new(
+        mech,
+        2,
+        dist.request.targets.clone(),
+        vec![Point::new(0.0, 0.185)],
+        &q0,
+        LearningGains::default(),
+        StiffnessStep::default(),
+    )
+    .unwrap();
+    let eq = solve(mech, &q0, Start::Scratch, &[], &SolveOptions::default()).unwrap();
+    let (dq, before) = ctl.stiffness_update(&eq).unwrap();
+    assert!(dq.norm() > 0.0);
+    let q1: Vec<f64> = q0.iter().zip(dq.iter()).map(|(a, d)| a + d).collect();
+    let eq1 = solve(
+        mech,
+        &q1,
+        Start::Warm(&eq.theta),
+        &[],
+        &SolveOptions::default(),
+    )
+    .unwrap();
+    let (_, after) = ctl.stiffness_update(&eq1).unwrap();
+    assert!(after < before, "objective {before} -> {after}");
+    let p = |e: &flexloop::statics::Equilibrium| {
+        flexloop::mechanism::LoopGeometry::new(&mech.spring, e.tips, &e.theta)
+            .point_position(mech.control_points[2])
+    };
+    // First order only: the main point moves by O(step²).
+    assert!((p(&eq1) - p(&eq)).norm() < 1e-4);
+}
+
+#[test]
+fn gains_outside_their_ranges_are_refused() {
+    let scene = paper_scene();
+    let q0 = common::deg(&[100.0, -70.0, 110.0, 80.0]);
+    for gains in [
+        LearningGains {
+            c0: 1.5,
+            ..LearningGains::default()
+        },
+        LearningGains {
+            c1: 0.2,
+            ..LearningGains::default()
+        },
+        LearningGains {
+            c2: -0.1,
+            ..LearningGains::default()
+        },
+    ] {
+        let err = OnlineController::new(
+            &scene.mechanism,
+            2,
+            vec![],
+            vec![Point::new(0.0, 0.185)],
+            &q0,
+            gains,
+            StiffnessStep::default(),
+        )
+        .unwrap_err();
+        assert!(matches!(err, ControlError::Invalid(_)), "{err}");
+    }
+}
+
+struct DeadPlant;
+impl Plant for DeadPlant {
+    fn apply(&mut self, _q: &[f64]) -> Result<Point, flexloop::control::PlantError> {
+        Err(flexloop::control::PlantError::Failed(
+            "no answer from the rig within 1 s".into(),
+        ))
+    }
+}
+
+#[test]
+fn a_plant_that_stops_answering_ends_the_trial_with_a_clear_error() {
+    let scene = paper_scene();
+    let q0 = common::deg(&[100.0, -70.0, 110.0, 80.0]);
+    let mut ctl = OnlineController::new(
+        &scene.mechanism,
+        2,
+        vec![],
+        vec![Point::new(0.0, 0.18)],
+        &q0,
+        LearningGains::default(),
+        StiffnessStep::default(),
+    )
+    .unwrap();
+    let err = ctl.run_trial(&mut DeadPlant).unwrap_err();
+    assert!(
+        err.to_string().contains("trial 0, trajectory point 0")
+            && err.to_string().contains("no answer"),
+        "{err}"
+    );
+}
