@@ -6,5 +6,6 @@
 
 pub mod control; // flexibility controller: planner, on-line law, learning correction
 pub mod mechanism; // geometry, kinematics, closure and Jacobians of the elastic closed loop
-pub mod scene; // scene files (TOML) and their validation into a mechanism
+pub mod scene; // scene files (TOML) and their validation
+pub mod sim; // rapier2d world: robots, springs, servos, probe
 pub mod statics; // equilibrium, internal force, compliance and stiffness

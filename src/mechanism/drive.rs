@@ -18,6 +18,8 @@ pub struct DriveModel {
     pub encoder_pulses_per_rev: u32,
     /// Counts per pulse from quadrature decoding (4 for x4 decoding).
     pub encoder_quadrature: u32,
+    /// Rotor inertia of the motor, kg·m² (at the motor shaft).
+    pub motor_rotor_inertia: f64,
 }
 
 impl DriveModel {
@@ -34,6 +36,11 @@ impl DriveModel {
     /// Joint speed limit: rated motor speed through the gear, rad/s.
     pub fn joint_speed_limit(&self) -> f64 {
         self.motor_rated_speed / self.gear_ratio
+    }
+
+    /// The rotor's inertia as felt at the joint, `J_rotor N²`, kg·m².
+    pub fn reflected_rotor_inertia(&self) -> f64 {
+        self.motor_rotor_inertia * self.gear_ratio * self.gear_ratio
     }
 
     /// Encoder counts per joint turn (512 ppr × 4 × 100 = 204 800 for the prototype).

@@ -185,12 +185,14 @@ pub struct ActuatorSpec {
     pub encoder_pulses_per_rev: PositiveCount,
     /// Counts per pulse (4 for quadrature x4 decoding).
     pub encoder_quadrature: PositiveCount,
+    /// Motor rotor inertia, kg·m².
+    pub motor_rotor_inertia_kg_m2: NonNegative,
 }
 
 impl Default for ActuatorSpec {
     /// The paper's prototype: 5 W DC motor, 100:1 harmonic drive, 512 ppr encoder read x4.
-    /// Rated speed and gear efficiency are not in the paper: 8 600 rpm (a typical 5 W
-    /// precious-metal-brush motor) and 0.7 (harmonic drive at rated load).
+    /// Rated speed, gear efficiency and rotor inertia are not in the paper: 8 600 rpm and
+    /// 4.1 g·cm² (a typical 5 W precious-metal-brush motor) and 0.7 (harmonic drive at rated load).
     fn default() -> Self {
         ActuatorSpec {
             motor_rated_power_w: Positive(5.0),
@@ -199,6 +201,7 @@ impl Default for ActuatorSpec {
             gear_efficiency: Fraction(0.7),
             encoder_pulses_per_rev: PositiveCount(512),
             encoder_quadrature: PositiveCount(4),
+            motor_rotor_inertia_kg_m2: NonNegative(4.1e-7),
         }
     }
 }

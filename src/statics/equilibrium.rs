@@ -451,3 +451,23 @@ fn finish(
         loads: loads.to_vec(),
     })
 }
+
+/// Torques the actuated joints must exert to hold an unloaded equilibrium, N·m (left chain
+/// first). The spring part pushes the left tip with `−λ` and the right tip with `+λ` (the
+/// closure multipliers), and its end springs twist the tip links: `+k_1(θE1 − θ0_1)` on the left
+/// tip link, `−k_Ne(θENe − θ0_Ne)` on the right one; each actuator balances its chain's share.
+pub fn actuator_torques(mech: &Mechanism, eq: &Equilibrium) -> Result<Vec<f64>, StaticsError> {
+    let (lp, rp) = mech.chain_poses(&eq.q)?;
+    let ja = mech.left.tip_jacobian(&lp);
+    let jb = mech.right.tip_jacobian(&rp);
+    let s = &mech.spring;
+    let ne = s.joint_count() - 1;
+    let twist_left = s.spring_rates[0] * (eq.theta_e[0] - s.rest_angles[0]);
+    let twist_right = -s.spring_rates[ne] * (eq.theta_e[ne] - s.rest_angles[ne]);
+    let lam = eq.internal_force;
+    let left = (0..mech.left.joint_count())
+        .map(|j| -(-(ja[(0, j)] * lam.x + ja[(1, j)] * lam.y) + twist_left));
+    let right = (0..mech.right.joint_count())
+        .map(|j| -((jb[(0, j)] * lam.x + jb[(1, j)] * lam.y) + twist_right));
+    Ok(left.chain(right).collect())
+}

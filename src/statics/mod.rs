@@ -8,7 +8,9 @@ mod report;
 mod sensitivity;
 mod stiffness;
 
-pub use equilibrium::{arch_guess, solve, Equilibrium, SolveOptions, SolverKind, Start, Target};
+pub use equilibrium::{
+    actuator_torques, arch_guess, solve, Equilibrium, SolveOptions, SolverKind, Start, Target,
+};
 pub use linalg::{null_space_basis, sym2_eigenvalues};
 pub use report::{ControlPointReport, StiffnessReport};
 pub use sensitivity::{sensitivity, Sensitivity};

@@ -1,0 +1,263 @@
+//! The rapier2d simulation of elastic closed-loop robots: robots as multibodies with torsional
+//! spring joints and a loop-closing joint, position servos with the prototype's limits, and the
+//! force-gauge probe. SI units; the plane of the table is the simulation plane (gravity acts
+//! into the table, so it is zero here).
+//!
+//! flexloop uses `rapier2d-f64` (rapier 0.36.1 in double precision): the static agreement with
+//! the analytic model is judged at 1e-4 rad and the probe at 1 %, where single precision's
+//! 1e-7 relative error on 0.2 m lever arms and stiff servo loops would eat into the margin.
+
+mod probe;
+mod robot;
+mod servo;
+
+pub use probe::{measure_probe_stiffness, ProbeMeasurement, ProbeSettings};
+pub use robot::{Placement, SimRobot, LINK_RADIUS};
+pub use servo::{Servo, ServoSettings};
+
+use crate::mechanism::{DriveModel, Mechanism, MechanismError};
+use crate::statics::{self, SolveOptions, Start, StaticsError};
+use rapier2d_f64::prelude::*;
+use thiserror::Error;
+
+/// Why a simulation could not be built or run.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum SimError {
+    /// Bad actuator angles.
+    #[error(transparent)]
+    Mechanism(#[from] MechanismError),
+    /// The start shape could not be solved.
+    #[error(transparent)]
+    Statics(#[from] StaticsError),
+    /// The world could not be assembled.
+    #[error("cannot build the simulation: {0}")]
+    Build(String),
+    /// The state became non-finite or energy grew without bound.
+    #[error("the simulation blew up at t = {time:.4} s: {what}")]
+    Diverged {
+        /// Simulation time, s.
+        time: f64,
+        /// What was detected.
+        what: String,
+    },
+    /// The robot did not come to rest in time.
+    #[error("the robot did not settle within {time:.2} s (largest joint speed {speed:.3e} rad/s)")]
+    NotSettled {
+        /// Time waited, s.
+        time: f64,
+        /// Largest joint speed at the end, rad/s.
+        speed: f64,
+    },
+}
+
+/// World settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimSettings {
+    /// Time step, s.
+    pub timestep: f64,
+    /// rapier solver iterations per step. In rapier 0.36 each is a substep of the time step,
+    /// over which the spring torques (computed once per step) stay constant; with more than one
+    /// that hold injects energy (about `ω² dt` per second), so flexloop keeps one and spends the
+    /// effort on `pgs_iterations` instead.
+    pub solver_iterations: usize,
+    /// Projected Gauss–Seidel iterations inside each substep (joint and contact accuracy).
+    pub pgs_iterations: usize,
+    /// rapier's length unit (slop and prediction distances scale with it), m.
+    pub length_unit: f64,
+    /// Friction coefficient of the link colliders.
+    pub link_friction: f64,
+}
+
+impl Default for SimSettings {
+    /// 0.25 ms steps, one substep with 4 PGS iterations, 0.1 m length unit (parts of
+    /// 50-100 mm). At 0.25 ms the undamped spring part keeps its total energy within 0.2 % over
+    /// 10 s and the settled shape within 6e-5 rad of the analytic equilibrium; at 1 ms with one
+    /// substep some stiff configurations go unstable.
+    fn default() -> Self {
+        SimSettings {
+            timestep: 2.5e-4,
+            solver_iterations: 1,
+            pgs_iterations: 4,
+            length_unit: 0.1,
+            link_friction: 0.5,
+        }
+    }
+}
+
+/// A rapier world with robots in it.
+pub struct Simulation {
+    /// The rapier world.
+    pub world: PhysicsWorld,
+    /// The robots.
+    pub robots: Vec<SimRobot>,
+    /// Simulated time, s.
+    pub time: f64,
+    /// Steps taken.
+    pub steps: u64,
+    /// Force gauges pressing on the robots.
+    pub gauges: Vec<ForceGauge>,
+    settings: SimSettings,
+}
+
+/// A gauge spring between a stage body and a tip body along a direction.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ForceGauge {
+    /// The stage (kinematic).
+    pub stage: RigidBodyHandle,
+    /// The tip.
+    pub tip: RigidBodyHandle,
+    /// Unit direction of the gauge axis (world).
+    pub direction: crate::mechanism::Point,
+    /// Spring rate, N/m.
+    pub stiffness: f64,
+    /// Damping, N·s/m.
+    pub damping: f64,
+}
+
+impl ForceGauge {
+    /// The gauge force on the tip along its direction, N (positive when the stage pushes).
+    pub fn force(&self, world: &PhysicsWorld) -> f64 {
+        let s = world.bodies[self.stage].translation();
+        let t = world.bodies[self.tip].translation();
+        let n = self.direction;
+        self.stiffness * ((s.x - t.x) * n.x + (s.y - t.y) * n.y)
+    }
+
+    fn apply(&self, world: &mut PhysicsWorld) {
+        let n = self.direction;
+        let vs = world.bodies[self.stage].linvel();
+        let vt = world.bodies[self.tip].linvel();
+        let rate = (vt.x - vs.x) * n.x + (vt.y - vs.y) * n.y;
+        let f = self.force(world) - self.damping * rate;
+        let tip = &mut world.bodies[self.tip];
+        tip.reset_forces(false);
+        tip.add_force(Vector::new(f * n.x, f * n.y), false);
+    }
+}
+
+impl Simulation {
+    /// An empty world without gravity in the plane.
+    pub fn new(settings: SimSettings) -> Self {
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::ZERO;
+        world.integration_parameters.dt = settings.timestep;
+        world.integration_parameters.length_unit = settings.length_unit;
+        world.integration_parameters.num_solver_iterations = settings.solver_iterations;
+        world.integration_parameters.num_internal_pgs_iterations = settings.pgs_iterations;
+        Simulation {
+            world,
+            robots: Vec::new(),
+            time: 0.0,
+            steps: 0,
+            gauges: Vec::new(),
+            settings,
+        }
+    }
+
+    /// The settings the world was made with.
+    pub fn settings(&self) -> SimSettings {
+        self.settings
+    }
+
+    /// Adds a robot holding actuator angles `q`, starting at rest in its analytic equilibrium
+    /// (the arch bulging away from its ground link). Returns its index.
+    pub fn add_robot(
+        &mut self,
+        mechanism: &Mechanism,
+        drive: &DriveModel,
+        placement: Placement,
+        q: &[f64],
+    ) -> Result<usize, SimError> {
+        mechanism.check_joint_limits(q)?;
+        let eq = statics::solve(mechanism, q, Start::Scratch, &[], &SolveOptions::default())?;
+        self.add_robot_at(mechanism, drive, placement, &eq)
+    }
+
+    /// Adds a robot at rest in the shape of a given equilibrium (which may carry loads: without
+    /// them the spring part is then out of balance and starts to move). Returns its index.
+    pub fn add_robot_at(
+        &mut self,
+        mechanism: &Mechanism,
+        drive: &DriveModel,
+        placement: Placement,
+        shape: &statics::Equilibrium,
+    ) -> Result<usize, SimError> {
+        mechanism.check_joint_limits(&shape.q)?;
+        let robot = SimRobot::build(
+            &mut self.world,
+            mechanism,
+            drive,
+            placement,
+            shape,
+            self.settings.link_friction,
+        )?;
+        self.robots.push(robot);
+        Ok(self.robots.len() - 1)
+    }
+
+    /// One time step: servos, then rapier. Fails if any body's state is no longer finite.
+    pub fn step(&mut self) -> Result<(), SimError> {
+        let dt = self.settings.timestep;
+        for r in &mut self.robots {
+            r.update_servos(&mut self.world, dt);
+            r.apply_spring_torques(&mut self.world);
+        }
+        for g in &self.gauges {
+            g.apply(&mut self.world);
+        }
+        self.world.step();
+        self.time += dt;
+        self.steps += 1;
+        for (_, b) in self.world.bodies.iter() {
+            let t = b.translation();
+            if !(t.x.is_finite() && t.y.is_finite() && b.angvel().is_finite()) {
+                return Err(SimError::Diverged {
+                    time: self.time,
+                    what: "a body's position or velocity is not finite".into(),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Steps for `duration` seconds.
+    pub fn run_for(&mut self, duration: f64) -> Result<(), SimError> {
+        let n = (duration / self.settings.timestep).round() as u64;
+        for _ in 0..n {
+            self.step()?;
+        }
+        Ok(())
+    }
+
+    /// Largest joint speed of all robots' links (body angular speeds), rad/s.
+    pub fn largest_speed(&self) -> f64 {
+        self.robots
+            .iter()
+            .flat_map(|r| r.all_links())
+            .filter_map(|h| self.world.bodies.get(h))
+            .map(|b| b.angvel().abs())
+            .fold(0.0, f64::max)
+    }
+
+    /// Steps until every link turns slower than `speed` rad/s for 50 consecutive steps, at most
+    /// `max_time` seconds.
+    pub fn settle(&mut self, speed: f64, max_time: f64) -> Result<(), SimError> {
+        let start = self.time;
+        let mut calm = 0;
+        while self.time - start < max_time {
+            self.step()?;
+            if self.largest_speed() < speed {
+                calm += 1;
+                if calm >= 50 {
+                    return Ok(());
+                }
+            } else {
+                calm = 0;
+            }
+        }
+        Err(SimError::NotSettled {
+            time: max_time,
+            speed: self.largest_speed(),
+        })
+    }
+}

@@ -1,0 +1,526 @@
+//! One elastic closed-loop robot in a rapier2d world.
+//!
+//! The robot is one multibody rooted at its fixed ground link: ground → left chain → spring links
+//! S_1..S_(Ne−1) is one branch, ground → right chain the other; every actuated and elastic joint
+//! is a revolute multibody joint whose coordinate is exactly the joint angle of `mechanics.md`
+//! (each link body has its origin at its first joint and its x axis along the link). A multibody
+//! is a tree and cannot hold the loop, so the loop is closed by one impulse joint at the last
+//! elastic joint `J_Ne`, between the last spring link and the right tip link, its second frame
+//! turned by π so that its angle is `θENe` itself (0 when straight, far from the ±π wrap of
+//! impulse-joint angles).
+//!
+//! Elastic joints carry the coil spring and its damper, `τ = −k(θ − θ0) − c θ̇` in N·m/rad, which
+//! flexloop applies itself every step as equal and opposite torques on the two bodies of the
+//! joint; rapier's integrator (semi-implicit Euler) then treats it symplectically. Neither of
+//! rapier's own options is exact here: its multibody joint spring is integrated by backward
+//! Euler (`−k(q − rest) − k dt v⁺`), a numerical damping of `k dt` that would drain the energy of
+//! an undamped spring part within seconds, and the force-based motor of a joint between links of
+//! one multibody measures the angle error as `sin(θ/2)`, half the stiffness and not linear. The
+//! explicit spring is stable while `ω dt ≪ 2` (ω ≈ 80 rad/s for the prototype's 50 mm links).
+//! The multibody's default joint damping is replaced everywhere by the scene's values.
+//!
+//! Actuated joints are driven by [`super::servo::Servo`]s through force-based velocity motors
+//! with the drive's torque limit; the motors' rotor inertia through the gear is the joints'
+//! armature.
+
+use super::servo::{Servo, ServoSettings};
+use super::SimError;
+use crate::mechanism::{wrap_angle, DriveModel, Mechanism, Point};
+use crate::statics::Equilibrium;
+use rapier2d_f64::prelude::*;
+
+/// Where a robot's mechanism frame sits in the world: origin and rotation (rad). A robot facing
+/// down from y = 0.40 m is `Placement { origin: (0, 0.40), angle: π }`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Placement {
+    /// World position of the mechanism frame's origin, m.
+    pub origin: Point,
+    /// Rotation of the mechanism frame, rad.
+    pub angle: f64,
+}
+
+impl Default for Placement {
+    fn default() -> Self {
+        Placement {
+            origin: Point::zeros(),
+            angle: 0.0,
+        }
+    }
+}
+
+impl Placement {
+    /// Mechanism-frame point to world.
+    pub fn to_world(&self, p: Point) -> Point {
+        let (s, c) = self.angle.sin_cos();
+        self.origin + Point::new(c * p.x - s * p.y, s * p.x + c * p.y)
+    }
+
+    /// World point to mechanism frame.
+    pub fn to_local(&self, p: Point) -> Point {
+        let d = p - self.origin;
+        let (s, c) = self.angle.sin_cos();
+        Point::new(c * d.x + s * d.y, -s * d.x + c * d.y)
+    }
+}
+
+/// Collider radius of every link (a capsule along the link), m.
+pub const LINK_RADIUS: f64 = 0.004;
+
+/// A robot in the world: its bodies and joints.
+#[derive(Debug, Clone)]
+pub struct SimRobot {
+    /// The mechanism it was built from.
+    pub mechanism: Mechanism,
+    /// Its drive model.
+    pub drive: DriveModel,
+    /// Its placement.
+    pub placement: Placement,
+    /// The fixed ground link.
+    pub ground: RigidBodyHandle,
+    /// Left chain links, from the pivot.
+    pub left_links: Vec<RigidBodyHandle>,
+    /// Right chain links, from the pivot.
+    pub right_links: Vec<RigidBodyHandle>,
+    /// Spring links S_1..S_(Ne−1).
+    pub spring_links: Vec<RigidBodyHandle>,
+    /// The loop-closing impulse joint at J_Ne.
+    pub closing_joint: ImpulseJointHandle,
+    /// Servos of the actuated joints, left chain first.
+    pub servos: Vec<Servo>,
+    /// Whether the actuated joints are locked rigidly (kinematic) instead of servoed.
+    pub locked: bool,
+    /// Steps in which some servo asked for more than its torque limit.
+    pub saturated_steps: u64,
+}
+
+fn vec(p: Point) -> Vector {
+    Vector::new(p.x, p.y)
+}
+
+fn point(v: Vector) -> Point {
+    Point::new(v.x, v.y)
+}
+
+/// One link body to insert: a capsule along its local x axis from its first joint.
+struct LinkBody {
+    start: Point,
+    angle: f64,
+    length: f64,
+    mass: f64,
+    inertia: f64,
+}
+
+impl LinkBody {
+    fn insert(&self, world: &mut PhysicsWorld, friction: f64) -> RigidBodyHandle {
+        let body = RigidBodyBuilder::dynamic()
+            .translation(vec(self.start))
+            .rotation(self.angle)
+            .can_sleep(false)
+            .additional_mass_properties(MassProperties::new(
+                Vector::new(0.5 * self.length, 0.0),
+                self.mass,
+                self.inertia,
+            ));
+        let collider = ColliderBuilder::capsule_from_endpoints(
+            Vector::ZERO,
+            Vector::new(self.length, 0.0),
+            LINK_RADIUS,
+        )
+        .density(0.0)
+        .friction(friction);
+        world.insert(body, collider).0
+    }
+}
+
+impl SimRobot {
+    /// Builds the robot in `world` at the shape of a solved equilibrium of `mechanism` (so that
+    /// it starts at rest). Links joined by a joint do not collide (every joint disables contacts
+    /// between its two bodies); all other pairs, within the robot and with other robots and
+    /// objects, do.
+    pub fn build(
+        world: &mut PhysicsWorld,
+        mechanism: &Mechanism,
+        drive: &DriveModel,
+        placement: Placement,
+        start: &Equilibrium,
+        friction: f64,
+    ) -> Result<SimRobot, SimError> {
+        let m = mechanism;
+        let ground = world.insert_body(
+            RigidBodyBuilder::fixed()
+                .translation(vec(placement.origin))
+                .rotation(placement.angle),
+        );
+        let (lp, rp) = m.chain_poses(&start.q)?;
+        let geo = crate::mechanism::LoopGeometry::new(&m.spring, start.tips, &start.theta);
+        let spring_joints = geo.joint_positions();
+        let psi = geo.link_directions().to_vec();
+        let add_chain = |world: &mut PhysicsWorld,
+                         chain: &crate::mechanism::ActuatorChain,
+                         pose: &crate::mechanism::ChainPose|
+         -> Vec<RigidBodyHandle> {
+            (0..chain.joint_count())
+                .map(|i| {
+                    LinkBody {
+                        start: placement.to_world(pose.joints[i]),
+                        angle: placement.angle + pose.directions[i],
+                        length: chain.link_lengths[i],
+                        mass: chain.link_masses[i],
+                        inertia: chain.link_inertias[i],
+                    }
+                    .insert(world, friction)
+                })
+                .collect()
+        };
+        let left_links = add_chain(world, &m.left, &lp);
+        let right_links = add_chain(world, &m.right, &rp);
+        let spring_links: Vec<RigidBodyHandle> = (0..m.spring.free_count())
+            .map(|k| {
+                LinkBody {
+                    start: placement.to_world(spring_joints[k]),
+                    angle: placement.angle + psi[k],
+                    length: m.spring.link_lengths[k],
+                    mass: m.spring.link_masses[k],
+                    inertia: m.spring.link_inertias[k],
+                }
+                .insert(world, friction)
+            })
+            .collect();
+
+        let revolute = |anchor1: Point| {
+            RevoluteJointBuilder::new()
+                .local_anchor1(vec(anchor1))
+                .local_anchor2(Vector::ZERO)
+                .contacts_enabled(false)
+        };
+        let insert = |world: &mut PhysicsWorld,
+                      a: RigidBodyHandle,
+                      b: RigidBodyHandle,
+                      joint: RevoluteJointBuilder| {
+            world
+                .insert_multibody_joint(a, b, joint)
+                .ok_or_else(|| SimError::Build("a multibody joint would close a loop".into()))
+        };
+        // Left chain and spring part.
+        let mut parent = ground;
+        let mut anchor = m.left.pivot;
+        for (i, &link) in left_links.iter().enumerate() {
+            insert(world, parent, link, revolute(anchor))?;
+            parent = link;
+            anchor = Point::new(m.left.link_lengths[i], 0.0);
+        }
+        for (k, &link) in spring_links.iter().enumerate() {
+            insert(world, parent, link, revolute(anchor))?;
+            parent = link;
+            anchor = Point::new(m.spring.link_lengths[k], 0.0);
+        }
+        // Right chain.
+        let mut rparent = ground;
+        let mut ranchor = m.right.pivot;
+        for (i, &link) in right_links.iter().enumerate() {
+            insert(world, rparent, link, revolute(ranchor))?;
+            rparent = link;
+            ranchor = Point::new(m.right.link_lengths[i], 0.0);
+        }
+        // Loop closure at J_Ne (its coil spring is applied as body torques).
+        let last_len = *m.spring.link_lengths.last().expect("spring links");
+        let tip_len = *m.right.link_lengths.last().expect("right links");
+        let closing = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
+            .local_frame1(Pose::translation(last_len, 0.0))
+            .local_frame2(Pose::new(Vector::new(tip_len, 0.0), std::f64::consts::PI))
+            .contacts_enabled(false)
+            .build();
+        let closing_joint = world.insert_impulse_joint(
+            *spring_links.last().expect("spring links"),
+            *right_links.last().expect("right links"),
+            closing,
+        );
+
+        let settings = ServoSettings::for_drive(drive);
+        let servos = start.q.iter().map(|&q| Servo::new(settings, q)).collect();
+        let mut robot = SimRobot {
+            mechanism: m.clone(),
+            drive: *drive,
+            placement,
+            ground,
+            left_links,
+            right_links,
+            spring_links,
+            closing_joint,
+            servos,
+            locked: false,
+            saturated_steps: 0,
+        };
+        robot.settle_layout(world, start)?;
+        Ok(robot)
+    }
+
+    /// Finishes the multibody once its fixed root has become 0-DoF: joint coordinates set to the
+    /// start shape, springs, damping and armature set on every degree of freedom.
+    fn settle_layout(
+        &mut self,
+        world: &mut PhysicsWorld,
+        start: &Equilibrium,
+    ) -> Result<(), SimError> {
+        let dt = world.integration_parameters.dt;
+        world.integration_parameters.dt = 0.0;
+        world.step();
+        world.integration_parameters.dt = dt;
+        let armature = self.drive.reflected_rotor_inertia();
+        // (link, start angle, elastic?, damping, armature)
+        let mut coords: Vec<(RigidBodyHandle, f64, bool, f64, f64)> = Vec::new();
+        for (i, &h) in self.left_links.iter().enumerate() {
+            coords.push((h, start.q[i], false, 0.0, armature));
+        }
+        let nl = self.left_links.len();
+        for (i, &h) in self.right_links.iter().enumerate() {
+            coords.push((h, start.q[nl + i], false, 0.0, armature));
+        }
+        for (k, &h) in self.spring_links.iter().enumerate() {
+            coords.push((h, start.theta[k], true, 0.0, 0.0));
+        }
+        let (mb_index, _) = {
+            let link = world
+                .multibody_joints
+                .rigid_body_link(self.ground)
+                .ok_or_else(|| SimError::Build("the ground is not in a multibody".into()))?;
+            (link.multibody, link.id)
+        };
+        let mb = world
+            .multibody_joints
+            .get_multibody_mut(mb_index)
+            .ok_or_else(|| SimError::Build("multibody missing".into()))?;
+        let mut disp = vec![0.0; mb.ndofs()];
+        let mut links = Vec::new();
+        for (h, angle, elastic, damping, arm) in coords {
+            let id = mb
+                .links()
+                .position(|l| l.rigid_body_handle() == h)
+                .ok_or_else(|| SimError::Build("link missing from the multibody".into()))?;
+            let link = mb.link(id).expect("link id");
+            let dof = link.assembly_id();
+            disp[dof] = angle - link.joint().coords()[2];
+            links.push((id, dof, elastic, damping, arm));
+        }
+        mb.apply_displacements(&disp);
+        for (id, dof, elastic, damping, arm) in links {
+            mb.damping_mut()[dof] = damping;
+            mb.armature_mut()[dof] = arm;
+            let link = mb.link_mut(id).expect("link id");
+            if !elastic {
+                link.joint
+                    .data
+                    .set_motor_model(JointAxis::AngX, MotorModel::ForceBased);
+                link.joint
+                    .data
+                    .set_motor_max_force(JointAxis::AngX, self.servos[0].settings.torque_limit);
+                link.joint.data.set_motor_velocity(
+                    JointAxis::AngX,
+                    0.0,
+                    self.servos[0].settings.velocity_gain,
+                );
+            }
+        }
+        mb.forward_kinematics(&world.bodies, false);
+        mb.update_rigid_bodies(&mut world.bodies, false);
+        for h in self.all_links() {
+            if let Some(b) = world.bodies.get_mut(h) {
+                b.set_linvel(Vector::ZERO, true);
+                b.set_angvel(0.0, true);
+            }
+        }
+        Ok(())
+    }
+
+    /// Every link body of the robot.
+    pub fn all_links(&self) -> Vec<RigidBodyHandle> {
+        self.left_links
+            .iter()
+            .chain(&self.spring_links)
+            .chain(&self.right_links)
+            .copied()
+            .collect()
+    }
+
+    /// The actuated links in `q` order.
+    pub fn actuated_links(&self) -> Vec<RigidBodyHandle> {
+        self.left_links
+            .iter()
+            .chain(&self.right_links)
+            .copied()
+            .collect()
+    }
+
+    fn with_link<T>(
+        world: &PhysicsWorld,
+        h: RigidBodyHandle,
+        f: impl FnOnce(&Multibody, &MultibodyLink) -> T,
+    ) -> Option<T> {
+        let link = world.multibody_joints.rigid_body_link(h)?;
+        let mb = world.multibody_joints.get_multibody(link.multibody)?;
+        Some(f(mb, mb.link(link.id)?))
+    }
+
+    /// True actuated joint angles (multibody coordinates), rad.
+    pub fn actuator_angles(&self, world: &PhysicsWorld) -> Vec<f64> {
+        self.actuated_links()
+            .iter()
+            .map(|&h| Self::with_link(world, h, |_, l| l.joint().coords()[2]).unwrap_or(f64::NAN))
+            .collect()
+    }
+
+    /// Actuated joint velocities, rad/s.
+    pub fn actuator_velocities(&self, world: &PhysicsWorld) -> Vec<f64> {
+        self.actuated_links()
+            .iter()
+            .map(|&h| {
+                Self::with_link(world, h, |mb, l| mb.joint_velocity(l)[0]).unwrap_or(f64::NAN)
+            })
+            .collect()
+    }
+
+    /// Encoder readings of the actuated joints (quantised), rad.
+    pub fn encoder_angles(&self, world: &PhysicsWorld) -> Vec<f64> {
+        self.actuator_angles(world)
+            .into_iter()
+            .map(|a| self.drive.quantise(a))
+            .collect()
+    }
+
+    fn body_angle(world: &PhysicsWorld, h: RigidBodyHandle) -> f64 {
+        world
+            .bodies
+            .get(h)
+            .map_or(f64::NAN, |b| b.rotation().angle())
+    }
+
+    /// All elastic joint angles `θE1..θENe`, rad: the multibody coordinates of `J_1..J_(Ne−1)`
+    /// and, for the closing joint, `wrap(ρ_Nr + π − ψ_(Ne−1))` from the body orientations.
+    pub fn elastic_angles(&self, world: &PhysicsWorld) -> Vec<f64> {
+        let mut out: Vec<f64> = self
+            .spring_links
+            .iter()
+            .map(|&h| Self::with_link(world, h, |_, l| l.joint().coords()[2]).unwrap_or(f64::NAN))
+            .collect();
+        let rho = Self::body_angle(world, *self.right_links.last().unwrap());
+        let psi = Self::body_angle(world, *self.spring_links.last().unwrap());
+        out.push(wrap_angle(rho + std::f64::consts::PI - psi));
+        out
+    }
+
+    /// World position of a control point (0-based), m.
+    pub fn control_point_world(&self, world: &PhysicsWorld, index: usize) -> Point {
+        let cp = self.mechanism.control_points[index];
+        let h = self.spring_links[cp.link];
+        let len = self.mechanism.spring.link_lengths[cp.link];
+        world
+            .bodies
+            .get(h)
+            .map_or(Point::new(f64::NAN, f64::NAN), |b| {
+                point(
+                    b.position()
+                        .transform_point(Vector::new(cp.fraction * len, 0.0)),
+                )
+            })
+    }
+
+    /// Kinetic energy of the robot's links, J.
+    pub fn kinetic_energy(&self, world: &PhysicsWorld) -> f64 {
+        self.all_links()
+            .iter()
+            .filter_map(|&h| world.bodies.get(h))
+            .map(|b| b.kinetic_energy())
+            .sum()
+    }
+
+    /// Spring energy `Σ ½ k (θE − θ0)²`, J.
+    pub fn spring_energy(&self, world: &PhysicsWorld) -> f64 {
+        let s = &self.mechanism.spring;
+        self.elastic_angles(world)
+            .iter()
+            .zip(&s.spring_rates)
+            .zip(&s.rest_angles)
+            .map(|((t, k), r)| 0.5 * k * (t - r) * (t - r))
+            .sum()
+    }
+
+    /// The bodies on either side of every elastic joint `J_1..J_Ne`, as (parent, child).
+    fn elastic_joint_bodies(&self) -> Vec<(RigidBodyHandle, RigidBodyHandle)> {
+        let mut pairs = vec![(*self.left_links.last().unwrap(), self.spring_links[0])];
+        pairs.extend(self.spring_links.windows(2).map(|w| (w[0], w[1])));
+        pairs.push((
+            *self.spring_links.last().unwrap(),
+            *self.right_links.last().unwrap(),
+        ));
+        pairs
+    }
+
+    /// Applies the coil springs and dampers of the elastic joints as body torques for the next
+    /// step: `τ = −k(θ − θ0) − c θ̇`, `+τ` on the child body and `−τ` on the parent.
+    pub fn apply_spring_torques(&self, world: &mut PhysicsWorld) {
+        let angles = self.elastic_angles(world);
+        let s = &self.mechanism.spring;
+        let pairs = self.elastic_joint_bodies();
+        for h in self.all_links() {
+            if let Some(b) = world.bodies.get_mut(h) {
+                b.reset_torques(false);
+            }
+        }
+        for (i, (parent, child)) in pairs.into_iter().enumerate() {
+            let rate = world.bodies[child].angvel() - world.bodies[parent].angvel();
+            let tau = -s.spring_rates[i] * (angles[i] - s.rest_angles[i]) - s.joint_damping * rate;
+            world.bodies[child].add_torque(tau, false);
+            world.bodies[parent].add_torque(-tau, false);
+        }
+    }
+
+    /// Runs the servos for one step: velocity commands from encoder readings.
+    pub fn update_servos(&mut self, world: &mut PhysicsWorld, dt: f64) {
+        let readings = self.encoder_angles(world);
+        let velocities = self.actuator_velocities(world);
+        let commands: Vec<f64> = if self.locked {
+            vec![0.0; readings.len()]
+        } else {
+            self.servos
+                .iter_mut()
+                .zip(&readings)
+                .map(|(s, &r)| s.velocity_command(r, dt))
+                .collect()
+        };
+        let locked = self.locked;
+        let gain = self
+            .servos
+            .first()
+            .map_or(0.0, |s| s.settings.velocity_gain);
+        let limit = self
+            .servos
+            .first()
+            .map_or(f64::INFINITY, |s| s.settings.torque_limit);
+        let saturated = commands
+            .iter()
+            .zip(&velocities)
+            .any(|(c, v)| (gain * (c - v)).abs() >= limit);
+        if saturated && !locked {
+            self.saturated_steps += 1;
+        }
+        for (h, v) in self.actuated_links().into_iter().zip(commands) {
+            if let Some(link) = world.multibody_joints.rigid_body_link(h).copied() {
+                if let Some(mb) = world.multibody_joints.get_multibody_mut(link.multibody) {
+                    let dof = mb.link(link.id).map(|l| l.assembly_id());
+                    if let Some(l) = mb.link_mut(link.id) {
+                        // A kinematic joint keeps its (zero) velocity; it must carry no motor.
+                        l.joint.kinematic = locked;
+                        if locked {
+                            l.joint.data.motor_axes.remove(JointAxesMask::ANG_X);
+                        } else {
+                            l.joint.data.set_motor_velocity(JointAxis::AngX, v, gain);
+                        }
+                    }
+                    if let (true, Some(dof)) = (locked, dof) {
+                        mb.generalized_velocity_mut()[dof] = 0.0;
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,69 @@
+//! Position servos of the actuated joints, as on the prototype: a PI position loop on the
+//! encoder reading commands a joint velocity, which a velocity loop tracks with a torque limited
+//! to the motor's rating through the gear (`mechanics.md`, "Actuator and sensor model").
+
+use crate::mechanism::DriveModel;
+
+/// Gains and limits of one position servo.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ServoSettings {
+    /// Proportional gain of the position loop, 1/s.
+    pub position_gain: f64,
+    /// Integral gain of the position loop, 1/s².
+    pub integral_gain: f64,
+    /// Velocity-loop gain (joint torque per unit velocity error), N·m·s/rad.
+    pub velocity_gain: f64,
+    /// Joint torque limit, N·m.
+    pub torque_limit: f64,
+    /// Joint speed limit, rad/s.
+    pub speed_limit: f64,
+}
+
+impl ServoSettings {
+    /// Gains of the prototype's servo with the drive's torque and speed limits: a position loop
+    /// of 40 1/s with integral action (no steady-state error under load) and a stiff velocity
+    /// loop.
+    pub fn for_drive(drive: &DriveModel) -> Self {
+        ServoSettings {
+            position_gain: 40.0,
+            integral_gain: 400.0,
+            velocity_gain: 5.0,
+            torque_limit: drive.joint_torque_limit(),
+            speed_limit: drive.joint_speed_limit(),
+        }
+    }
+}
+
+/// The state of one servo's position loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Servo {
+    /// Gains and limits.
+    pub settings: ServoSettings,
+    /// Commanded joint angle, rad.
+    pub target: f64,
+    integral: f64,
+}
+
+impl Servo {
+    /// A servo holding `target`.
+    pub fn new(settings: ServoSettings, target: f64) -> Self {
+        Servo {
+            settings,
+            target,
+            integral: 0.0,
+        }
+    }
+
+    /// One control period: from the encoder reading, the joint velocity to command (rad/s),
+    /// limited to the speed limit; the integrator stops while the command saturates.
+    pub fn velocity_command(&mut self, reading: f64, dt: f64) -> f64 {
+        let s = self.settings;
+        let error = self.target - reading;
+        let unclamped = s.position_gain * error + s.integral_gain * (self.integral + error * dt);
+        if unclamped.abs() < s.speed_limit {
+            self.integral += error * dt;
+        }
+        (s.position_gain * error + s.integral_gain * self.integral)
+            .clamp(-s.speed_limit, s.speed_limit)
+    }
+}

@@ -1,0 +1,258 @@
+//! The rapier2d simulation against the analytic model: settled shapes, force-gauge probe
+//! stiffness, energy of the undamped spring part, bitwise determinism.
+
+mod common;
+
+use common::{deg, paper_scene};
+use flexloop::mechanism::Point;
+use flexloop::sim::{measure_probe_stiffness, Placement, ProbeSettings, SimSettings, Simulation};
+use flexloop::statics::{actuator_torques, solve, PointLoad, SolveOptions, Start};
+
+/// Configurations the prototype's motors can hold (every holding torque below the 0.389 N·m
+/// limit): symmetric and asymmetric arches, and the paper's two planned distributions.
+const HELD_DEG: [[f64; 4]; 7] = [
+    [90.0, -30.0, 90.0, 30.0],
+    [110.0, -60.0, 85.0, 45.0],
+    [100.0, -60.0, 80.0, 40.0],
+    [120.0, -80.0, 70.0, 50.0],
+    [105.0, -35.0, 80.0, 60.0],
+    [127.9945, -80.8203, 52.0053, 80.8207],
+    [49.5274, 43.7273, 111.2062, 84.8487],
+];
+
+#[test]
+fn settled_simulation_matches_the_analytic_equilibrium() {
+    // 5e-4 rad is the contract; the encoder resolution (3.07e-5 rad) and the servo dead band
+    // put the floor near 5e-5 rad.
+    let scene = paper_scene();
+    let mech = &scene.mechanism;
+    for q_deg in HELD_DEG {
+        let q = deg(&q_deg);
+        let eq = solve(mech, &q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
+        let torques = actuator_torques(mech, &eq).unwrap();
+        assert!(
+            torques
+                .iter()
+                .all(|t| t.abs() < scene.drive.joint_torque_limit()),
+            "{q_deg:?}: {torques:?}"
+        );
+        let mut sim = Simulation::new(SimSettings::default());
+        let r = sim
+            .add_robot(mech, &scene.drive, Placement::default(), &q)
+            .unwrap();
+        sim.run_for(1.5).unwrap();
+        let saturated = sim.robots[r].saturated_steps;
+        sim.run_for(0.5).unwrap();
+        let theta = sim.robots[r].elastic_angles(&sim.world);
+        let err = theta
+            .iter()
+            .zip(&eq.theta_e)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            err < 5e-4,
+            "{q_deg:?}: sim {theta:?} vs analytic {:?} ({err:.2e} rad)",
+            eq.theta_e
+        );
+        // Held without reaching the torque limit once settled.
+        assert_eq!(sim.robots[r].saturated_steps, saturated, "{q_deg:?}");
+    }
+}
+
+#[test]
+fn a_robot_placed_upside_down_settles_to_the_same_shape() {
+    // The second robot of a grasp scene faces down from y = 0.40 m: the physics is the same.
+    let scene = paper_scene();
+    let mech = &scene.mechanism;
+    let q = deg(&HELD_DEG[1]);
+    let eq = solve(mech, &q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
+    let mut sim = Simulation::new(SimSettings::default());
+    let placement = Placement {
+        origin: Point::new(0.0, 0.40),
+        angle: std::f64::consts::PI,
+    };
+    let r = sim.add_robot(mech, &scene.drive, placement, &q).unwrap();
+    sim.run_for(2.0).unwrap();
+    let theta = sim.robots[r].elastic_angles(&sim.world);
+    let err = theta
+        .iter()
+        .zip(&eq.theta_e)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(err < 5e-4, "{err:e}");
+    let p3 = sim.robots[r].control_point_world(&sim.world, 2);
+    assert!(p3.y < 0.40 - 0.15, "the arch bulges toward −y: {p3:?}");
+}
+
+#[test]
+fn probe_stiffness_agrees_with_the_analytic_value_within_one_percent() {
+    // The gauge pushes each control point along +y by at most 0.15 mm or 0.6 N.
+    let scene = paper_scene();
+    let mech = &scene.mechanism;
+    for q_deg in [HELD_DEG[0], HELD_DEG[3], HELD_DEG[5]] {
+        let q = deg(&q_deg);
+        for k in 0..mech.control_points.len() {
+            let m = measure_probe_stiffness(
+                mech,
+                &scene.drive,
+                &q,
+                k,
+                Point::y(),
+                &ProbeSettings::default(),
+                SimSettings::default(),
+            )
+            .unwrap();
+            assert!(
+                !m.torque_saturated && !m.beyond_resolution,
+                "{q_deg:?} P{}",
+                k + 1
+            );
+            let err = m.relative_error().unwrap();
+            assert!(
+                err < 0.01,
+                "{q_deg:?} P{}: measured {:.2} vs analytic {:.2} N/m ({:.2} %)",
+                k + 1,
+                m.measured_stiffness,
+                m.analytic_stiffness.unwrap(),
+                100.0 * err
+            );
+        }
+    }
+}
+
+#[test]
+fn near_stretched_loop_reads_as_very_stiff_or_as_motors_giving_way() {
+    // Tips 0.2465 m apart, reach 0.25 m: along the stretch the loop is about 44 000 N/m.
+    let scene = paper_scene();
+    let mech = &scene.mechanism;
+    let q = deg(&[90.0, -0.5, 90.0, 0.5]);
+    // With motors strong enough to hold it, the gauge reports "at least" its resolution.
+    let mut strong = scene.drive;
+    strong.motor_rated_power *= 40.0;
+    let m = measure_probe_stiffness(
+        mech,
+        &strong,
+        &q,
+        2,
+        Point::x(),
+        &ProbeSettings::default(),
+        SimSettings::default(),
+    )
+    .unwrap();
+    assert!(m.beyond_resolution, "{m:?}");
+    assert!(m.measured_stiffness >= 1e4 && m.measured_stiffness.is_finite());
+    assert!(m.analytic_stiffness.unwrap() > m.measured_stiffness);
+    assert!(m.relative_error().is_none());
+    // The prototype's own motors (0.389 N·m) cannot hold 3.2 N·m: the run says so.
+    let weak = measure_probe_stiffness(
+        mech,
+        &scene.drive,
+        &q,
+        2,
+        Point::x(),
+        &ProbeSettings::default(),
+        SimSettings::default(),
+    )
+    .unwrap();
+    assert!(weak.torque_saturated);
+    assert!(weak.relative_error().is_none());
+}
+
+#[test]
+fn undamped_spring_part_keeps_its_energy() {
+    // Released from the shape it takes under a 0.58 N load on P3, with the actuators locked and
+    // no damping, the spring part oscillates; the mean total energy (kinetic + spring) of the
+    // last second of 10 s is within 1 % of that of the first.
+    let scene = paper_scene();
+    let mut mech = scene.mechanism.clone();
+    mech.spring.joint_damping = 0.0;
+    let q = deg(&HELD_DEG[0]);
+    let load = PointLoad {
+        point: 2,
+        force: Point::new(0.3, -0.5),
+    };
+    let shape = solve(&mech, &q, Start::Scratch, &[load], &SolveOptions::default()).unwrap();
+    let rest = solve(&mech, &q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
+    let mut sim = Simulation::new(SimSettings::default());
+    let r = sim
+        .add_robot_at(&mech, &scene.drive, Placement::default(), &shape)
+        .unwrap();
+    sim.robots[r].locked = true;
+    let energy = |sim: &Simulation| {
+        sim.robots[r].kinetic_energy(&sim.world) + sim.robots[r].spring_energy(&sim.world)
+    };
+    let (mut first, mut last, mut nf, mut nl) = (0.0, 0.0, 0, 0);
+    let mut kinetic_max: f64 = 0.0;
+    while sim.time < 10.0 {
+        sim.step().unwrap();
+        let e = energy(&sim);
+        kinetic_max = kinetic_max.max(sim.robots[r].kinetic_energy(&sim.world));
+        if sim.time <= 1.0 {
+            first += e;
+            nf += 1;
+        } else if sim.time > 9.0 {
+            last += e;
+            nl += 1;
+        }
+    }
+    let (first, last) = (first / nf as f64, last / nl as f64);
+    let drift = (last - first).abs() / first;
+    println!("energy {first:.6e} J -> {last:.6e} J: drift {:.3} % of the total, {:.1} % of the oscillation energy {:.3e} J", 100.0 * drift, 100.0 * (last - first) / (first - rest.energy), first - rest.energy);
+    assert!(
+        drift < 0.01,
+        "total energy drifted by {:.2} %",
+        100.0 * drift
+    );
+    assert!(
+        kinetic_max > 0.1 * (first - rest.energy),
+        "the spring part must actually move"
+    );
+}
+
+#[test]
+fn damped_spring_part_released_from_a_load_settles_at_the_equilibrium() {
+    let scene = paper_scene();
+    let mech = &scene.mechanism;
+    let q = deg(&HELD_DEG[0]);
+    let load = PointLoad {
+        point: 2,
+        force: Point::new(0.3, -0.5),
+    };
+    let shape = solve(mech, &q, Start::Scratch, &[load], &SolveOptions::default()).unwrap();
+    let rest = solve(mech, &q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
+    let mut sim = Simulation::new(SimSettings::default());
+    let r = sim
+        .add_robot_at(mech, &scene.drive, Placement::default(), &shape)
+        .unwrap();
+    sim.run_for(3.0).unwrap();
+    let theta = sim.robots[r].elastic_angles(&sim.world);
+    let err = theta
+        .iter()
+        .zip(&rest.theta_e)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(err < 5e-4, "{err:e}");
+}
+
+#[test]
+fn two_runs_are_bitwise_identical() {
+    let scene = paper_scene();
+    let run = || {
+        let mut sim = Simulation::new(SimSettings::default());
+        let r = sim
+            .add_robot(
+                &scene.mechanism,
+                &scene.drive,
+                Placement::default(),
+                &deg(&HELD_DEG[2]),
+            )
+            .unwrap();
+        sim.run_for(0.5).unwrap();
+        sim.robots[r]
+            .elastic_angles(&sim.world)
+            .iter()
+            .map(|v| v.to_bits())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(run(), run());
+}
