@@ -4,6 +4,7 @@
 //! Data flows one way: scene → mechanism → statics → control → actuators → record/viz.
 #![warn(missing_docs)]
 
+pub mod actuators; // the actuator port: simulated motors (the rig bridge implements it too)
 pub mod control; // flexibility controller: planner, on-line law, learning correction
 pub mod mechanism; // geometry, kinematics, closure and Jacobians of the elastic closed loop
 pub mod scene; // scene files (TOML) and their validation

@@ -4,34 +4,13 @@
 
 mod common;
 
+use common::as_built;
 use common::paper_scene;
 use flexloop::control::{
     ControlError, LearningGains, ModelPlant, OnlineController, Planner, Plant, StiffnessStep,
 };
-use flexloop::mechanism::{Mechanism, Point};
+use flexloop::mechanism::Point;
 use flexloop::statics::{solve, SolveOptions, Start};
-
-/// The rig as built: every length and rate off its drawing value by a fixed amount.
-fn as_built(m: &Mechanism) -> Mechanism {
-    let mut p = m.clone();
-    let scale = |v: &mut Vec<f64>, f: &[f64]| {
-        v.iter_mut()
-            .zip(f.iter().cycle())
-            .for_each(|(x, s)| *x *= s)
-    };
-    scale(&mut p.left.link_lengths, &[1.01, 0.992]);
-    scale(&mut p.right.link_lengths, &[0.995, 1.008]);
-    scale(
-        &mut p.spring.link_lengths,
-        &[1.004, 0.997, 1.005, 0.996, 1.003],
-    );
-    scale(
-        &mut p.spring.spring_rates,
-        &[1.10, 0.90, 1.05, 0.95, 1.08, 0.92],
-    );
-    p.left.pivot.x -= 0.001;
-    p
-}
 
 /// A short trajectory of the main point: 6 points over 10 mm to the right and 5 mm up.
 fn trajectory() -> Vec<Point> {

@@ -155,3 +155,30 @@ fn paper_scene_holds_the_prototype_of_the_spec() {
     assert!(m.control_points.iter().all(|c| c.fraction == 0.5));
     assert_eq!(s.drive.counts_per_joint_turn(), 204_800.0);
 }
+
+#[test]
+fn robot_with_the_wrong_number_of_angles_is_refused() {
+    let text = paper_text().replace(
+        "q_deg = [90.0, -30.0, 90.0, 30.0]",
+        "q_deg = [90.0, -30.0, 90.0]",
+    );
+    let (line, _, message) = error_of(&text);
+    assert_eq!(line, line_of(&text, "q_deg = [90.0, -30.0, 90.0]"));
+    assert!(
+        message.contains("lists 3 actuator angles") && message.contains("4 actuated joints"),
+        "{message}"
+    );
+}
+
+#[test]
+fn unknown_object_shape_is_refused_with_the_kinds_allowed() {
+    let text = format!(
+        "{}\n[[objects]]\nname = \"blob\"\nshape = {{ kind = \"blob\" }}\nposition = [0.0, 0.2]\nmass = 0.01\n",
+        paper_text()
+    );
+    let (_, _, message) = error_of(&text);
+    assert!(
+        message.contains("unknown variant `blob`") && message.contains("box"),
+        "{message}"
+    );
+}

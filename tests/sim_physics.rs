@@ -26,6 +26,7 @@ fn settled_simulation_matches_the_analytic_equilibrium() {
     // put the floor near 5e-5 rad.
     let scene = paper_scene();
     let mech = &scene.mechanism;
+    let mut worst: f64 = 0.0;
     for q_deg in HELD_DEG {
         let q = deg(&q_deg);
         let eq = solve(mech, &q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
@@ -54,9 +55,11 @@ fn settled_simulation_matches_the_analytic_equilibrium() {
             "{q_deg:?}: sim {theta:?} vs analytic {:?} ({err:.2e} rad)",
             eq.theta_e
         );
+        worst = worst.max(err);
         // Held without reaching the torque limit once settled.
         assert_eq!(sim.robots[r].saturated_steps, saturated, "{q_deg:?}");
     }
+    println!("largest elastic-angle difference, simulation vs analytic: {worst:.2e} rad");
 }
 
 #[test]
@@ -84,40 +87,59 @@ fn a_robot_placed_upside_down_settles_to_the_same_shape() {
     assert!(p3.y < 0.40 - 0.15, "the arch bulges toward −y: {p3:?}");
 }
 
-#[test]
-fn probe_stiffness_agrees_with_the_analytic_value_within_one_percent() {
-    // The gauge pushes each control point along +y by at most 0.15 mm or 0.6 N.
+/// Pushes every control point of a configuration along +y and compares with the analytic probe
+/// stiffness (1 % is the contract).
+fn check_probe(q_deg: [f64; 4]) {
     let scene = paper_scene();
     let mech = &scene.mechanism;
-    for q_deg in [HELD_DEG[0], HELD_DEG[3], HELD_DEG[5]] {
-        let q = deg(&q_deg);
-        for k in 0..mech.control_points.len() {
-            let m = measure_probe_stiffness(
-                mech,
-                &scene.drive,
-                &q,
-                k,
-                Point::y(),
-                &ProbeSettings::default(),
-                SimSettings::default(),
-            )
-            .unwrap();
-            assert!(
-                !m.torque_saturated && !m.beyond_resolution,
-                "{q_deg:?} P{}",
-                k + 1
-            );
-            let err = m.relative_error().unwrap();
-            assert!(
-                err < 0.01,
-                "{q_deg:?} P{}: measured {:.2} vs analytic {:.2} N/m ({:.2} %)",
-                k + 1,
-                m.measured_stiffness,
-                m.analytic_stiffness.unwrap(),
-                100.0 * err
-            );
-        }
+    let q = deg(&q_deg);
+    let mut worst: f64 = 0.0;
+    for k in 0..mech.control_points.len() {
+        let m = measure_probe_stiffness(
+            mech,
+            &scene.drive,
+            &q,
+            k,
+            Point::y(),
+            &ProbeSettings::default(),
+            SimSettings::default(),
+        )
+        .unwrap();
+        assert!(
+            !m.torque_saturated && !m.beyond_resolution,
+            "{q_deg:?} P{}",
+            k + 1
+        );
+        let err = m.relative_error().unwrap();
+        assert!(
+            err < 0.01,
+            "{q_deg:?} P{}: measured {:.2} vs analytic {:.2} N/m ({:.2} %)",
+            k + 1,
+            m.measured_stiffness,
+            m.analytic_stiffness.unwrap(),
+            100.0 * err
+        );
+        worst = worst.max(err);
     }
+    println!(
+        "{q_deg:?}: largest probe error against the analytic probe stiffness {:.3} %",
+        100.0 * worst
+    );
+}
+
+#[test]
+fn probe_agrees_with_analytic_stiffness_on_the_symmetric_arch() {
+    check_probe(HELD_DEG[0]);
+}
+
+#[test]
+fn probe_agrees_with_analytic_stiffness_on_a_low_arch() {
+    check_probe(HELD_DEG[3]);
+}
+
+#[test]
+fn probe_agrees_with_analytic_stiffness_on_the_plan_for_distribution_i() {
+    check_probe(HELD_DEG[5]);
 }
 
 #[test]

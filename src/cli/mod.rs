@@ -3,6 +3,8 @@
 
 mod args;
 mod plan;
+mod probe;
+mod speed;
 mod stiffness;
 
 use clap::{Parser, Subcommand};
@@ -21,6 +23,10 @@ enum Command {
     Stiffness(stiffness::StiffnessArgs),
     /// Plan actuator angles for a stiffness distribution while holding a main control point.
     Plan(plan::PlanArgs),
+    /// Measure a control point's stiffness with the simulated force gauge.
+    Probe(probe::ProbeArgs),
+    /// Steps per second of a scene's simulation.
+    Speed(speed::SpeedArgs),
 }
 
 /// Exit status for bad input (scene, flags, geometry).
@@ -45,6 +51,8 @@ pub fn run() -> i32 {
     let result = match cli.command {
         Command::Stiffness(a) => stiffness::run(&a),
         Command::Plan(a) => plan::run(&a),
+        Command::Probe(a) => probe::run(&a),
+        Command::Speed(a) => speed::run(&a),
     };
     match result {
         Ok(()) => 0,

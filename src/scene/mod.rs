@@ -6,6 +6,7 @@ pub mod spec;
 
 use crate::control::{PlanRequest, PlannerLimits, StiffnessTarget};
 use crate::mechanism::{ActuatorChain, ControlPoint, DriveModel, Mechanism, Point, SpringPart};
+use crate::sim::{ObjectShape, Placement, SimSettings};
 use nalgebra::{Matrix2, Vector2};
 use spec::{ChainSpec, SceneFile, SpringPartSpec};
 use std::ops::Range;
@@ -32,6 +33,40 @@ pub struct Scene {
     pub tolerance: f64,
     /// Named stiffness distributions of the `[control]` section.
     pub distributions: Vec<Distribution>,
+    /// Simulation settings of the `[simulation]` section.
+    pub simulation: SimSettings,
+    /// Robots placed in the world.
+    pub robots: Vec<RobotPlacement>,
+    /// Free rigid objects.
+    pub objects: Vec<ObjectPlacement>,
+}
+
+/// A robot of the scene's mechanism, placed and holding actuator angles.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobotPlacement {
+    /// Name.
+    pub name: String,
+    /// Where its mechanism frame sits.
+    pub placement: Placement,
+    /// Actuator angles, rad.
+    pub q: Vec<f64>,
+}
+
+/// A free rigid object.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObjectPlacement {
+    /// Name.
+    pub name: String,
+    /// Shape.
+    pub shape: ObjectShape,
+    /// Centre, m.
+    pub position: Point,
+    /// Rotation, rad.
+    pub angle: f64,
+    /// Mass, kg.
+    pub mass: f64,
+    /// Friction coefficient.
+    pub friction: f64,
 }
 
 /// A named stiffness distribution with its held main point.
@@ -141,6 +176,71 @@ pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
         .iter()
         .map(|d| ctx.distribution(d, control_points.len(), tolerance))
         .collect::<Result<Vec<_>, _>>()?;
+    let sim = &file.simulation;
+    let simulation = SimSettings {
+        timestep: sim.timestep.0,
+        solver_iterations: sim.substeps.0 as usize,
+        pgs_iterations: sim.pgs_iterations.0 as usize,
+        length_unit: SimSettings::default().length_unit,
+        link_friction: sim.link_friction.0,
+    };
+    let nq = left.joint_count() + right.joint_count();
+    let mut robots = Vec::new();
+    for r in &file.robots {
+        if r.q_deg.get_ref().len() != nq {
+            return Err(ctx.error(
+                r.q_deg.span(),
+                &format!(
+                    "robot `{}` lists {} actuator angles but the mechanism has {nq} actuated joints: give one per joint, left chain first",
+                    r.name,
+                    r.q_deg.get_ref().len()
+                ),
+            ));
+        }
+        robots.push(RobotPlacement {
+            name: r.name.clone(),
+            placement: Placement {
+                origin: Point::new(r.origin[0].0, r.origin[1].0),
+                angle: r.angle_deg.0.to_radians(),
+            },
+            q: r.q_deg.get_ref().iter().map(|v| v.0.to_radians()).collect(),
+        });
+    }
+    let mut objects = Vec::new();
+    for o in &file.objects {
+        let shape = match o.shape.get_ref() {
+            spec::ShapeSpec::Box { size } => ObjectShape::Box {
+                width: size[0].0,
+                height: size[1].0,
+            },
+            spec::ShapeSpec::RegularPolygon {
+                sides,
+                circumradius,
+            } => {
+                if sides.0 < 3 {
+                    return Err(ctx.error(
+                        o.shape.span(),
+                        &format!(
+                            "object `{}`: a polygon needs at least 3 sides, got {}",
+                            o.name, sides.0
+                        ),
+                    ));
+                }
+                ObjectShape::RegularPolygon {
+                    sides: sides.0 as usize,
+                    circumradius: circumradius.0,
+                }
+            }
+        };
+        objects.push(ObjectPlacement {
+            name: o.name.clone(),
+            shape,
+            position: Point::new(o.position[0].0, o.position[1].0),
+            angle: o.angle_deg.0.to_radians(),
+            mass: o.mass.0,
+            friction: o.friction.0,
+        });
+    }
     Ok(Scene {
         path: path.to_path_buf(),
         name: file.scene.name,
@@ -158,6 +258,9 @@ pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
         },
         tolerance,
         distributions,
+        simulation,
+        robots,
+        objects,
     })
 }
 

@@ -21,6 +21,98 @@ pub struct SceneFile {
     /// `[control]`: planner limits and named stiffness distributions.
     #[serde(default)]
     pub control: ControlSpec,
+    /// `[simulation]`: time step and solver settings.
+    #[serde(default)]
+    pub simulation: SimulationSpec,
+    /// `[[robots]]`: robots of the scene's mechanism placed in the world.
+    #[serde(default)]
+    pub robots: Vec<RobotSpec>,
+    /// `[[objects]]`: free rigid objects.
+    #[serde(default)]
+    pub objects: Vec<ObjectSpec>,
+}
+
+/// `[simulation]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimulationSpec {
+    /// Time step, s.
+    pub timestep: Positive,
+    /// rapier substeps per step (its `num_solver_iterations`).
+    pub substeps: PositiveCount,
+    /// Projected Gauss–Seidel iterations per substep.
+    pub pgs_iterations: PositiveCount,
+    /// Friction coefficient of the link colliders.
+    pub link_friction: NonNegative,
+}
+
+impl Default for SimulationSpec {
+    fn default() -> Self {
+        SimulationSpec {
+            timestep: Positive(2.5e-4),
+            substeps: PositiveCount(1),
+            pgs_iterations: PositiveCount(4),
+            link_friction: NonNegative(0.5),
+        }
+    }
+}
+
+/// One robot.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSpec {
+    /// Name.
+    pub name: String,
+    /// World position of the mechanism frame's origin (the middle of the ground link), m.
+    #[serde(default)]
+    pub origin: [Finite; 2],
+    /// Rotation of the mechanism frame, degrees (180: facing down).
+    #[serde(default)]
+    pub angle_deg: Finite,
+    /// Actuator angles it holds, degrees, left chain first.
+    pub q_deg: Spanned<Vec<Finite>>,
+}
+
+/// One free rigid object.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectSpec {
+    /// Name.
+    pub name: String,
+    /// Shape.
+    pub shape: Spanned<ShapeSpec>,
+    /// Centre position, m.
+    pub position: [Finite; 2],
+    /// Rotation, degrees.
+    #[serde(default)]
+    pub angle_deg: Finite,
+    /// Mass, kg.
+    pub mass: Positive,
+    /// Friction coefficient.
+    #[serde(default = "half_friction")]
+    pub friction: NonNegative,
+}
+
+fn half_friction() -> NonNegative {
+    NonNegative(0.5)
+}
+
+/// An object's shape.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, tag = "kind", rename_all = "kebab-case")]
+pub enum ShapeSpec {
+    /// A rectangle of `size = [width, height]`, m.
+    Box {
+        /// Width and height, m.
+        size: [Positive; 2],
+    },
+    /// A regular polygon with `sides` sides inscribed in a circle of radius `circumradius`, m.
+    RegularPolygon {
+        /// Number of sides (at least 3).
+        sides: PositiveCount,
+        /// Circumradius, m.
+        circumradius: Positive,
+    },
 }
 
 /// `[control]`.

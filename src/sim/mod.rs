@@ -7,13 +7,17 @@
 //! the analytic model is judged at 1e-4 rad and the probe at 1 %, where single precision's
 //! 1e-7 relative error on 0.2 m lever arms and stiff servo loops would eat into the margin.
 
+mod object;
 mod probe;
 mod robot;
 mod servo;
+mod speed;
 
+pub use object::{insert_object, ObjectShape};
 pub use probe::{measure_probe_stiffness, ProbeMeasurement, ProbeSettings};
 pub use robot::{Placement, SimRobot, LINK_RADIUS};
 pub use servo::{Servo, ServoSettings};
+pub use speed::{measure_speed, SpeedReport};
 
 use crate::mechanism::{DriveModel, Mechanism, MechanismError};
 use crate::statics::{self, SolveOptions, Start, StaticsError};
@@ -96,6 +100,8 @@ pub struct Simulation {
     pub steps: u64,
     /// Force gauges pressing on the robots.
     pub gauges: Vec<ForceGauge>,
+    /// Free objects, with their names.
+    pub objects: Vec<(String, RigidBodyHandle)>,
     settings: SimSettings,
 }
 
@@ -150,8 +156,37 @@ impl Simulation {
             time: 0.0,
             steps: 0,
             gauges: Vec::new(),
+            objects: Vec::new(),
             settings,
         }
+    }
+
+    /// The world of a scene: its `[simulation]` settings, every `[[robots]]` entry holding its
+    /// actuator angles, every `[[objects]]` entry.
+    pub fn from_scene(scene: &crate::scene::Scene) -> Result<Self, SimError> {
+        if scene.robots.is_empty() {
+            return Err(SimError::Build(format!(
+                "{}: the scene has no [[robots]] to simulate; add one with name, origin, angle_deg and q_deg",
+                scene.path.display()
+            )));
+        }
+        let mut sim = Simulation::new(scene.simulation);
+        for r in &scene.robots {
+            sim.add_robot(&scene.mechanism, &scene.drive, r.placement, &r.q)
+                .map_err(|e| SimError::Build(format!("robot `{}`: {e}", r.name)))?;
+        }
+        for o in &scene.objects {
+            let h = insert_object(
+                &mut sim.world,
+                &o.shape,
+                o.position,
+                o.angle,
+                o.mass,
+                o.friction,
+            )?;
+            sim.objects.push((o.name.clone(), h));
+        }
+        Ok(sim)
     }
 
     /// The settings the world was made with.

@@ -237,7 +237,18 @@ impl SimRobot {
         );
 
         let settings = ServoSettings::for_drive(drive);
-        let servos = start.q.iter().map(|&q| Servo::new(settings, q)).collect();
+        // Each servo starts holding the torque the start shape needs.
+        let holding = crate::statics::actuator_torques(m, start)?;
+        let servos = start
+            .q
+            .iter()
+            .zip(&holding)
+            .map(|(&q, &t)| {
+                let mut s = Servo::new(settings, q);
+                s.preload(t);
+                s
+            })
+            .collect();
         let mut robot = SimRobot {
             mechanism: m.clone(),
             drive: *drive,

@@ -54,6 +54,13 @@ impl Servo {
         }
     }
 
+    /// Starts the integrator at the state that holds `torque` (N·m) without error: the robot
+    /// then starts at rest instead of sagging while the integral builds up.
+    pub fn preload(&mut self, torque: f64) {
+        let s = self.settings;
+        self.integral = torque / (s.velocity_gain * s.integral_gain);
+    }
+
     /// One control period: from the encoder reading, the joint velocity to command (rad/s),
     /// limited to the speed limit; the integrator stops while the command saturates.
     pub fn velocity_command(&mut self, reading: f64, dt: f64) -> f64 {

@@ -1,6 +1,7 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
+use flexloop::mechanism::Mechanism;
 use flexloop::scene::{self, Scene};
 use std::path::PathBuf;
 
@@ -40,4 +41,27 @@ pub fn flexloop(args: &[&str]) -> (i32, String, String) {
         String::from_utf8_lossy(&out.stdout).into_owned(),
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
+}
+
+/// The rig as built: every length and rate off its drawing value by a fixed amount (link lengths
+/// by up to 1 %, spring rates by up to 10 %, the left pivot by 1 mm).
+pub fn as_built(m: &Mechanism) -> Mechanism {
+    let mut p = m.clone();
+    let scale = |v: &mut Vec<f64>, f: &[f64]| {
+        v.iter_mut()
+            .zip(f.iter().cycle())
+            .for_each(|(x, s)| *x *= s)
+    };
+    scale(&mut p.left.link_lengths, &[1.01, 0.992]);
+    scale(&mut p.right.link_lengths, &[0.995, 1.008]);
+    scale(
+        &mut p.spring.link_lengths,
+        &[1.004, 0.997, 1.005, 0.996, 1.003],
+    );
+    scale(
+        &mut p.spring.spring_rates,
+        &[1.10, 0.90, 1.05, 0.95, 1.08, 0.92],
+    );
+    p.left.pivot.x -= 0.001;
+    p
 }

@@ -1,0 +1,111 @@
+//! `flexloop probe`: the paper's force-gauge measurement in the simulation, against the
+//! analytic probe stiffness.
+
+use super::args;
+use anyhow::{bail, Result};
+use clap::Args;
+use flexloop::mechanism::Point;
+use flexloop::sim::{measure_probe_stiffness, ProbeSettings};
+use serde::Serialize;
+use std::path::PathBuf;
+
+#[derive(Debug, Args)]
+pub struct ProbeArgs {
+    /// Scene file (TOML).
+    #[arg(long)]
+    scene: PathBuf,
+    /// Actuator angles, left chain first (rad; degrees with --deg).
+    #[arg(long, allow_hyphen_values = true)]
+    q: String,
+    /// Read --q in degrees.
+    #[arg(long)]
+    deg: bool,
+    /// Control point, counted from 1.
+    #[arg(long)]
+    point: usize,
+    /// Push direction NX,NY (normalised); default +y.
+    #[arg(long, allow_hyphen_values = true, default_value = "0,1")]
+    dir: String,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Serialize)]
+struct ProbeJson {
+    point: usize,
+    direction: [f64; 2],
+    measured_stiffness: f64,
+    analytic_stiffness: Option<f64>,
+    relative_error: Option<f64>,
+    beyond_resolution: bool,
+    torque_saturated: bool,
+    samples: Vec<[f64; 2]>,
+}
+
+pub fn run(a: &ProbeArgs) -> Result<()> {
+    let scene = args::load_scene(&a.scene)?;
+    let q = args::actuator_angles(&scene, &a.q, a.deg)?;
+    scene.mechanism.check_joint_limits(&q)?;
+    let count = scene.mechanism.control_points.len();
+    if a.point == 0 || a.point > count {
+        bail!(
+            "--point {} does not exist: the control points are 1..={count}",
+            a.point
+        );
+    }
+    let d = args::number_list("--dir", &a.dir)?;
+    if d.len() != 2 || (d[0] == 0.0 && d[1] == 0.0) {
+        bail!("--dir takes a non-zero direction NX,NY");
+    }
+    let m = measure_probe_stiffness(
+        &scene.mechanism,
+        &scene.drive,
+        &q,
+        a.point - 1,
+        Point::new(d[0], d[1]),
+        &ProbeSettings::default(),
+        scene.simulation,
+    )?;
+    let out = ProbeJson {
+        point: a.point,
+        direction: [m.direction.x, m.direction.y],
+        measured_stiffness: m.measured_stiffness,
+        analytic_stiffness: m.analytic_stiffness,
+        relative_error: m.relative_error(),
+        beyond_resolution: m.beyond_resolution,
+        torque_saturated: m.torque_saturated,
+        samples: m.samples.iter().map(|&(d, f)| [d, f]).collect(),
+    };
+    if a.json {
+        println!("{}", serde_json::to_string(&out)?);
+        return Ok(());
+    }
+    let measured = if m.beyond_resolution {
+        format!(
+            "at least {:.0} N/m (stiffer than the gauge resolves)",
+            m.measured_stiffness
+        )
+    } else {
+        format!("{:.2} N/m", m.measured_stiffness)
+    };
+    println!(
+        "P{} along ({:.3}, {:.3}): measured {measured}",
+        a.point, m.direction.x, m.direction.y
+    );
+    match m.analytic_stiffness {
+        Some(s) => println!("analytic probe stiffness: {s:.2} N/m"),
+        None => println!("analytic probe stiffness: rigid along this direction"),
+    }
+    if let Some(e) = m.relative_error() {
+        println!("relative error: {:.3} %", 100.0 * e);
+    }
+    if m.torque_saturated {
+        println!("warning: a servo reached its torque limit while the gauge pushed; the actuators gave way and the reading is not that of the locked mechanism");
+    }
+    println!("{:>16} {:>12}", "stage [mm]", "force [N]");
+    for (d, f) in &m.samples {
+        println!("{:>16.5} {:>12.5}", d * 1e3, f);
+    }
+    Ok(())
+}

@@ -1,0 +1,85 @@
+//! Free rigid objects: boxes and regular polygonal prisms (seen edge-on in the plane).
+
+use super::SimError;
+use crate::mechanism::Point;
+use rapier2d_f64::prelude::*;
+
+/// The outline of a rigid object.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ObjectShape {
+    /// A rectangle.
+    Box {
+        /// Width, m.
+        width: f64,
+        /// Height, m.
+        height: f64,
+    },
+    /// A regular polygon (e.g. the paper's octagonal prism, `sides = 8`).
+    RegularPolygon {
+        /// Number of sides.
+        sides: usize,
+        /// Radius of the circumscribed circle, m.
+        circumradius: f64,
+    },
+}
+
+impl ObjectShape {
+    /// Area, m².
+    pub fn area(&self) -> f64 {
+        match *self {
+            ObjectShape::Box { width, height } => width * height,
+            ObjectShape::RegularPolygon {
+                sides,
+                circumradius,
+            } => {
+                let n = sides as f64;
+                0.5 * n * circumradius * circumradius * (std::f64::consts::TAU / n).sin()
+            }
+        }
+    }
+
+    /// The rapier collider shape.
+    pub fn collider(&self) -> Result<ColliderBuilder, SimError> {
+        match *self {
+            ObjectShape::Box { width, height } => {
+                Ok(ColliderBuilder::cuboid(0.5 * width, 0.5 * height))
+            }
+            ObjectShape::RegularPolygon {
+                sides,
+                circumradius,
+            } => {
+                let points: Vec<Vector> = (0..sides)
+                    .map(|i| {
+                        let a = std::f64::consts::TAU * i as f64 / sides as f64;
+                        Vector::new(circumradius * a.cos(), circumradius * a.sin())
+                    })
+                    .collect();
+                ColliderBuilder::convex_hull(&points).ok_or_else(|| {
+                    SimError::Build(format!(
+                        "a {sides}-sided polygon of radius {circumradius} m has no convex hull"
+                    ))
+                })
+            }
+        }
+    }
+}
+
+/// Inserts a free object of uniform density with the given mass; returns its body.
+pub fn insert_object(
+    world: &mut PhysicsWorld,
+    shape: &ObjectShape,
+    position: Point,
+    angle: f64,
+    mass: f64,
+    friction: f64,
+) -> Result<RigidBodyHandle, SimError> {
+    let body = RigidBodyBuilder::dynamic()
+        .translation(Vector::new(position.x, position.y))
+        .rotation(angle)
+        .can_sleep(false);
+    let collider = shape
+        .collider()?
+        .density(mass / shape.area())
+        .friction(friction);
+    Ok(world.insert(body, collider).0)
+}

@@ -1,0 +1,120 @@
+//! `flexloop probe` and `flexloop speed` end to end.
+
+mod common;
+
+use common::flexloop;
+use serde_json::Value;
+
+#[test]
+fn probe_json_reports_measured_and_analytic_stiffness() {
+    let (code, out, err) = flexloop(&[
+        "probe",
+        "--scene",
+        "scenes/paper-10r.toml",
+        "--q",
+        "90,-30,90,30",
+        "--deg",
+        "--point",
+        "2",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v: Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(v["point"], 2);
+    assert_eq!(v["direction"], serde_json::json!([0.0, 1.0]));
+    let measured = v["measured_stiffness"].as_f64().unwrap();
+    let analytic = v["analytic_stiffness"].as_f64().unwrap();
+    assert!((measured - analytic).abs() / analytic < 0.01);
+    assert!(v["relative_error"].as_f64().unwrap() < 0.01);
+    let samples = v["samples"].as_array().unwrap();
+    assert!(samples.len() >= 5);
+    assert!(samples.iter().all(|s| s.as_array().unwrap().len() == 2));
+    // `flexloop stiffness` gives the same analytic value.
+    let (_, s, _) = flexloop(&[
+        "stiffness",
+        "--scene",
+        "scenes/paper-10r.toml",
+        "--q",
+        "90,-30,90,30",
+        "--deg",
+        "--json",
+    ]);
+    let s: Value = serde_json::from_str(&s).unwrap();
+    let again = s["control_points"][1]["probe_stiffness_y"]
+        .as_f64()
+        .unwrap();
+    assert!((again - analytic).abs() < 1e-9 * analytic);
+}
+
+#[test]
+fn speed_json_has_the_documented_fields() {
+    let (code, out, err) = flexloop(&[
+        "speed",
+        "scenes/bench-two-robots-box.toml",
+        "--steps",
+        "200",
+        "--warmup",
+        "10",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v: Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(v["steps"], 200);
+    assert!(v["steps_per_second"].as_f64().unwrap() > 0.0);
+    assert!(v["time_per_step_us"].as_f64().unwrap() > 0.0);
+    assert!(v["realtime_factor"].as_f64().unwrap() > 0.0);
+    assert_eq!(v["timestep_s"].as_f64().unwrap(), 0.001);
+}
+
+#[test]
+fn bad_probe_and_speed_input_exits_2() {
+    for (args, needle) in [
+        (
+            vec![
+                "probe",
+                "--scene",
+                "scenes/paper-10r.toml",
+                "--q",
+                "90,-30,90,30",
+                "--deg",
+                "--point",
+                "9",
+            ],
+            "--point 9",
+        ),
+        (
+            vec![
+                "probe",
+                "--scene",
+                "scenes/paper-10r.toml",
+                "--q",
+                "90,-30,90,30",
+                "--deg",
+                "--point",
+                "2",
+                "--dir",
+                "0,0",
+            ],
+            "--dir",
+        ),
+        (
+            vec![
+                "probe",
+                "--scene",
+                "scenes/paper-10r.toml",
+                "--q",
+                "190,-30,90,30",
+                "--deg",
+                "--point",
+                "2",
+            ],
+            "L1",
+        ),
+        (vec!["speed", "scenes/nope.toml"], "nope.toml"),
+    ] {
+        let (code, _, err) = flexloop(&args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+    }
+}
