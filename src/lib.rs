@@ -6,7 +6,9 @@
 
 pub mod actuators; // the actuator port: simulated motors (the rig bridge implements it too)
 pub mod control; // flexibility controller: planner, on-line law, learning correction
-pub mod mechanism; // geometry, kinematics, closure and Jacobians of the elastic closed loop
+pub mod mechanism;
+pub mod record; // run logs: JSON summaries and CSV time series
+pub mod regress; // headless grasp regression: expectations, parallel runs, summary // geometry, kinematics, closure and Jacobians of the elastic closed loop
 pub mod scene; // scene files (TOML) and their validation
 pub mod sim; // rapier2d world: robots, springs, servos, probe
 pub mod statics; // equilibrium, internal force, compliance and stiffness

@@ -4,6 +4,8 @@
 mod args;
 mod plan;
 mod probe;
+mod regress;
+mod run;
 mod speed;
 mod stiffness;
 
@@ -27,6 +29,10 @@ enum Command {
     Probe(probe::ProbeArgs),
     /// Steps per second of a scene's simulation.
     Speed(speed::SpeedArgs),
+    /// Run one grasp scene headless.
+    Run(run::RunArgs),
+    /// Run every scene with an [expect] section and compare with the expectations.
+    Regress(regress::RegressArgs),
 }
 
 /// Exit status for bad input (scene, flags, geometry).
@@ -49,13 +55,16 @@ pub fn run() -> i32 {
         }
     };
     let result = match cli.command {
-        Command::Stiffness(a) => stiffness::run(&a),
-        Command::Plan(a) => plan::run(&a),
-        Command::Probe(a) => probe::run(&a),
-        Command::Speed(a) => speed::run(&a),
+        Command::Stiffness(a) => stiffness::run(&a).map(|()| 0),
+        Command::Plan(a) => plan::run(&a).map(|()| 0),
+        Command::Probe(a) => probe::run(&a).map(|()| 0),
+        Command::Speed(a) => speed::run(&a).map(|()| 0),
+        Command::Run(a) => run::run(&a).map(|()| 0),
+        // A regression that ran but fell short exits 1.
+        Command::Regress(a) => regress::run(&a).map(|pass| if pass { 0 } else { EXIT_FAILURE }),
     };
     match result {
-        Ok(()) => 0,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
             args::exit_code(&e)

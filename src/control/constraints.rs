@@ -17,6 +17,9 @@ pub struct PlannerLimits {
     pub stability_margin: f64,
     /// Smallest allowed height of every joint above the ground line, m.
     pub ground_clearance: f64,
+    /// Largest allowed height of the elastic joints, m: an object's face, so that the spring
+    /// part closes on it from below instead of folding through it. `None`: no ceiling.
+    pub ceiling: Option<f64>,
 }
 
 impl Default for PlannerLimits {
@@ -24,6 +27,7 @@ impl Default for PlannerLimits {
         PlannerLimits {
             stability_margin: 0.01,
             ground_clearance: 0.0,
+            ceiling: None,
         }
     }
 }
@@ -107,6 +111,14 @@ pub fn slacks(
             for j in 0..nq {
                 g[j] += s * p.cos() * sens.link_directions[(k, j)];
             }
+        }
+        if let Some(c) = limits.ceiling {
+            out.push(Slack {
+                name: format!("elastic joint J{} below the ceiling", i + 1),
+                value: c - joint.y,
+                scale: length_scale,
+                gradient: -g.clone(),
+            });
         }
         out.push(Slack {
             name: format!("elastic joint J{} above ground", i + 1),

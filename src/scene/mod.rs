@@ -6,7 +6,8 @@ pub mod spec;
 
 use crate::control::{PlanRequest, PlannerLimits, StiffnessTarget};
 use crate::mechanism::{ActuatorChain, ControlPoint, DriveModel, Mechanism, Point, SpringPart};
-use crate::sim::{ObjectShape, Placement, SimSettings};
+use crate::sim::grasp::{GraspObject, GraspSpec, Setting};
+use crate::sim::{ObjectShape, Placement, SimSettings, SpongeSpec};
 use nalgebra::{Matrix2, Vector2};
 use spec::{ChainSpec, SceneFile, SpringPartSpec};
 use std::ops::Range;
@@ -39,6 +40,10 @@ pub struct Scene {
     pub robots: Vec<RobotPlacement>,
     /// Free rigid objects.
     pub objects: Vec<ObjectPlacement>,
+    /// The grasp experiment of the `[grasp]` section.
+    pub grasp: Option<GraspSpec>,
+    /// The `[expect]` section, checked by the regression runner.
+    pub expect: Option<toml::Table>,
 }
 
 /// A robot of the scene's mechanism, placed and holding actuator angles.
@@ -181,8 +186,8 @@ pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
         timestep: sim.timestep.0,
         solver_iterations: sim.substeps.0 as usize,
         pgs_iterations: sim.pgs_iterations.0 as usize,
-        length_unit: SimSettings::default().length_unit,
         link_friction: sim.link_friction.0,
+        ..SimSettings::default()
     };
     let nq = left.joint_count() + right.joint_count();
     let mut robots = Vec::new();
@@ -241,6 +246,10 @@ pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
             friction: o.friction.0,
         });
     }
+    let grasp = match &file.grasp {
+        Some(g) => Some(ctx.grasp(g, &distributions)?),
+        None => None,
+    };
     Ok(Scene {
         path: path.to_path_buf(),
         name: file.scene.name,
@@ -255,12 +264,15 @@ pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
         planner_limits: PlannerLimits {
             stability_margin: c.stability_margin.0,
             ground_clearance: c.ground_clearance.0,
+            ceiling: None,
         },
         tolerance,
         distributions,
         simulation,
         robots,
         objects,
+        grasp,
+        expect: file.expect.clone(),
     })
 }
 
@@ -302,6 +314,124 @@ impl Context<'_> {
             column,
             message,
         }
+    }
+
+    fn grasp(
+        &self,
+        g: &spec::GraspSpecFile,
+        distributions: &[Distribution],
+    ) -> Result<GraspSpec, SceneError> {
+        let dir = self.path.parent().unwrap_or(Path::new("."));
+        let materials_path = dir.join(&g.materials);
+        let text = std::fs::read_to_string(&materials_path).map_err(|reason| SceneError::Io {
+            path: materials_path.clone(),
+            reason,
+        })?;
+        let materials: spec::MaterialsFile = toml::from_str(&text).map_err(|e| {
+            let mctx = Context {
+                text: &text,
+                path: &materials_path,
+            };
+            mctx.error(e.span().unwrap_or(0..0), &with_fix(e.message()))
+        })?;
+        let name = g.material.get_ref();
+        let m = materials.materials.get(name).ok_or_else(|| {
+            let known: Vec<&str> = materials.materials.keys().map(String::as_str).collect();
+            self.error(
+                g.material.span(),
+                &format!(
+                    "unknown material `{name}`; {} defines: {}",
+                    materials_path.display(),
+                    known.join(", ")
+                ),
+            )
+        })?;
+        let d = distributions
+            .iter()
+            .find(|d| &d.name == g.distribution.get_ref())
+            .ok_or_else(|| {
+                let known: Vec<&str> = distributions.iter().map(|d| d.name.as_str()).collect();
+                self.error(
+                    g.distribution.span(),
+                    &format!(
+                        "no [[control.distributions]] named `{}` (the scene has: {})",
+                        g.distribution.get_ref(),
+                        known.join(", ")
+                    ),
+                )
+            })?;
+        let object = match g.object.get_ref().as_str() {
+            "sponge-cube" => {
+                if (m.poisson_ratio.0 - 1.0 / 3.0).abs() > 0.1 {
+                    return Err(self.error(
+                        g.material.span(),
+                        &format!(
+                            "material `{name}` has Poisson ratio {}, but the sponge lattice has 1/3; use a material with ν within 0.1 of it",
+                            m.poisson_ratio.0
+                        ),
+                    ));
+                }
+                GraspObject::Sponge(SpongeSpec {
+                    center: Point::zeros(),
+                    side: g.size.0,
+                    depth: g.depth.0,
+                    nodes: 4,
+                    density: m.density_kg_m3.0,
+                    youngs_modulus: m.youngs_modulus_pa.0,
+                    friction: m.friction_on_links.0,
+                    damping_ratio: 0.3,
+                })
+            }
+            "octagon" => {
+                let r = g.size.0;
+                let area = 2.0 * std::f64::consts::SQRT_2 * r * r;
+                GraspObject::Octagon {
+                    circumradius: r,
+                    mass: m.density_kg_m3.0 * area * g.depth.0,
+                    friction: m.friction_on_links.0,
+                }
+            }
+            other => {
+                return Err(self.error(
+                    g.object.span(),
+                    &format!("unknown grasp object `{other}`: use `sponge-cube` or `octagon`"),
+                ))
+            }
+        };
+        let setting = match g.setting.get_ref().as_str() {
+            "table" => Setting::Table,
+            "vertical" => Setting::Vertical,
+            other => {
+                return Err(self.error(
+                    g.setting.span(),
+                    &format!("unknown setting `{other}`: use `table` or `vertical`"),
+                ))
+            }
+        };
+        let dir_v = Point::new(g.pull_direction[0].0, g.pull_direction[1].0);
+        if dir_v.norm() == 0.0 {
+            return Err(self.error(
+                0..0,
+                "[grasp] pull_direction is zero: give a direction such as [1.0, 0.0]",
+            ));
+        }
+        Ok(GraspSpec {
+            object,
+            table_friction: m.friction_on_table.0,
+            setting,
+            targets: d.request.targets.clone(),
+            main_point: d.request.main_point,
+            gap: g.gap.0,
+            object_offset: Point::new(g.object_offset[0].0, g.object_offset[1].0),
+            squeeze: g.squeeze.0,
+            approach: g.approach.0,
+            close_time: g.close_time.0,
+            hold_time: g.hold_time.0,
+            pull_direction: dir_v.normalize(),
+            pull_rate: g.pull_rate.0,
+            pull_max: g.pull_max.0,
+            slip_distance: g.slip_distance.0,
+        })
     }
 
     fn point_index(

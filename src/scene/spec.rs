@@ -30,6 +30,89 @@ pub struct SceneFile {
     /// `[[objects]]`: free rigid objects.
     #[serde(default)]
     pub objects: Vec<ObjectSpec>,
+    /// `[grasp]`: a two-robot grasp with its protocol.
+    #[serde(default)]
+    pub grasp: Option<GraspSpecFile>,
+    /// `[expect]`: what a regression run must measure.
+    #[serde(default)]
+    pub expect: Option<toml::Table>,
+}
+
+/// `[grasp]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GraspSpecFile {
+    /// The materials file, relative to the scene file.
+    #[serde(default = "default_materials")]
+    pub materials: String,
+    /// `sponge-cube` or `octagon`.
+    pub object: Spanned<String>,
+    /// A material of the materials file.
+    pub material: Spanned<String>,
+    /// Cube side, or the octagon's circumradius, m.
+    pub size: Positive,
+    /// Depth of the object out of the plane, m.
+    pub depth: Positive,
+    /// The `[[control.distributions]]` entry both robots plan for (its targets; the held
+    /// position follows from the geometry).
+    pub distribution: Spanned<String>,
+    /// `table` (gravity into the table, the object's sliding friction on it as a force in the
+    /// plane) or `vertical` (gravity along −y in the plane).
+    #[serde(default = "default_setting")]
+    pub setting: Spanned<String>,
+    /// Distance between the two robots' ground lines, m.
+    pub gap: Positive,
+    /// Offset of the object's centre from the middle between the robots, m.
+    #[serde(default)]
+    pub object_offset: [Finite; 2],
+    /// How far each robot's centre pushes past first contact, m.
+    pub squeeze: NonNegative,
+    /// How far back from the grasp each robot starts, m.
+    pub approach: NonNegative,
+    /// Duration of closing, s.
+    pub close_time: Positive,
+    /// Duration of holding before the pull, s.
+    pub hold_time: Positive,
+    /// Direction of the pull on the object.
+    pub pull_direction: [Finite; 2],
+    /// Ramp rate of the pull force, N/s.
+    pub pull_rate: Positive,
+    /// Largest pull force, N.
+    pub pull_max: Positive,
+    /// Slip (relative to the pads) that ends the grasp, m.
+    pub slip_distance: Positive,
+}
+
+fn default_materials() -> String {
+    "../assets/materials.toml".into()
+}
+
+fn default_setting() -> Spanned<String> {
+    Spanned::new(0..0, "table".into())
+}
+
+/// The materials file.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MaterialsFile {
+    /// By name.
+    pub materials: std::collections::BTreeMap<String, MaterialSpec>,
+}
+
+/// One material.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MaterialSpec {
+    /// Density, kg/m³.
+    pub density_kg_m3: Positive,
+    /// Young's modulus, Pa.
+    pub youngs_modulus_pa: Positive,
+    /// Poisson ratio.
+    pub poisson_ratio: NonNegative,
+    /// Friction coefficient against the links.
+    pub friction_on_links: NonNegative,
+    /// Friction coefficient against the table.
+    pub friction_on_table: NonNegative,
 }
 
 /// `[simulation]`.

@@ -7,17 +7,20 @@
 //! the analytic model is judged at 1e-4 rad and the probe at 1 %, where single precision's
 //! 1e-7 relative error on 0.2 m lever arms and stiff servo loops would eat into the margin.
 
+pub mod grasp;
 mod object;
 mod probe;
 mod robot;
 mod servo;
 mod speed;
+mod sponge;
 
 pub use object::{insert_object, ObjectShape};
 pub use probe::{measure_probe_stiffness, ProbeMeasurement, ProbeSettings};
 pub use robot::{Placement, SimRobot, LINK_RADIUS};
 pub use servo::{Servo, ServoSettings};
 pub use speed::{measure_speed, SpeedReport};
+pub use sponge::{Sponge, SpongeSpec, SPONGE_GROUP};
 
 use crate::mechanism::{DriveModel, Mechanism, MechanismError};
 use crate::statics::{self, SolveOptions, Start, StaticsError};
@@ -70,6 +73,13 @@ pub struct SimSettings {
     pub length_unit: f64,
     /// Friction coefficient of the link colliders.
     pub link_friction: f64,
+    /// Natural frequency of rapier's soft contacts, Hz. rapier's default (30 Hz, ζ = 10) lets a
+    /// 0.2 g sponge node or a 2.5 g styrofoam block sink into a link under a few tens of mN
+    /// (its contact spring is `m ω²`); 400 Hz makes a node's contact about as stiff as its
+    /// lattice springs (ω dt = 0.63 at 0.25 ms).
+    pub contact_frequency_hz: f64,
+    /// Damping ratio of the soft contacts.
+    pub contact_damping_ratio: f64,
 }
 
 impl Default for SimSettings {
@@ -84,6 +94,8 @@ impl Default for SimSettings {
             pgs_iterations: 4,
             length_unit: 0.1,
             link_friction: 0.5,
+            contact_frequency_hz: 400.0,
+            contact_damping_ratio: 1.0,
         }
     }
 }
@@ -102,8 +114,22 @@ pub struct Simulation {
     pub gauges: Vec<ForceGauge>,
     /// Free objects, with their names.
     pub objects: Vec<(String, RigidBodyHandle)>,
+    /// Deformable sponges.
+    pub sponges: Vec<Sponge>,
+    /// Bodies sliding on the table, with their Coulomb friction force `μ m g`, N.
+    pub table_friction: Vec<(RigidBodyHandle, f64)>,
+    /// External forces for the next step (body, force N), e.g. a pull.
+    pub external: Vec<(RigidBodyHandle, crate::mechanism::Point)>,
     settings: SimSettings,
 }
+
+/// Linear speed beyond which a step counts as blowing up, m/s.
+pub const MAX_SPEED: f64 = 20.0;
+/// Angular speed beyond which a step counts as blowing up, rad/s.
+pub const MAX_SPIN: f64 = 2000.0;
+
+/// Below this sliding speed the table's Coulomb friction is regularised to a viscous law, m/s.
+pub const TABLE_STICTION_SPEED: f64 = 1e-3;
 
 /// A gauge spring between a stage body and a tip body along a direction.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -150,6 +176,12 @@ impl Simulation {
         world.integration_parameters.length_unit = settings.length_unit;
         world.integration_parameters.num_solver_iterations = settings.solver_iterations;
         world.integration_parameters.num_internal_pgs_iterations = settings.pgs_iterations;
+        world
+            .integration_parameters
+            .contact_softness
+            .natural_frequency = settings.contact_frequency_hz;
+        world.integration_parameters.contact_softness.damping_ratio =
+            settings.contact_damping_ratio;
         Simulation {
             world,
             robots: Vec::new(),
@@ -157,6 +189,9 @@ impl Simulation {
             steps: 0,
             gauges: Vec::new(),
             objects: Vec::new(),
+            sponges: Vec::new(),
+            table_friction: Vec::new(),
+            external: Vec::new(),
             settings,
         }
     }
@@ -240,6 +275,7 @@ impl Simulation {
         for g in &self.gauges {
             g.apply(&mut self.world);
         }
+        self.apply_object_forces();
         self.world.step();
         self.time += dt;
         self.steps += 1;
@@ -251,8 +287,45 @@ impl Simulation {
                     what: "a body's position or velocity is not finite".into(),
                 });
             }
+            // Nothing in these scenes moves at 20 m/s or spins at 2000 rad/s (the servos are
+            // limited to 9 rad/s): such speeds mean the integration is blowing up.
+            let (v, w) = (b.linvel().length(), b.angvel().abs());
+            if v > MAX_SPEED || w > MAX_SPIN {
+                return Err(SimError::Diverged {
+                    time: self.time,
+                    what: format!(
+                        "a body moves at {v:.1} m/s, {w:.0} rad/s; try a smaller timestep"
+                    ),
+                });
+            }
         }
         Ok(())
+    }
+
+    /// Sponge lattice forces, table friction and external forces for the next step.
+    fn apply_object_forces(&mut self) {
+        for s in &self.sponges {
+            for &h in &s.nodes {
+                self.world.bodies[h].reset_forces(false);
+            }
+        }
+        for (_, h) in &self.objects {
+            self.world.bodies[*h].reset_forces(false);
+        }
+        for s in &self.sponges {
+            s.apply_forces(&mut self.world);
+        }
+        for &(h, f) in &self.table_friction {
+            let b = &mut self.world.bodies[h];
+            let v = b.linvel();
+            let speed = v.length();
+            // Coulomb friction against the motion, regularised below the stiction speed.
+            let force = -v * (f / speed.max(TABLE_STICTION_SPEED));
+            b.add_force(force, false);
+        }
+        for &(h, f) in &self.external {
+            self.world.bodies[h].add_force(Vector::new(f.x, f.y), false);
+        }
     }
 
     /// Steps for `duration` seconds.

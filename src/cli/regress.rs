@@ -1,0 +1,77 @@
+//! `flexloop regress`: every scene with an [expect] section, in parallel, against its
+//! expectations.
+
+use anyhow::Result;
+use clap::Args;
+use flexloop::regress::{discover, run_suite, SceneOutcome};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+#[derive(Debug, Args)]
+pub struct RegressArgs {
+    /// Directory of scene files.
+    #[arg(default_value = "scenes")]
+    dir: PathBuf,
+    /// Directory for summary.json and each run's JSON and CSV.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Scenes run at once (default: the machine's cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+}
+
+/// Returns whether every scene passed.
+pub fn run(a: &RegressArgs) -> Result<bool> {
+    let files = discover(&a.dir)?;
+    let jobs = a
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1);
+    let terminal = std::io::stderr().is_terminal();
+    let bar = ProgressBar::new(files.len() as u64);
+    if terminal {
+        bar.set_style(
+            ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}").expect("a valid template"),
+        );
+    } else {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let progress = |o: &SceneOutcome| {
+        if terminal {
+            bar.set_message(o.scene.clone());
+            bar.inc(1);
+        } else {
+            eprintln!("{}: {}", o.scene, if o.pass { "pass" } else { "FAIL" });
+        }
+    };
+    let summary = run_suite(&files, a.out.as_deref(), jobs, &progress)?;
+    bar.finish_and_clear();
+    println!(
+        "{:<22} {:<16} {:>16} {:>12} {:>5}",
+        "scene", "metric", "expected", "got", "pass"
+    );
+    for s in &summary.scenes {
+        if let Some(e) = &s.error {
+            println!(
+                "{:<22} {:<16} {:>16} {:>12} {:>5}",
+                s.scene, "error", "-", "-", "no"
+            );
+            println!("  {e}");
+            continue;
+        }
+        for c in &s.checks {
+            println!(
+                "{:<22} {:<16} {:>16} {:>12} {:>5}",
+                s.scene,
+                c.metric,
+                c.expected,
+                c.got,
+                if c.pass { "yes" } else { "no" }
+            );
+        }
+    }
+    let passed = summary.scenes.iter().filter(|s| s.pass).count();
+    println!("{passed} of {} scenes pass", summary.scenes.len());
+    Ok(summary.all_pass())
+}

@@ -1,0 +1,69 @@
+//! `flexloop run`: one grasp scene, headless.
+
+use super::args;
+use anyhow::{Context, Result};
+use clap::Args;
+use flexloop::record;
+use flexloop::sim::grasp::run_grasp;
+use std::path::PathBuf;
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Scene file (TOML) with a [grasp] section.
+    scene: PathBuf,
+    /// Directory for SCENE.json (metrics) and SCENE.csv (time series).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print the metrics as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(a: &RunArgs) -> Result<()> {
+    let scene = args::load_scene(&a.scene)?;
+    let grasp = scene.grasp.as_ref().with_context(|| {
+        format!(
+            "{}: the scene has no [grasp] section to run",
+            a.scene.display()
+        )
+    })?;
+    let run = run_grasp(&scene, grasp).with_context(|| format!("running {}", a.scene.display()))?;
+    if let Some(dir) = &a.out {
+        record::write_run(dir, &scene.name, &run)?;
+    }
+    let m = &run.metrics;
+    if a.json {
+        println!("{}", serde_json::to_string(m)?);
+        return Ok(());
+    }
+    println!(
+        "{}: held {}, grasp margin {:.3} N{}, slip {:.2} mm",
+        scene.name,
+        m.held,
+        m.grasp_margin_n,
+        if m.margin_capped {
+            " (the pull's maximum)"
+        } else {
+            ""
+        },
+        m.slip_m * 1e3
+    );
+    println!(
+        "squeeze {:.3} N, penetration {:.3} mm, compression {:.3} mm, {} control points in contact, {:.2} s simulated in {} steps",
+        m.squeeze_force_n,
+        m.penetration_m * 1e3,
+        m.compression_m * 1e3,
+        m.contact_points,
+        m.sim_time_s,
+        m.steps
+    );
+    for c in m.contacts.iter().filter(|c| c.force_n > 1e-3) {
+        println!(
+            "  robot {} P{}: {:.3} N",
+            ["lower", "upper"][c.robot.min(1)],
+            c.point,
+            c.force_n
+        );
+    }
+    Ok(())
+}

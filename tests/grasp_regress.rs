@@ -1,0 +1,223 @@
+//! Grasp scenes and the regression runner: the paper's sponge finding, determinism across runs
+//! and job counts, and bad scenes ending with a clear error while the others still run.
+
+mod common;
+
+use common::{crate_path, flexloop};
+use flexloop::regress::{discover, run_suite};
+use std::path::{Path, PathBuf};
+
+fn paper_scenes() -> Vec<PathBuf> {
+    [
+        "grasp-octagon-i",
+        "grasp-octagon-ii",
+        "grasp-sponge-i",
+        "grasp-sponge-ii",
+    ]
+    .iter()
+    .map(|n| crate_path(&format!("scenes/{n}.toml")))
+    .collect()
+}
+
+fn margin(summary: &flexloop::regress::Summary, scene: &str) -> f64 {
+    let s = summary.scenes.iter().find(|s| s.scene == scene).unwrap();
+    s.metrics.as_ref().unwrap().grasp_margin_n
+}
+
+#[test]
+fn the_bundled_suite_passes_and_distribution_i_holds_the_sponge_better() {
+    let summary = run_suite(&paper_scenes(), None, 2, &|_| {}).unwrap();
+    for s in &summary.scenes {
+        assert!(s.pass, "{}: {:?} {:?}", s.scene, s.error, s.checks);
+        assert!(s.metrics.as_ref().unwrap().held);
+    }
+    // The paper: the sponge cube is held surely with (i), the narrow stiff centre squeezing it.
+    assert!(margin(&summary, "grasp-sponge-i") > margin(&summary, "grasp-sponge-ii"));
+    // Both pads press the sponge in and compress it.
+    for name in ["grasp-sponge-i", "grasp-sponge-ii"] {
+        let m = summary
+            .scenes
+            .iter()
+            .find(|s| s.scene == name)
+            .unwrap()
+            .metrics
+            .clone()
+            .unwrap();
+        assert!(
+            m.compression_m > 5e-4 && m.squeeze_force_n > 0.5,
+            "{name}: {m:?}"
+        );
+    }
+}
+
+#[test]
+fn runs_are_identical_across_repeats_and_job_counts() {
+    let files = paper_scenes();
+    let a = serde_json::to_string(&run_suite(&files, None, 1, &|_| {}).unwrap()).unwrap();
+    let b = serde_json::to_string(&run_suite(&files, None, 2, &|_| {}).unwrap()).unwrap();
+    assert_eq!(a, b);
+}
+
+fn temp_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("flexloop-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(d.join("scenes")).unwrap();
+    std::fs::create_dir_all(d.join("assets")).unwrap();
+    std::fs::copy(
+        crate_path("assets/materials.toml"),
+        d.join("assets/materials.toml"),
+    )
+    .unwrap();
+    d
+}
+
+fn sponge_text() -> String {
+    std::fs::read_to_string(crate_path("scenes/grasp-sponge-i.toml")).unwrap()
+}
+
+fn write(dir: &Path, name: &str, text: &str) {
+    std::fs::write(dir.join("scenes").join(name), text).unwrap();
+}
+
+#[test]
+fn bad_scenes_end_with_a_clear_error_and_the_others_still_run() {
+    let dir = temp_dir("bad");
+    let good = sponge_text();
+    write(&dir, "a-good.toml", &good);
+    // The cube placed 3 cm low: it overlaps the lower robot at the start.
+    write(
+        &dir,
+        "b-overlap.toml",
+        &good
+            .replace("name = \"grasp-sponge-i\"", "name = \"overlap\"")
+            .replace("gap = 0.42", "gap = 0.42\nobject_offset = [0.0, -0.03]"),
+    );
+    write(
+        &dir,
+        "c-material.toml",
+        &good
+            .replace("name = \"grasp-sponge-i\"", "name = \"material\"")
+            .replace(
+                "material = \"polyurethane-sponge\"",
+                "material = \"memory-foam\"",
+            ),
+    );
+    // The cube 0.2 m to the side: the robots close on empty space.
+    write(
+        &dir,
+        "d-never-closes.toml",
+        &good
+            .replace("name = \"grasp-sponge-i\"", "name = \"never-closes\"")
+            .replace("gap = 0.42", "gap = 0.42\nobject_offset = [0.2, 0.0]"),
+    );
+    // A 10 ms step: the explicit springs of the light links blow up.
+    write(
+        &dir,
+        "e-blows-up.toml",
+        &good
+            .replace("name = \"grasp-sponge-i\"", "name = \"blows-up\"")
+            .replace("timestep = 0.00025", "timestep = 0.01"),
+    );
+    write(&dir, "f-truncated.toml", &good[..good.len() / 2]);
+    let out = dir.join("out");
+    let files = discover(&dir.join("scenes")).unwrap();
+    // The truncated file lost its [expect] section with its second half: it is not a regression
+    // scene any more and is left out.
+    assert_eq!(files.len(), 5, "{files:?}");
+    let summary = run_suite(&files, Some(&out), 2, &|_| {}).unwrap();
+    let get = |n: &str| {
+        summary
+            .scenes
+            .iter()
+            .find(|s| s.scene == n)
+            .unwrap_or_else(|| panic!("{n} missing"))
+    };
+    assert!(get("grasp-sponge-i").pass);
+    let overlap = get("overlap");
+    assert!(
+        !overlap.pass
+            && overlap
+                .error
+                .as_ref()
+                .unwrap()
+                .contains("overlaps robot lower"),
+        "{overlap:?}"
+    );
+    let material = summary
+        .scenes
+        .iter()
+        .find(|s| s.scene == "c-material")
+        .unwrap();
+    let e = material.error.as_ref().unwrap();
+    assert!(
+        e.contains("c-material.toml:")
+            && e.contains("unknown material `memory-foam`")
+            && e.contains("polyurethane-sponge"),
+        "{e}"
+    );
+    let never = get("never-closes");
+    assert!(
+        !never.pass
+            && never
+                .error
+                .as_ref()
+                .unwrap()
+                .contains("did not hold: at the end of the hold neither"),
+        "{never:?}"
+    );
+    assert!(never.checks.iter().any(|c| c.metric == "held" && !c.pass));
+    let blown = get("blows-up");
+    assert!(
+        !blown.pass && blown.error.as_ref().unwrap().contains("blew up"),
+        "{blown:?}"
+    );
+    // Everything that ran was written, and the summary lists every scene.
+    assert!(out.join("grasp-sponge-i.json").exists() && out.join("grasp-sponge-i.csv").exists());
+    assert!(out.join("never-closes.csv").exists());
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["scenes"].as_array().unwrap().len(), 5);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn regress_cli_prints_the_table_and_exits_1_on_a_failure() {
+    let dir = temp_dir("cli");
+    write(&dir, "a-good.toml", &sponge_text());
+    let (code, out, err) = flexloop(&[
+        "regress",
+        dir.join("scenes").to_str().unwrap(),
+        "--jobs",
+        "1",
+    ]);
+    assert_eq!(code, 0, "{out} {err}");
+    assert!(
+        out.contains("grasp_margin_n") && out.contains("1 of 1 scenes pass"),
+        "{out}"
+    );
+    write(
+        &dir,
+        "b-never.toml",
+        &sponge_text()
+            .replace("name = \"grasp-sponge-i\"", "name = \"never\"")
+            .replace("gap = 0.42", "gap = 0.42\nobject_offset = [0.2, 0.0]"),
+    );
+    let (code, out, _) = flexloop(&[
+        "regress",
+        dir.join("scenes").to_str().unwrap(),
+        "--out",
+        dir.join("out").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 1, "{out}");
+    assert!(out.contains("1 of 2 scenes pass"));
+    assert!(dir.join("out/summary.json").exists());
+    let (code, out, err) = flexloop(&[
+        "run",
+        dir.join("scenes/a-good.toml").to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(v["held"], true);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
