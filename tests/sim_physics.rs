@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{deg, paper_scene};
+use common::{deg, max_abs_diff, paper_scene};
 use flexloop::mechanism::Point;
 use flexloop::sim::{measure_probe_stiffness, Placement, ProbeSettings, SimSettings, Simulation};
 use flexloop::statics::{actuator_torques, solve, PointLoad, SolveOptions, Start};
@@ -45,11 +45,7 @@ fn settled_simulation_matches_the_analytic_equilibrium() {
         let saturated = sim.robots[r].saturated_steps;
         sim.run_for(0.5).unwrap();
         let theta = sim.robots[r].elastic_angles(&sim.world);
-        let err = theta
-            .iter()
-            .zip(&eq.theta_e)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
+        let err = max_abs_diff(&theta, &eq.theta_e);
         assert!(
             err < 5e-4,
             "{q_deg:?}: sim {theta:?} vs analytic {:?} ({err:.2e} rad)",
@@ -77,11 +73,7 @@ fn a_robot_placed_upside_down_settles_to_the_same_shape() {
     let r = sim.add_robot(mech, &scene.drive, placement, &q).unwrap();
     sim.run_for(2.0).unwrap();
     let theta = sim.robots[r].elastic_angles(&sim.world);
-    let err = theta
-        .iter()
-        .zip(&eq.theta_e)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0, f64::max);
+    let err = max_abs_diff(&theta, &eq.theta_e);
     assert!(err < 5e-4, "{err:e}");
     let p3 = sim.robots[r].control_point_world(&sim.world, 2);
     assert!(p3.y < 0.40 - 0.15, "the arch bulges toward −y: {p3:?}");
@@ -248,11 +240,7 @@ fn damped_spring_part_released_from_a_load_settles_at_the_equilibrium() {
         .unwrap();
     sim.run_for(3.0).unwrap();
     let theta = sim.robots[r].elastic_angles(&sim.world);
-    let err = theta
-        .iter()
-        .zip(&rest.theta_e)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0, f64::max);
+    let err = max_abs_diff(&theta, &rest.theta_e);
     assert!(err < 5e-4, "{err:e}");
 }
 

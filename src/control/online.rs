@@ -192,16 +192,7 @@ impl<'a> OnlineController<'a> {
         )?;
         for i in 0..self.trajectory.len() {
             let (dq, _) = self.stiffness_update(&eq)?;
-            for (a, d) in q.iter_mut().zip(dq.iter()) {
-                *a += d;
-            }
-            eq = statics::solve(
-                self.model,
-                &q,
-                Start::Warm(&eq.theta),
-                &[],
-                &SolveOptions::default(),
-            )?;
+            eq = self.step_model(&mut q, &dq, &eq)?;
             // Newton on the model's main point.
             for _ in 0..20 {
                 let e = self.trajectory[i] - self.main_position(&eq);
@@ -214,16 +205,7 @@ impl<'a> OnlineController<'a> {
                     ControlError::Invalid("main point Jacobian is singular".into())
                 })?;
                 let dq = jm.transpose() * gram * DVector::from_column_slice(e.as_slice());
-                for (a, d) in q.iter_mut().zip(dq.iter()) {
-                    *a += d;
-                }
-                eq = statics::solve(
-                    self.model,
-                    &q,
-                    Start::Warm(&eq.theta),
-                    &[],
-                    &SolveOptions::default(),
-                )?;
+                eq = self.step_model(&mut q, &dq, &eq)?;
             }
             self.model
                 .check_joint_limits(&q)
@@ -239,6 +221,25 @@ impl<'a> OnlineController<'a> {
         self.corrections = vec![DVector::zeros(nq); self.trajectory.len()];
         self.previous_errors = vec![Point::zeros(); self.trajectory.len()];
         Ok(())
+    }
+
+    /// Adds `dq` to `q` and follows the model's equilibrium there from `eq`.
+    fn step_model(
+        &self,
+        q: &mut [f64],
+        dq: &DVector<f64>,
+        eq: &Equilibrium,
+    ) -> Result<Equilibrium, ControlError> {
+        for (a, d) in q.iter_mut().zip(dq.iter()) {
+            *a += d;
+        }
+        Ok(statics::solve(
+            self.model,
+            q,
+            Start::Warm(&eq.theta),
+            &[],
+            &SolveOptions::default(),
+        )?)
     }
 
     fn main_position(&self, eq: &Equilibrium) -> Point {

@@ -65,3 +65,11 @@ pub fn as_built(m: &Mechanism) -> Mechanism {
     p.left.pivot.x -= 0.001;
     p
 }
+
+/// The largest element-wise difference `max |a_i − b_i|`.
+pub fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+}
