@@ -12,3 +12,4 @@ pub mod regress; // headless grasp regression: expectations, parallel runs, summ
 pub mod scene; // scene files (TOML) and their validation
 pub mod sim; // rapier2d world: robots, springs, servos, probe
 pub mod statics; // equilibrium, internal force, compliance and stiffness
+pub mod viz; // pictures: frames of geometry and the offscreen wgpu renderer

@@ -5,6 +5,7 @@ mod args;
 mod plan;
 mod probe;
 mod regress;
+mod render;
 mod run;
 mod speed;
 mod stiffness;
@@ -33,6 +34,8 @@ enum Command {
     Run(run::RunArgs),
     /// Run every scene with an [expect] section and compare with the expectations.
     Regress(regress::RegressArgs),
+    /// Draw a scene's simulation state to PNG (offscreen, wgpu).
+    Render(render::RenderArgs),
 }
 
 /// Exit status for bad input (scene, flags, geometry).
@@ -60,6 +63,7 @@ pub fn run() -> i32 {
         Command::Probe(a) => probe::run(&a).map(|()| 0),
         Command::Speed(a) => speed::run(&a).map(|()| 0),
         Command::Run(a) => run::run(&a).map(|()| 0),
+        Command::Render(a) => render::run(&a).map(|()| 0),
         // A regression that ran but fell short exits 1.
         Command::Regress(a) => regress::run(&a).map(|pass| if pass { 0 } else { EXIT_FAILURE }),
     };

@@ -162,6 +162,8 @@ pub struct SceneOutcome {
     pub metrics: Option<GraspMetrics>,
     /// Per metric.
     pub checks: Vec<Check>,
+    /// Why the picture at the hold could not be drawn, if it could not (the checks stand).
+    pub picture_error: Option<String>,
 }
 
 /// The suite's summary (`summary.json`).
@@ -189,6 +191,7 @@ pub fn run_scene(path: &Path, out: Option<&Path>) -> SceneOutcome {
         error: Some(error),
         metrics: None,
         checks: Vec::new(),
+        picture_error: None,
     };
     let scene = match scene::load(path) {
         Ok(s) => s,
@@ -212,10 +215,16 @@ pub fn run_scene(path: &Path, out: Option<&Path>) -> SceneOutcome {
         Ok(r) => r,
         Err(e) => return fail(scene.name, format!("{}: {e}", path.display())),
     };
+    let mut picture_error = None;
     if let Some(dir) = out {
         if let Err(e) = record::write_run(dir, &scene.name, &run) {
             return fail(scene.name, e.to_string());
         }
+        let png = dir.join(format!("{}.png", scene.name));
+        let drawn = crate::viz::Renderer::new()
+            .and_then(|r| r.render(&run.hold_frame, 800, 600))
+            .and_then(|img| img.save_png(&png));
+        picture_error = drawn.err().map(|e| e.to_string());
     }
     let checks: Vec<Check> = expectations
         .iter()
@@ -252,6 +261,7 @@ pub fn run_scene(path: &Path, out: Option<&Path>) -> SceneOutcome {
         error,
         metrics: Some(run.metrics),
         checks,
+        picture_error,
     }
 }
 

@@ -159,6 +159,8 @@ pub struct GraspRun {
     pub metrics: GraspMetrics,
     /// Time series.
     pub series: Vec<SeriesRow>,
+    /// The scene at the end of the hold, as geometry to draw.
+    pub hold_frame: crate::viz::Frame,
 }
 
 /// The object in the world.
@@ -314,6 +316,16 @@ pub fn run_grasp(scene: &Scene, spec: &GraspSpec) -> Result<GraspRun, SimError> 
     let rel0 = object_center(&sim) - pads(&sim);
     let hold_slip = (rel0 - before_hold).norm();
     let contacts = point_contacts(&sim, mech.control_points.len());
+    let mut hold_frame = crate::viz::Frame::from_simulation(&sim);
+    for c in &contacts {
+        if let (true, Some(p)) = (c.force_n > 1e-3, c.position) {
+            hold_frame.discs.push(crate::viz::Disc {
+                center: Point::new(p[0], p[1]),
+                radius_px: 5.0,
+                colour: crate::viz::frame::CONTACT_COLOUR,
+            });
+        }
+    }
     let touching = [0, 1].map(|r| contact_force(&sim, r, None) > 1e-3);
     let held = touching[0] && touching[1] && hold_slip < spec.slip_distance;
     let squeeze_force = contact_force(&sim, 0, None);
@@ -376,6 +388,7 @@ pub fn run_grasp(scene: &Scene, spec: &GraspSpec) -> Result<GraspRun, SimError> 
             steps: sim.steps,
         },
         series,
+        hold_frame,
     })
 }
 

@@ -1,0 +1,61 @@
+//! `flexloop render`: a picture of a scene's simulation state, drawn offscreen with wgpu.
+
+use super::args;
+use anyhow::{Context, Result};
+use clap::Args;
+use flexloop::sim::grasp::run_grasp;
+use flexloop::sim::Simulation;
+use flexloop::viz::{Frame, Renderer};
+use std::path::PathBuf;
+
+#[derive(Debug, Args)]
+pub struct RenderArgs {
+    /// Scene file (TOML): with [[robots]], or a grasp scene (drawn at the end of the hold).
+    scene: PathBuf,
+    /// Simulated time to draw at, s (scenes with [[robots]]).
+    #[arg(long, default_value_t = 0.0)]
+    at: f64,
+    /// The PNG to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// Picture width, pixels.
+    #[arg(long, default_value_t = 800)]
+    width: u32,
+    /// Picture height, pixels.
+    #[arg(long, default_value_t = 600)]
+    height: u32,
+}
+
+pub fn run(a: &RenderArgs) -> Result<()> {
+    if !(a.at.is_finite() && a.at >= 0.0) {
+        anyhow::bail!("--at {} must be a time of at least 0 s", a.at);
+    }
+    if a.width == 0 || a.height == 0 || a.width > 8192 || a.height > 8192 {
+        anyhow::bail!("--width and --height must be 1..=8192 pixels");
+    }
+    let scene = args::load_scene(&a.scene)?;
+    let frame = match &scene.grasp {
+        Some(g) => {
+            run_grasp(&scene, g)
+                .with_context(|| format!("running {}", a.scene.display()))?
+                .hold_frame
+        }
+        None => {
+            let mut sim = Simulation::from_scene(&scene)?;
+            sim.run_for(a.at)?;
+            Frame::from_simulation(&sim)
+        }
+    };
+    let renderer = Renderer::new()?;
+    let img = renderer.render(&frame, a.width, a.height)?;
+    img.save_png(&a.out)?;
+    println!(
+        "{}: {}x{} picture on {} written to {}",
+        scene.name,
+        a.width,
+        a.height,
+        renderer.adapter_name,
+        a.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,7 @@
+//! Pictures of simulation states: a frame of plain geometry and an offscreen wgpu renderer.
+
+pub mod frame;
+pub mod render;
+
+pub use frame::{Disc, Frame, Polyline, Rgba};
+pub use render::{Image, Renderer, View, VizError};
