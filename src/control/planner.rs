@@ -21,7 +21,7 @@ use super::constraints::{crossing_links, slacks, PlannerLimits, Slack};
 use super::targets::{log_residuals, StiffnessTarget};
 use crate::mechanism::{LoopGeometry, Mechanism, Point};
 use crate::statics::{
-    self, null_space_basis, sensitivity, Equilibrium, SolveOptions, Start, StaticsError,
+    self, null_space_basis, sensitivity_for, Equilibrium, SolveOptions, Start, StaticsError,
 };
 use nalgebra::{DMatrix, DVector, Matrix2};
 use thiserror::Error;
@@ -392,7 +392,8 @@ impl<'a> Planner<'a> {
         if !eq.stable {
             return None;
         }
-        let sens = sensitivity(mech, &eq).ok()?;
+        let points: Vec<usize> = req.targets.iter().map(|t| t.point()).collect();
+        let sens = sensitivity_for(mech, &eq, &points).ok()?;
         let slacks = slacks(mech, &self.limits, &eq, &sens);
         if slacks.iter().any(|s| s.value.is_nan() || s.value <= 0.0)
             || crossing_links(mech, &eq).is_some()

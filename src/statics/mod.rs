@@ -13,7 +13,7 @@ pub use equilibrium::{
 };
 pub use linalg::{null_space_basis, sym2_eigenvalues};
 pub use report::{ControlPointReport, StiffnessReport};
-pub use sensitivity::{sensitivity, Sensitivity};
+pub use sensitivity::{sensitivity, sensitivity_for, Sensitivity};
 pub use stiffness::{control_point_stiffness, probe_stiffness, PointStiffness, StiffnessMethod};
 
 use crate::mechanism::{MechanismError, Point};

@@ -27,7 +27,7 @@ pub struct Sensitivity {
     pub internal_force: DMatrix<f64>,
     /// Per control point, `dp_k/dq` (2 × nq), m/rad.
     pub positions: Vec<DMatrix<f64>>,
-    /// Per control point and actuator, `dC_k/dq_j`, (m/N)/rad.
+    /// Per control point and actuator, `dC_k/dq_j`, (m/N)/rad (empty for points not asked for).
     pub compliances: Vec<Vec<Matrix2<f64>>>,
     /// `dλ_min/dq` of the smallest reduced-Hessian eigenvalue (nq), (N·m/rad)/rad.
     pub min_eigenvalue: DVector<f64>,
@@ -41,8 +41,20 @@ pub struct Sensitivity {
     pub tip_b: DMatrix<f64>,
 }
 
-/// Computes the sensitivities of a solved equilibrium.
+/// Computes the sensitivities of a solved equilibrium, with compliance derivatives at every
+/// control point.
 pub fn sensitivity(mech: &Mechanism, eq: &Equilibrium) -> Result<Sensitivity, StaticsError> {
+    let all: Vec<usize> = (0..mech.control_points.len()).collect();
+    sensitivity_for(mech, eq, &all)
+}
+
+/// As [`sensitivity`], with compliance derivatives only at the control points listed (0-based);
+/// `compliances[k]` is empty for the others. Everything else is computed for all points.
+pub fn sensitivity_for(
+    mech: &Mechanism,
+    eq: &Equilibrium,
+    compliance_points: &[usize],
+) -> Result<Sensitivity, StaticsError> {
     let singular = || StaticsError::Singular {
         distance: (eq.tips.b - eq.tips.a).norm(),
         reach: mech.spring_reach(),
@@ -157,6 +169,9 @@ pub fn sensitivity(mech: &Mechanism, eq: &Equilibrium) -> Result<Sensitivity, St
             let dp = da + geo.point_position_derivative(cp, &dpsi);
             positions[k][(0, j)] = dp.x;
             positions[k][(1, j)] = dp.y;
+            if !compliance_points.contains(&k) {
+                continue;
+            }
             let jk = &jacobians[k];
             let djk = geo.point_jacobian_derivative(cp, &dpsi);
             let dc =
