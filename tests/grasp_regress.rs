@@ -211,6 +211,12 @@ fn regress_cli_prints_the_table_and_exits_1_on_a_failure() {
     assert_eq!(code, 1, "{out}");
     assert!(out.contains("1 of 2 scenes pass"));
     assert!(dir.join("out/summary.json").exists());
+    // The report: the table, the picture at the hold and the SVG plots of each scene that ran.
+    let report = std::fs::read_to_string(dir.join("out/report.html")).unwrap();
+    assert!(report.contains("1 of 2 scenes pass") && report.contains("<td>grasp_margin_n</td>"));
+    assert!(report.contains("<img src=\"grasp-sponge-i.png\""));
+    assert!(report.matches("<svg").count() >= 3, "force, slip and stiffness plots");
+    assert!(dir.join("out/grasp-sponge-i.png").exists());
     let (code, out, err) = flexloop(&[
         "run",
         dir.join("scenes/a-good.toml").to_str().unwrap(),

@@ -164,6 +164,11 @@ pub struct SceneOutcome {
     pub checks: Vec<Check>,
     /// Why the picture at the hold could not be drawn, if it could not (the checks stand).
     pub picture_error: Option<String>,
+    /// The grasp plan's stiffness targets and planned values.
+    pub planned_stiffness: Vec<crate::sim::grasp::PlannedStiffness>,
+    /// `(time s, pull N, slip m)` during the pull, for the report.
+    #[serde(skip)]
+    pub pull: Vec<(f64, f64, f64)>,
 }
 
 /// The suite's summary (`summary.json`).
@@ -192,6 +197,8 @@ pub fn run_scene(path: &Path, out: Option<&Path>) -> SceneOutcome {
         metrics: None,
         checks: Vec::new(),
         picture_error: None,
+        planned_stiffness: Vec::new(),
+        pull: Vec::new(),
     };
     let scene = match scene::load(path) {
         Ok(s) => s,
@@ -259,6 +266,13 @@ pub fn run_scene(path: &Path, out: Option<&Path>) -> SceneOutcome {
         scene: scene.name,
         pass: error.is_none() && checks.iter().all(|c| c.pass),
         error,
+        pull: run
+            .series
+            .iter()
+            .filter(|r| r.phase == "pull")
+            .map(|r| (r.time_s, r.pull_n, r.slip_m))
+            .collect(),
+        planned_stiffness: run.planned_stiffness,
         metrics: Some(run.metrics),
         checks,
         picture_error,
@@ -320,6 +334,10 @@ pub fn run_suite(
     };
     if let Some(dir) = out {
         record::write_json(&dir.join("summary.json"), &summary)?;
+        record::write_atomically(
+            &dir.join("report.html"),
+            crate::viz::report::report_html(&summary).as_bytes(),
+        )?;
     }
     Ok(summary)
 }

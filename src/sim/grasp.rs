@@ -152,9 +152,22 @@ pub struct SeriesRow {
     pub upper_contact_n: f64,
 }
 
+/// A stiffness target of the grasp plan and what the plan achieves (analytically, before contact).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct PlannedStiffness {
+    /// Control point, counted from 1.
+    pub point: usize,
+    /// Target probe stiffness, N/m.
+    pub target_n_per_m: f64,
+    /// Achieved probe stiffness, N/m.
+    pub achieved_n_per_m: Option<f64>,
+}
+
 /// A finished run.
 #[derive(Debug, Clone)]
 pub struct GraspRun {
+    /// The grasp plan's probe-stiffness targets and achieved values.
+    pub planned_stiffness: Vec<PlannedStiffness>,
     /// Summary metrics.
     pub metrics: GraspMetrics,
     /// Time series.
@@ -173,7 +186,7 @@ enum Body {
 pub fn run_grasp(scene: &Scene, spec: &GraspSpec) -> Result<GraspRun, SimError> {
     let mech = &scene.mechanism;
     let hold_height = 0.5 * spec.gap - spec.half_height() - super::LINK_RADIUS;
-    let plan_at = |y: f64| -> Result<Vec<f64>, SimError> {
+    let plan_at = |y: f64| -> Result<crate::control::Plan, SimError> {
         // The spring part stays within 3 mm of the centre's height: it closes on the object
         // from below instead of folding through it.
         let limits = crate::control::PlannerLimits {
@@ -189,11 +202,25 @@ pub fn run_grasp(scene: &Scene, spec: &GraspSpec) -> Result<GraspRun, SimError> 
         };
         planner
             .plan(&req)
-            .map(|p| p.q)
             .map_err(|e| SimError::Build(format!("cannot plan the grasp: {e}")))
     };
-    let q_grasp = plan_at(hold_height + spec.squeeze)?;
-    let q_start = plan_at(hold_height - spec.approach)?;
+    let grasp_plan = plan_at(hold_height + spec.squeeze)?;
+    let planned_stiffness: Vec<PlannedStiffness> = grasp_plan
+        .outcomes
+        .iter()
+        .filter_map(|o| match o.target {
+            StiffnessTarget::Probe {
+                point, stiffness, ..
+            } => Some(PlannedStiffness {
+                point: point + 1,
+                target_n_per_m: stiffness,
+                achieved_n_per_m: o.achieved_probe,
+            }),
+            StiffnessTarget::Matrix { .. } => None,
+        })
+        .collect();
+    let q_grasp = grasp_plan.q;
+    let q_start = plan_at(hold_height - spec.approach)?.q;
 
     let mut sim = Simulation::new(scene.simulation);
     let g = 9.81;
@@ -317,6 +344,7 @@ pub fn run_grasp(scene: &Scene, spec: &GraspSpec) -> Result<GraspRun, SimError> 
     let hold_slip = (rel0 - before_hold).norm();
     let contacts = point_contacts(&sim, mech.control_points.len());
     let mut hold_frame = crate::viz::Frame::from_simulation(&sim);
+    hold_frame.add_stiffness_ellipses(&sim);
     for c in &contacts {
         if let (true, Some(p)) = (c.force_n > 1e-3, c.position) {
             hold_frame.discs.push(crate::viz::Disc {
@@ -389,6 +417,7 @@ pub fn run_grasp(scene: &Scene, spec: &GraspSpec) -> Result<GraspRun, SimError> 
         },
         series,
         hold_frame,
+        planned_stiffness,
     })
 }
 

@@ -17,6 +17,8 @@ pub const POINT_COLOUR: Rgba = [20, 20, 20, 255];
 pub const OBJECT_COLOUR: Rgba = [60, 150, 70, 255];
 /// Colour of contact points.
 pub const CONTACT_COLOUR: Rgba = [230, 170, 0, 255];
+/// Colour of stiffness ellipses.
+pub const ELLIPSE_COLOUR: Rgba = [130, 50, 170, 255];
 /// Background colour.
 pub const BACKGROUND: Rgba = [255, 255, 255, 255];
 
@@ -69,6 +71,56 @@ impl Frame {
             });
         }
         b
+    }
+
+    /// Adds the stiffness ellipse of every control point that has a stiffness matrix, for each
+    /// robot's analytic equilibrium at its servo targets: axes along the eigenvectors of `K`,
+    /// semi-axis `4 mm × log10(k / 1 N/m)` (10 N/m: 4 mm, 1000 N/m: 12 mm), drawn at the
+    /// simulated point.
+    pub fn add_stiffness_ellipses(&mut self, sim: &Simulation) {
+        use crate::statics::{
+            control_point_stiffness, solve, SolveOptions, Start, StiffnessMethod,
+        };
+        for r in &sim.robots {
+            let q: Vec<f64> = r.servos.iter().map(|s| s.target).collect();
+            let Ok(eq) = solve(
+                &r.mechanism,
+                &q,
+                Start::Scratch,
+                &[],
+                &SolveOptions::default(),
+            ) else {
+                continue;
+            };
+            let Ok(points) = control_point_stiffness(&r.mechanism, &eq, StiffnessMethod::Exact)
+            else {
+                continue;
+            };
+            for p in points {
+                let Some(k) = p.stiffness else { continue };
+                let eig = nalgebra::SymmetricEigen::new(0.5 * (k + k.transpose()));
+                let axis = |i: usize| {
+                    let v = eig.eigenvectors.column(i);
+                    let (s, c) = r.placement.angle.sin_cos();
+                    let world = Point::new(c * v[0] - s * v[1], s * v[0] + c * v[1]);
+                    world * (0.004 * eig.eigenvalues[i].max(1.0).log10())
+                };
+                let (a, b) = (axis(0), axis(1));
+                let centre = r.control_point_world(&sim.world, p.index);
+                let pts = (0..48)
+                    .map(|i| {
+                        let t = std::f64::consts::TAU * i as f64 / 48.0;
+                        centre + a * t.cos() + b * t.sin()
+                    })
+                    .collect();
+                self.lines.push(Polyline {
+                    points: pts,
+                    closed: true,
+                    width_px: 1.5,
+                    colour: ELLIPSE_COLOUR,
+                });
+            }
+        }
     }
 
     /// The state of a simulation: every robot's links (chains blue, spring part red) and control

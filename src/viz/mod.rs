@@ -2,6 +2,7 @@
 
 pub mod frame;
 pub mod render;
+pub mod report;
 
 pub use frame::{Disc, Frame, Polyline, Rgba};
 pub use render::{Image, Renderer, View, VizError};
