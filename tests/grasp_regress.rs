@@ -215,7 +215,10 @@ fn regress_cli_prints_the_table_and_exits_1_on_a_failure() {
     let report = std::fs::read_to_string(dir.join("out/report.html")).unwrap();
     assert!(report.contains("1 of 2 scenes pass") && report.contains("<td>grasp_margin_n</td>"));
     assert!(report.contains("<img src=\"grasp-sponge-i.png\""));
-    assert!(report.matches("<svg").count() >= 3, "force, slip and stiffness plots");
+    assert!(
+        report.matches("<svg").count() >= 3,
+        "force, slip and stiffness plots"
+    );
     assert!(dir.join("out/grasp-sponge-i.png").exists());
     let (code, out, err) = flexloop(&[
         "run",
