@@ -4,7 +4,8 @@ use super::args;
 use anyhow::{Context, Result};
 use clap::Args;
 use flexloop::record;
-use flexloop::sim::grasp::run_grasp;
+use flexloop::sim::grasp::run_grasp_observed;
+use flexloop::viz::{RerunStream, RerunTarget};
 use std::path::PathBuf;
 
 #[derive(Debug, Args)]
@@ -17,6 +18,9 @@ pub struct RunArgs {
     /// Print the metrics as JSON.
     #[arg(long)]
     json: bool,
+    /// Stream the run to Rerun: `spawn`, `connect`, `connect=URL` or `save=FILE.rrd`.
+    #[arg(long)]
+    rerun: Option<RerunTarget>,
 }
 
 pub fn run(a: &RunArgs) -> Result<()> {
@@ -27,7 +31,23 @@ pub fn run(a: &RunArgs) -> Result<()> {
             a.scene.display()
         )
     })?;
-    let run = run_grasp(&scene, grasp).with_context(|| format!("running {}", a.scene.display()))?;
+    let stream = match &a.rerun {
+        Some(t) => Some(RerunStream::open(t)?),
+        None => None,
+    };
+    let mut stream_error = None;
+    let run = run_grasp_observed(&scene, grasp, &mut |sim, row| {
+        if let (Some(s), None) = (&stream, &stream_error) {
+            stream_error = s.log_grasp_row(sim, row).err();
+        }
+    })
+    .with_context(|| format!("running {}", a.scene.display()))?;
+    if let Some(s) = &stream {
+        s.flush()?;
+    }
+    if let Some(e) = stream_error {
+        return Err(e.into());
+    }
     if let Some(dir) = &a.out {
         record::write_run(dir, &scene.name, &run)?;
     }

@@ -184,6 +184,19 @@ enum Body {
 
 /// Runs the grasp protocol of a scene.
 pub fn run_grasp(scene: &Scene, spec: &GraspSpec) -> Result<GraspRun, SimError> {
+    run_grasp_observed(scene, spec, &mut |_, _| {})
+}
+
+/// What an observer of a grasp run sees every 10 ms: the world and the row just recorded.
+pub type GraspObserver<'a> = dyn FnMut(&Simulation, &SeriesRow) + 'a;
+
+/// Runs the grasp protocol, calling `observer` at every recorded row (every 10 ms), e.g. to
+/// stream the run to a viewer.
+pub fn run_grasp_observed(
+    scene: &Scene,
+    spec: &GraspSpec,
+    observer: &mut GraspObserver<'_>,
+) -> Result<GraspRun, SimError> {
     let mech = &scene.mechanism;
     let hold_height = 0.5 * spec.gap - spec.half_height() - super::LINK_RADIUS;
     let plan_at = |y: f64| -> Result<crate::control::Plan, SimError> {
@@ -297,7 +310,8 @@ pub fn run_grasp(scene: &Scene, spec: &GraspSpec) -> Result<GraspRun, SimError> 
                   phase: &'static str,
                   pull: f64,
                   slip: f64,
-                  series: &mut Vec<SeriesRow>| {
+                  series: &mut Vec<SeriesRow>,
+                  observer: &mut GraspObserver<'_>| {
         if sim.steps % ((0.01 / dt).round().max(1.0) as u64) == 0 {
             let c = object_center(sim);
             series.push(SeriesRow {
@@ -310,13 +324,14 @@ pub fn run_grasp(scene: &Scene, spec: &GraspSpec) -> Result<GraspRun, SimError> 
                 lower_contact_n: contact_force(sim, 0, None),
                 upper_contact_n: contact_force(sim, 1, None),
             });
+            observer(sim, series.last().expect("just pushed"));
         }
     };
     // Settle at the start.
     let settle_steps = (0.3 / dt).round() as u64;
     for _ in 0..settle_steps {
         sim.step()?;
-        record(&sim, "settle", 0.0, 0.0, &mut series);
+        record(&sim, "settle", 0.0, 0.0, &mut series, observer);
     }
     // Close.
     let close_steps = (spec.close_time / dt).round().max(1.0) as u64;
@@ -333,12 +348,12 @@ pub fn run_grasp(scene: &Scene, spec: &GraspSpec) -> Result<GraspRun, SimError> 
             }
         }
         sim.step()?;
-        record(&sim, "close", 0.0, 0.0, &mut series);
+        record(&sim, "close", 0.0, 0.0, &mut series, observer);
     }
     let before_hold = object_center(&sim) - pads(&sim);
     for _ in 0..(spec.hold_time / dt).round() as u64 {
         sim.step()?;
-        record(&sim, "hold", 0.0, 0.0, &mut series);
+        record(&sim, "hold", 0.0, 0.0, &mut series, observer);
     }
     let rel0 = object_center(&sim) - pads(&sim);
     let hold_slip = (rel0 - before_hold).norm();
@@ -385,7 +400,7 @@ pub fn run_grasp(scene: &Scene, spec: &GraspSpec) -> Result<GraspRun, SimError> 
             }
             sim.step()?;
             slip = (object_center(&sim) - pads(&sim) - rel0).norm();
-            record(&sim, "pull", pull, slip, &mut series);
+            record(&sim, "pull", pull, slip, &mut series, observer);
             if slip > spec.slip_distance {
                 break;
             }

@@ -23,6 +23,9 @@ pub enum VizError {
     /// The frame is empty.
     #[error("nothing to draw")]
     Empty,
+    /// The Rerun stream failed.
+    #[error("Rerun: {0}")]
+    Stream(String),
     /// The PNG could not be written.
     #[error("cannot write {path}: {reason}")]
     Png {
