@@ -5,7 +5,34 @@ use anyhow::{bail, Context, Result};
 use flexloop::control::PlanError;
 use flexloop::scene::{self, Scene};
 use flexloop::statics::StaticsError;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// A scene and the actuator angles to hold, as `stiffness` and `probe` take them.
+#[derive(Debug, clap::Args)]
+pub struct Configuration {
+    /// Scene file (TOML).
+    #[arg(long)]
+    pub scene: PathBuf,
+    /// Actuator angles, left chain first: QL1,QL2,..,QR1,QR2,.. (rad; degrees with --deg).
+    #[arg(long, allow_hyphen_values = true)]
+    pub q: String,
+    /// Read --q in degrees.
+    #[arg(long)]
+    pub deg: bool,
+}
+
+impl Configuration {
+    /// Loads the scene and the angles, refusing angles outside the joint limits.
+    pub fn load(&self) -> Result<(Scene, Vec<f64>)> {
+        let scene = load_scene(&self.scene)?;
+        let q = actuator_angles(&scene, &self.q, self.deg)?;
+        scene
+            .mechanism
+            .check_joint_limits(&q)
+            .map_err(StaticsError::from)?;
+        Ok((scene, q))
+    }
+}
 
 /// Parses a comma-separated list of numbers, naming the flag and the bad entry on error.
 pub fn number_list(flag: &str, text: &str) -> Result<Vec<f64>> {

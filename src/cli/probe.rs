@@ -7,19 +7,11 @@ use clap::Args;
 use flexloop::mechanism::Point;
 use flexloop::sim::{measure_probe_stiffness, ProbeSettings};
 use serde::Serialize;
-use std::path::PathBuf;
 
 #[derive(Debug, Args)]
 pub struct ProbeArgs {
-    /// Scene file (TOML).
-    #[arg(long)]
-    scene: PathBuf,
-    /// Actuator angles, left chain first (rad; degrees with --deg).
-    #[arg(long, allow_hyphen_values = true)]
-    q: String,
-    /// Read --q in degrees.
-    #[arg(long)]
-    deg: bool,
+    #[command(flatten)]
+    config: args::Configuration,
     /// Control point, counted from 1.
     #[arg(long)]
     point: usize,
@@ -44,9 +36,7 @@ struct ProbeJson {
 }
 
 pub fn run(a: &ProbeArgs) -> Result<()> {
-    let scene = args::load_scene(&a.scene)?;
-    let q = args::actuator_angles(&scene, &a.q, a.deg)?;
-    scene.mechanism.check_joint_limits(&q)?;
+    let (scene, q) = a.config.load()?;
     let count = scene.mechanism.control_points.len();
     if a.point == 0 || a.point > count {
         bail!(

@@ -5,19 +5,11 @@ use anyhow::Result;
 use clap::{Args, ValueEnum};
 use flexloop::statics::StiffnessReport;
 use flexloop::statics::{self, SolveOptions, Start, StiffnessMethod};
-use std::path::PathBuf;
 
 #[derive(Debug, Args)]
 pub struct StiffnessArgs {
-    /// Scene file (TOML).
-    #[arg(long)]
-    scene: PathBuf,
-    /// Actuator angles, left chain first: QL1,QL2,..,QR1,QR2,.. (rad; degrees with --deg).
-    #[arg(long, allow_hyphen_values = true)]
-    q: String,
-    /// Read --q in degrees.
-    #[arg(long)]
-    deg: bool,
+    #[command(flatten)]
+    config: args::Configuration,
     /// Stiffness formula: the exact one, or the paper's Eq. 12 (drops the internal force).
     #[arg(long, value_enum, default_value_t = Method::Exact)]
     method: Method,
@@ -42,11 +34,8 @@ enum Solver {
 }
 
 pub fn run(a: &StiffnessArgs) -> Result<()> {
-    let scene = args::load_scene(&a.scene)?;
-    let q = args::actuator_angles(&scene, &a.q, a.deg)?;
+    let (scene, q) = a.config.load()?;
     let mech = &scene.mechanism;
-    mech.check_joint_limits(&q)
-        .map_err(statics::StaticsError::from)?;
     let options = match a.solver {
         Solver::Newton => SolveOptions::default(),
         Solver::GradientProjection => SolveOptions::gradient_projection(),
