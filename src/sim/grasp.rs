@@ -11,9 +11,8 @@
 
 use super::{insert_object, ObjectShape, Placement, SimError, Simulation, Sponge, SpongeSpec};
 use crate::control::{Planner, StiffnessTarget};
-use crate::mechanism::{LoopGeometry, Point};
+use crate::mechanism::Point;
 use crate::scene::Scene;
-use crate::statics::{self, SolveOptions, Start};
 use rapier2d_f64::prelude::*;
 use serde::Serialize;
 
@@ -560,21 +559,4 @@ fn check_no_overlap(sim: &Simulation) -> Result<(), SimError> {
         }
     }
     Ok(())
-}
-
-/// The lower robot's centre control point height of a planned configuration (for reports).
-pub fn main_point_height(scene: &Scene, q: &[f64], main_point: usize) -> Option<f64> {
-    let eq = statics::solve(
-        &scene.mechanism,
-        q,
-        Start::Scratch,
-        &[],
-        &SolveOptions::default(),
-    )
-    .ok()?;
-    let geo = LoopGeometry::new(&scene.mechanism.spring, eq.tips, &eq.theta);
-    Some(
-        geo.point_position(scene.mechanism.control_points[main_point])
-            .y,
-    )
 }

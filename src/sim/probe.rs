@@ -168,11 +168,9 @@ pub fn measure_probe_stiffness(
     let gauge = *sim.gauges.last().expect("the gauge just added");
     let saturated_before = sim.robots[r].saturated_steps;
     let read = |sim: &Simulation| -> (f64, f64) {
-        let t = sim.world.bodies[tip].translation();
-        let p = sim.robots[r].control_point_world(&sim.world, point);
         // The tip follows the point along n through the pin-slot joint (checked: they agree to
         // solver precision); the point is read directly.
-        let _ = t;
+        let p = sim.robots[r].control_point_world(&sim.world, point);
         let moved = (p - p0).dot(&n);
         (gauge.force(&sim.world), moved)
     };

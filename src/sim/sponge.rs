@@ -141,16 +141,6 @@ impl Sponge {
                 }
             }
         }
-        if std::env::var("FLEXLOOP_SPRINGJOINT").is_ok() {
-            for sp in &springs {
-                let j = SpringJointBuilder::new(sp.rest, sp.stiffness, sp.damping)
-                    .spring_model(MotorModel::ForceBased)
-                    .contacts_enabled(false)
-                    .build();
-                world.insert_impulse_joint(nodes[sp.a], nodes[sp.b], j);
-            }
-            springs.clear();
-        }
         Ok(Sponge {
             spec,
             nodes,

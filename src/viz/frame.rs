@@ -178,33 +178,32 @@ impl Frame {
             let b = &sim.world.bodies[*h];
             for &c in b.colliders() {
                 let col = &sim.world.colliders[c];
-                if let Some(poly) = col.shape().as_convex_polygon() {
-                    let pts = poly.points().iter().map(|p| {
-                        let w = col.position().transform_point(*p);
+                // Outline vertices in the collider's frame: a convex polygon's, or a box's corners.
+                let local: Vec<rapier2d_f64::math::Vector> =
+                    if let Some(poly) = col.shape().as_convex_polygon() {
+                        poly.points().to_vec()
+                    } else if let Some(cub) = col.shape().as_cuboid() {
+                        let h = cub.half_extents;
+                        [(-h.x, -h.y), (h.x, -h.y), (h.x, h.y), (-h.x, h.y)]
+                            .iter()
+                            .map(|&(x, y)| rapier2d_f64::math::Vector::new(x, y))
+                            .collect()
+                    } else {
+                        continue;
+                    };
+                let points = local
+                    .into_iter()
+                    .map(|p| {
+                        let w = col.position().transform_point(p);
                         Point::new(w.x, w.y)
-                    });
-                    f.lines.push(Polyline {
-                        points: pts.collect(),
-                        closed: true,
-                        width_px: 3.0,
-                        colour: OBJECT_COLOUR,
-                    });
-                } else if let Some(cub) = col.shape().as_cuboid() {
-                    let h = cub.half_extents;
-                    let corners = [(-h.x, -h.y), (h.x, -h.y), (h.x, h.y), (-h.x, h.y)];
-                    let pts = corners.iter().map(|&(x, y)| {
-                        let w = col
-                            .position()
-                            .transform_point(rapier2d_f64::math::Vector::new(x, y));
-                        Point::new(w.x, w.y)
-                    });
-                    f.lines.push(Polyline {
-                        points: pts.collect(),
-                        closed: true,
-                        width_px: 3.0,
-                        colour: OBJECT_COLOUR,
-                    });
-                }
+                    })
+                    .collect();
+                f.lines.push(Polyline {
+                    points,
+                    closed: true,
+                    width_px: 3.0,
+                    colour: OBJECT_COLOUR,
+                });
             }
         }
         for s in &sim.sponges {
