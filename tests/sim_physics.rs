@@ -266,3 +266,49 @@ fn two_runs_are_bitwise_identical() {
     };
     assert_eq!(run(), run());
 }
+
+#[test]
+fn the_closing_joint_carries_the_analytic_internal_force() {
+    // The internal force λ read off the closing joint's impulse against the analytic λ of the
+    // equilibrium at the simulated actuator angles (so the servos' dead band drops out), upright
+    // and upside down. One step's reading dithers by up to 0.7 % with the servos' limit cycle
+    // between encoder counts; over 50 ms (200 steps) its mean was measured within 2.5e-5 of |λ|.
+    // The bound, 1e-4 of |λ|, leaves room for the settled shape's own residual.
+    let scene = paper_scene();
+    let mech = &scene.mechanism;
+    let mut worst: f64 = 0.0;
+    for q_deg in HELD_DEG {
+        for placement in [
+            Placement::default(),
+            Placement {
+                origin: Point::new(0.0, 0.40),
+                angle: std::f64::consts::PI,
+            },
+        ] {
+            let mut sim = Simulation::new(SimSettings::default());
+            let r = sim
+                .add_robot(mech, &scene.drive, placement, &deg(&q_deg))
+                .unwrap();
+            sim.run_for(2.0).unwrap();
+            let steps = 200;
+            let mut force = Point::zeros();
+            let mut q = vec![0.0; 4];
+            for _ in 0..steps {
+                sim.step().unwrap();
+                force += sim.internal_force(r) / steps as f64;
+                for (m, a) in q.iter_mut().zip(sim.robots[r].actuator_angles(&sim.world)) {
+                    *m += a / steps as f64;
+                }
+            }
+            let eq = solve(mech, &q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
+            let err = (force - eq.internal_force).norm() / eq.internal_force.norm();
+            assert!(
+                err < 1e-4,
+                "{q_deg:?}: sim {force:?} vs analytic {:?} ({err:.2e})",
+                eq.internal_force
+            );
+            worst = worst.max(err);
+        }
+    }
+    println!("internal force, closing joint (50 ms mean) vs analytic λ: {worst:.2e} of |λ|");
+}

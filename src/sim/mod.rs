@@ -229,6 +229,13 @@ impl Simulation {
         self.settings
     }
 
+    /// The internal force robot `robot`'s loop carries, read off its closing joint in the last
+    /// step, in the robot's frame, N (see [`SimRobot::internal_force`]).
+    pub fn internal_force(&self, robot: usize) -> crate::mechanism::Point {
+        let substep = self.settings.timestep / self.settings.solver_iterations.max(1) as f64;
+        self.robots[robot].internal_force(&self.world, substep)
+    }
+
     /// Adds a robot holding actuator angles `q`, starting at rest in its analytic equilibrium
     /// (the arch bulging away from its ground link). Returns its index.
     pub fn add_robot(

@@ -51,15 +51,24 @@ impl Default for Placement {
 impl Placement {
     /// Mechanism-frame point to world.
     pub fn to_world(&self, p: Point) -> Point {
-        let (s, c) = self.angle.sin_cos();
-        self.origin + Point::new(c * p.x - s * p.y, s * p.x + c * p.y)
+        self.origin + self.rotate_to_world(p)
     }
 
     /// World point to mechanism frame.
     pub fn to_local(&self, p: Point) -> Point {
-        let d = p - self.origin;
+        self.rotate_to_local(p - self.origin)
+    }
+
+    /// Mechanism-frame direction (a force, an axis) to world.
+    pub fn rotate_to_world(&self, v: Point) -> Point {
         let (s, c) = self.angle.sin_cos();
-        Point::new(c * d.x + s * d.y, -s * d.x + c * d.y)
+        Point::new(c * v.x - s * v.y, s * v.x + c * v.y)
+    }
+
+    /// World direction to mechanism frame.
+    pub fn rotate_to_local(&self, v: Point) -> Point {
+        let (s, c) = self.angle.sin_cos();
+        Point::new(c * v.x + s * v.y, -s * v.x + c * v.y)
     }
 }
 
@@ -417,6 +426,26 @@ impl SimRobot {
         let psi = Self::body_angle(world, *self.spring_links.last().unwrap());
         out.push(wrap_angle(rho + std::f64::consts::PI - psi));
         out
+    }
+
+    /// The internal force the loop carries, read off the closing joint at `J_Ne`, in the
+    /// robot's own frame (the analytic model's), N: the counterpart of
+    /// [`Equilibrium::internal_force`] `λ`, so `−λ` is the force the right chain's tip exerts on
+    /// the spring part. Rapier stores the joint's last impulse in the basis of its first frame
+    /// (the last spring link's), from the last solver substep; divided by that substep's length
+    /// `substep` it is the force on that link. One step's reading dithers with the servos'
+    /// encoder-count limit cycle (up to 0.7 % at the prototype's resolution); its mean over tens
+    /// of milliseconds is the static force.
+    pub fn internal_force(&self, world: &PhysicsWorld, substep: f64) -> Point {
+        let Some(joint) = world.impulse_joints.get(self.closing_joint) else {
+            return Point::new(f64::NAN, f64::NAN);
+        };
+        let psi = Self::body_angle(world, *self.spring_links.last().unwrap());
+        let (s, c) = psi.sin_cos();
+        let local = Point::new(joint.impulses[0], joint.impulses[1]) / substep;
+        let world_force = Point::new(c * local.x - s * local.y, s * local.x + c * local.y);
+        // Force on the spring part is −λ; λ is expressed in the robot's frame.
+        -self.placement.rotate_to_local(world_force)
     }
 
     /// World position of a control point (0-based), m.
