@@ -230,3 +230,36 @@ fn regress_cli_prints_the_table_and_exits_1_on_a_failure() {
     assert_eq!(v["held"], true);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn contact_points_add_up_to_the_contact_forces_and_balance_on_the_held_octagon() {
+    // While the octagon is held (table setting, no pull), the two robots' contact forces on it
+    // are equal and opposite, less the table's sliding friction on a 2.5 g object (at most
+    // 0.3 × 2.5e-3 kg × 9.81 m/s² = 7.4 mN; the scene's table friction is lower). Each contact
+    // point's force, summed per robot, is the robot's total contact force to rounding.
+    let scene = flexloop::scene::load(crate_path("scenes/grasp-octagon-i.toml")).unwrap();
+    let grasp = scene.grasp.clone().unwrap();
+    let mut held_rows = 0;
+    flexloop::sim::grasp::run_grasp_observed(&scene, &grasp, &mut |sim, row| {
+        let contacts = flexloop::sim::contact_forces(sim);
+        let per_robot = |r: usize| -> flexloop::mechanism::Point {
+            contacts
+                .iter()
+                .filter(|c| c.robot == r)
+                .map(|c| c.force)
+                .sum()
+        };
+        let (lower, upper) = (per_robot(0), per_robot(1));
+        assert!((lower.norm() - row.lower_contact_n).abs() < 1e-9 * (1.0 + lower.norm()));
+        assert!((upper.norm() - row.upper_contact_n).abs() < 1e-9 * (1.0 + upper.norm()));
+        if row.phase == "hold" && row.lower_contact_n > 0.1 {
+            held_rows += 1;
+            let net = (lower + upper).norm();
+            assert!(net < 7.4e-3, "t = {:.2} s: net {net:.2e} N", row.time_s);
+            // The lower robot pushes up, the upper down.
+            assert!(lower.y > 0.0 && upper.y < 0.0);
+        }
+    })
+    .unwrap();
+    assert!(held_rows > 10, "{held_rows} rows of hold with contact");
+}

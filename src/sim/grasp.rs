@@ -9,6 +9,7 @@
 //! along `pull_direction` until the object has slipped `slip_distance` relative to the pads (the
 //! midpoint of the two centre control points) or the force reaches `pull_max`.
 
+use super::contacts::{contact_force, deepest_penetration, object_colliders, point_contacts};
 use super::{insert_object, ObjectShape, Placement, SimError, Simulation, Sponge, SpongeSpec};
 use crate::control::{Planner, StiffnessTarget};
 use crate::mechanism::Point;
@@ -433,103 +434,6 @@ pub fn run_grasp_observed(
         hold_frame,
         planned_stiffness,
     })
-}
-
-fn object_colliders(sim: &Simulation) -> Vec<ColliderHandle> {
-    let mut out = Vec::new();
-    for (_, h) in &sim.objects {
-        out.extend(sim.world.bodies[*h].colliders().iter().copied());
-    }
-    for s in &sim.sponges {
-        for &h in &s.nodes {
-            out.extend(sim.world.bodies[h].colliders().iter().copied());
-        }
-    }
-    out
-}
-
-/// Contact force between a robot's links (or one spring link) and the object, N.
-fn contact_force(sim: &Simulation, robot: usize, spring_link: Option<usize>) -> f64 {
-    let dt = sim.settings().timestep;
-    let r = &sim.robots[robot];
-    let links: Vec<RigidBodyHandle> = match spring_link {
-        Some(k) => vec![r.spring_links[k]],
-        None => r.all_links(),
-    };
-    let objects = object_colliders(sim);
-    let mut total = Vector::ZERO;
-    for l in links {
-        for &c in sim.world.bodies[l].colliders() {
-            for &o in &objects {
-                if let Some(pair) = sim.world.narrow_phase.contact_pair(c, o) {
-                    total += pair.total_impulse();
-                }
-            }
-        }
-    }
-    total.length() / dt
-}
-
-fn point_contacts(sim: &Simulation, points: usize) -> Vec<PointContact> {
-    let objects = object_colliders(sim);
-    let mut out = Vec::new();
-    for robot in 0..2 {
-        for k in 0..points.min(sim.robots[robot].spring_links.len()) {
-            let link =
-                sim.robots[robot].spring_links[sim.robots[robot].mechanism.control_points[k].link];
-            let force = contact_force(
-                sim,
-                robot,
-                Some(sim.robots[robot].mechanism.control_points[k].link),
-            );
-            let mut position = None;
-            let mut deepest = f64::INFINITY;
-            for &c in sim.world.bodies[link].colliders() {
-                for &o in &objects {
-                    if let Some(pair) = sim.world.narrow_phase.contact_pair(c, o) {
-                        if let Some((_, contact)) = pair.find_deepest_contact() {
-                            if contact.dist < deepest {
-                                deepest = contact.dist;
-                                let local = if pair.collider1 == c {
-                                    contact.local_p1
-                                } else {
-                                    contact.local_p2
-                                };
-                                let p = sim.world.colliders[c].position().transform_point(local);
-                                position = Some([p.x, p.y]);
-                            }
-                        }
-                    }
-                }
-            }
-            out.push(PointContact {
-                robot,
-                point: k + 1,
-                force_n: force,
-                position,
-            });
-        }
-    }
-    out
-}
-
-fn deepest_penetration(sim: &Simulation) -> f64 {
-    let objects = object_colliders(sim);
-    let mut depth: f64 = 0.0;
-    for r in &sim.robots {
-        for l in r.all_links() {
-            for &c in sim.world.bodies[l].colliders() {
-                for &o in &objects {
-                    if let Some(pair) = sim.world.narrow_phase.contact_pair(c, o) {
-                        if let Some((_, contact)) = pair.find_deepest_contact() {
-                            depth = depth.max(-contact.dist);
-                        }
-                    }
-                }
-            }
-        }
-    }
-    depth
 }
 
 /// Fails if the object overlaps a robot before anything moves.

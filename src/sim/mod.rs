@@ -7,6 +7,7 @@
 //! the analytic model is judged at 1e-4 rad and the probe at 1 %, where single precision's
 //! 1e-7 relative error on 0.2 m lever arms and stiff servo loops would eat into the margin.
 
+mod contacts;
 pub mod grasp;
 mod object;
 mod probe;
@@ -15,6 +16,7 @@ mod servo;
 mod speed;
 mod sponge;
 
+pub use contacts::{contact_forces, ContactForce};
 pub use object::{insert_object, ObjectShape};
 pub use probe::{measure_probe_stiffness, ProbeMeasurement, ProbeSettings};
 pub use robot::{Placement, SimRobot, LINK_RADIUS};
@@ -232,8 +234,12 @@ impl Simulation {
     /// The internal force robot `robot`'s loop carries, read off its closing joint in the last
     /// step, in the robot's frame, N (see [`SimRobot::internal_force`]).
     pub fn internal_force(&self, robot: usize) -> crate::mechanism::Point {
-        let substep = self.settings.timestep / self.settings.solver_iterations.max(1) as f64;
-        self.robots[robot].internal_force(&self.world, substep)
+        self.robots[robot].internal_force(&self.world, self.substep())
+    }
+
+    /// The length of one solver substep, s: joint and contact impulses are per substep.
+    pub fn substep(&self) -> f64 {
+        self.settings.timestep / self.settings.solver_iterations.max(1) as f64
     }
 
     /// Adds a robot holding actuator angles `q`, starting at rest in its analytic equilibrium
