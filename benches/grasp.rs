@@ -22,7 +22,7 @@ fn grasp(c: &mut Criterion) {
     let mut group = c.benchmark_group("grasp");
     group.sample_size(10);
     group.bench_function("suite_4_scenes_2_jobs", |b| {
-        b.iter(|| run_suite(&files, None, 2, &|_| {}).unwrap())
+        b.iter(|| run_suite(&files, None, 2, None, &|_| {}).unwrap())
     });
     for name in ["grasp-sponge-i", "grasp-octagon-i"] {
         let s = scene::load(root.join(format!("scenes/{name}.toml"))).unwrap();

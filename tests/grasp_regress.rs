@@ -26,7 +26,7 @@ fn margin(summary: &flexloop::regress::Summary, scene: &str) -> f64 {
 
 #[test]
 fn the_bundled_suite_passes_and_distribution_i_holds_the_sponge_better() {
-    let summary = run_suite(&paper_scenes(), None, 2, &|_| {}).unwrap();
+    let summary = run_suite(&paper_scenes(), None, 2, None, &|_| {}).unwrap();
     for s in &summary.scenes {
         assert!(s.pass, "{}: {:?} {:?}", s.scene, s.error, s.checks);
         assert!(s.metrics.as_ref().unwrap().held);
@@ -53,8 +53,8 @@ fn the_bundled_suite_passes_and_distribution_i_holds_the_sponge_better() {
 #[test]
 fn runs_are_identical_across_repeats_and_job_counts() {
     let files = paper_scenes();
-    let a = serde_json::to_string(&run_suite(&files, None, 1, &|_| {}).unwrap()).unwrap();
-    let b = serde_json::to_string(&run_suite(&files, None, 2, &|_| {}).unwrap()).unwrap();
+    let a = serde_json::to_string(&run_suite(&files, None, 1, None, &|_| {}).unwrap()).unwrap();
+    let b = serde_json::to_string(&run_suite(&files, None, 2, None, &|_| {}).unwrap()).unwrap();
     assert_eq!(a, b);
 }
 
@@ -124,7 +124,7 @@ fn bad_scenes_end_with_a_clear_error_and_the_others_still_run() {
     // The truncated file lost its [expect] section with its second half: it is not a regression
     // scene any more and is left out.
     assert_eq!(files.len(), 5, "{files:?}");
-    let summary = run_suite(&files, Some(&out), 2, &|_| {}).unwrap();
+    let summary = run_suite(&files, Some(&out), 2, None, &|_| {}).unwrap();
     let get = |n: &str| {
         summary
             .scenes

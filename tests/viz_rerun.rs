@@ -1,67 +1,209 @@
-//! A grasp run streamed to a Rerun recording: the saved `.rrd` is read back with the SDK's
-//! decoder and holds the documented entities with one row per recorded step.
+//! Runs streamed to Rerun recordings: saved `.rrd` files read back with the SDK's decoder hold the
+//! documented entities with one row per recorded step; a suite saves one recording per scene; and
+//! a run streamed live to a windowless `rerun` receiver on loopback arrives the same as the
+//! recording it saved at the same time.
 
 mod common;
 
 use common::flexloop;
 use re_sdk::external::re_log_encoding::DecoderApp;
 use re_sdk::log::{Chunk, LogMsg};
-use std::collections::BTreeMap;
+use re_sdk_types::archetypes::LineStrips2D;
+use re_sdk_types::components::Text;
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
 
-fn rows_per_entity(path: &std::path::Path) -> BTreeMap<String, usize> {
+/// A scratch directory, removed when dropped.
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new(name: &str) -> Scratch {
+        let dir = std::env::temp_dir().join(format!("flexloop-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        Scratch(dir)
+    }
+
+    fn path(&self, file: &str) -> PathBuf {
+        self.0.join(file)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        std::fs::remove_dir_all(&self.0).ok();
+    }
+}
+
+/// Every data chunk of a recording file, with the recording it belongs to.
+fn chunks(path: &Path) -> Vec<(String, Chunk)> {
     let reader = std::io::BufReader::new(std::fs::File::open(path).unwrap());
-    let mut rows = BTreeMap::new();
+    let mut out = Vec::new();
     for msg in DecoderApp::decode_lazy(reader) {
-        if let LogMsg::ArrowMsg(_, arrow) = msg.unwrap() {
+        if let LogMsg::ArrowMsg(store, arrow) = msg.unwrap() {
             let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
-            *rows.entry(chunk.entity_path().to_string()).or_insert(0) += chunk.num_rows();
+            out.push((store.recording_id().to_string(), chunk));
         }
+    }
+    out
+}
+
+fn rows_per_entity(chunks: &[(String, Chunk)]) -> BTreeMap<String, usize> {
+    let mut rows = BTreeMap::new();
+    for (_, c) in chunks {
+        *rows.entry(c.entity_path().to_string()).or_insert(0) += c.num_rows();
     }
     rows
 }
 
-#[test]
-fn a_saved_recording_holds_the_documented_entities() {
-    let dir = std::env::temp_dir().join(format!("flexloop-rrd-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let rrd = dir.join("octagon.rrd");
-    let out = dir.join("out");
-    let target = format!("save={}", rrd.display());
-    let (code, _, err) = flexloop(&[
+/// Runs the octagon grasp with `--rerun` targets and `--out`; returns the CSV's row count.
+fn run_octagon(rerun: &[String], out: &Path) -> usize {
+    let mut args = vec![
         "run",
         "scenes/grasp-octagon-i.toml",
-        "--rerun",
-        &target,
         "--out",
         out.to_str().unwrap(),
-    ]);
+    ];
+    for t in rerun {
+        args.extend(["--rerun", t.as_str()]);
+    }
+    let (code, _, err) = flexloop(&args);
     assert_eq!(code, 0, "{err}");
-    let rows = rows_per_entity(&rrd);
-    // One row per recorded step: the CSV's rows (every 10 ms).
-    let csv_rows = std::fs::read_to_string(out.join("grasp-octagon-i.csv"))
+    std::fs::read_to_string(out.join("grasp-octagon-i.csv"))
         .unwrap()
         .lines()
         .count()
-        - 1;
-    for entity in [
-        "/robots/lower/actuator_chains",
-        "/robots/lower/spring_part",
-        "/robots/upper/spring_part",
-        "/robots/lower/control_points",
-        "/robots/lower/actuator_angles/L1",
-        "/robots/upper/spring_torques/J6",
-        "/objects/outline",
-        "/stiffness_ellipses",
-        "/grasp/pull_force",
-        "/grasp/contact_force/lower",
-    ] {
+        - 1
+}
+
+/// The entities a two-robot grasp run logs at every recorded step (every 10 ms).
+const GRASP_ENTITIES: [&str; 22] = [
+    "/robots/lower/actuator_chains",
+    "/robots/lower/spring_part",
+    "/robots/lower/elastic_joints",
+    "/robots/lower/control_points",
+    "/robots/lower/stiffness",
+    "/robots/lower/actuator_angles/L1",
+    "/robots/lower/actuator_angles/R2",
+    "/robots/lower/spring_torques/J1",
+    "/robots/lower/internal_force/x",
+    "/robots/lower/internal_force/y",
+    "/robots/lower/main_point_error",
+    "/robots/upper/spring_part",
+    "/robots/upper/stiffness",
+    "/robots/upper/spring_torques/J6",
+    "/robots/upper/main_point_error",
+    "/objects/octagon",
+    "/contacts/points",
+    "/contacts/forces",
+    "/grasp/pull_force",
+    "/grasp/slip",
+    "/grasp/contact_force/lower",
+    "/grasp/contact_force/upper",
+];
+
+#[test]
+fn a_saved_grasp_recording_holds_the_documented_entities() {
+    let dir = Scratch::new("rrd-grasp");
+    let rrd = dir.path("octagon.rrd");
+    let csv_rows = run_octagon(&[format!("save={}", rrd.display())], &dir.path("out"));
+    let chunks = chunks(&rrd);
+    let rows = rows_per_entity(&chunks);
+    for entity in GRASP_ENTITIES {
         assert_eq!(
             rows.get(entity).copied(),
             Some(csv_rows),
             "{entity}: {rows:?}"
         );
     }
-    std::fs::remove_dir_all(&dir).unwrap();
+    // The margin, once, at the end.
+    assert_eq!(rows.get("/grasp/margin").copied(), Some(1));
+    // The ellipses are labelled with their principal stiffnesses in N/m: the centre point's
+    // planned stiffness is in the hundreds of N/m to a few kN/m.
+    let labels: Vec<String> = chunks
+        .iter()
+        .filter(|(_, c)| c.entity_path().to_string() == "/robots/lower/stiffness")
+        .flat_map(|(_, c)| {
+            c.iter_component::<Text>(LineStrips2D::descriptor_labels().component)
+                .flat_map(|row| {
+                    row.iter()
+                        .map(|t| t.as_str().to_owned())
+                        .collect::<Vec<_>>()
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let centre = labels
+        .iter()
+        .find(|l| l.starts_with("P3 "))
+        .unwrap_or_else(|| panic!("no label for P3: {labels:?}"));
+    let numbers: Vec<f64> = centre
+        .trim_start_matches("P3 ")
+        .trim_end_matches(" N/m")
+        .split('–')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert!(
+        centre.ends_with(" N/m") && numbers.len() == 2 && numbers[0] <= numbers[1],
+        "{centre}"
+    );
+    assert!(numbers[1] > 100.0 && numbers[1] < 1e4, "{centre}");
+}
+
+#[test]
+fn a_saved_probe_recording_holds_the_gauge_and_the_robot() {
+    let dir = Scratch::new("rrd-probe");
+    let rrd = dir.path("probe.rrd");
+    let target = format!("save={}", rrd.display());
+    let (code, out, err) = flexloop(&[
+        "probe",
+        "--scene",
+        "scenes/paper-10r.toml",
+        "--q",
+        "90,-30,90,30",
+        "--deg",
+        "--point",
+        "3",
+        "--rerun",
+        &target,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("relative error"), "{out}");
+    let rows = rows_per_entity(&chunks(&rrd));
+    let n = rows["/probe/force"];
+    // The push lasts about 12 holds of 0.8 s plus the moves: over 1000 rows at 10 ms.
+    assert!(n > 1000, "{rows:?}");
+    for entity in [
+        "/probe/displacement",
+        "/robots/robot0/spring_part",
+        "/robots/robot0/stiffness",
+        "/robots/robot0/internal_force/x",
+    ] {
+        assert_eq!(rows.get(entity).copied(), Some(n), "{entity}: {rows:?}");
+    }
+    // The gauge logs its tip and its force arrow at every row.
+    assert_eq!(rows.get("/probe/gauge").copied(), Some(2 * n), "{rows:?}");
+}
+
+#[test]
+fn a_suite_saves_one_recording_per_scene() {
+    let dir = Scratch::new("rrd-suite");
+    let rrd = dir.path("suite.rrd");
+    let target = format!("save={}", rrd.display());
+    let (code, _, err) = flexloop(&["regress", "--rerun", &target]);
+    assert_eq!(code, 0, "{err}");
+    let chunks = chunks(&rrd);
+    let recordings: BTreeSet<&String> = chunks.iter().map(|(r, _)| r).collect();
+    assert_eq!(recordings.len(), 4, "{recordings:?}");
+    // Each holds a whole grasp run, margin included.
+    for r in recordings {
+        let margins = chunks
+            .iter()
+            .filter(|(id, c)| id == r && c.entity_path().to_string() == "/grasp/margin")
+            .count();
+        assert_eq!(margins, 1, "recording {r}");
+    }
 }
 
 #[test]
@@ -69,4 +211,109 @@ fn a_bad_rerun_target_is_refused() {
     let (code, _, err) = flexloop(&["run", "scenes/grasp-octagon-i.toml", "--rerun", "somewhere"]);
     assert_eq!(code, 2);
     assert!(err.contains("save=FILE.rrd"), "{err}");
+}
+
+/// A windowless `rerun` receiver saving what arrives over gRPC, stopped (its whole process
+/// group: the Python wrapper and the viewer binary it starts) when dropped.
+struct Receiver {
+    child: std::process::Child,
+    port: u16,
+}
+
+impl Receiver {
+    fn start(save: &Path) -> Receiver {
+        use std::os::unix::process::CommandExt;
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let bin = std::env::var("FLEXLOOP_RERUN").unwrap_or_else(|_| "rerun".into());
+        let child = Command::new(&bin)
+            .args(["--bind", "127.0.0.1", "--port", &port.to_string(), "--save"])
+            .arg(save)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .process_group(0)
+            .spawn()
+            .unwrap_or_else(|e| {
+                panic!(
+                    "cannot start `{bin}` ({e}): the live test needs the Rerun command matching the SDK, `pip install rerun-sdk==0.36.*` (or set FLEXLOOP_RERUN to it)"
+                )
+            });
+        let receiver = Receiver { child, port };
+        let start = Instant::now();
+        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+            assert!(
+                start.elapsed() < Duration::from_secs(60),
+                "the receiver did not listen on port {port} within 60 s"
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        receiver
+    }
+}
+
+impl Drop for Receiver {
+    fn drop(&mut self) {
+        let group = format!("-{}", self.child.id());
+        Command::new("kill")
+            .args(["-INT", "--", &group])
+            .status()
+            .ok();
+        let start = Instant::now();
+        while start.elapsed() < Duration::from_secs(5) {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        Command::new("kill")
+            .args(["-KILL", "--", &group])
+            .status()
+            .ok();
+        self.child.wait().ok();
+    }
+}
+
+#[test]
+fn a_run_streamed_live_arrives_as_it_was_saved() {
+    let dir = Scratch::new("rrd-live");
+    let (live, saved) = (dir.path("live.rrd"), dir.path("saved.rrd"));
+    let receiver = Receiver::start(&live);
+    let url = format!("connect=rerun+http://127.0.0.1:{}/proxy", receiver.port);
+    run_octagon(
+        &[url, format!("save={}", saved.display())],
+        &dir.path("out"),
+    );
+    let expected = rows_per_entity(&chunks(&saved));
+    assert!(expected.len() >= GRASP_ENTITIES.len(), "{expected:?}");
+    // The run flushed its gRPC sink before it exited; the receiver writes to its file on its own
+    // time: wait until everything is there.
+    let start = Instant::now();
+    loop {
+        let arrived = rows_per_entity(&chunks(&live));
+        if arrived == expected {
+            break;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "after 30 s the receiver holds {arrived:?}, the saved recording {expected:?}"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    drop(receiver);
+    // Component values and timelines too, by the rerun command's own comparison (which leaves
+    // out the wall-clock `log_time`).
+    let bin = std::env::var("FLEXLOOP_RERUN").unwrap_or_else(|_| "rerun".into());
+    let compare = Command::new(&bin)
+        .args(["rrd", "compare", "--unordered"])
+        .args([&live, &saved])
+        .output()
+        .unwrap();
+    assert!(
+        compare.status.success(),
+        "rerun rrd compare: {}",
+        String::from_utf8_lossy(&compare.stdout)
+    );
 }

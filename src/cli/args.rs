@@ -34,6 +34,27 @@ impl Configuration {
     }
 }
 
+/// Where to stream runs, as `run`, `regress` and `probe` take it.
+#[derive(Debug, clap::Args)]
+pub struct Rerun {
+    /// Stream to the Rerun viewer: `spawn`, `connect`, `connect=URL` or `save=FILE.rrd`; repeat
+    /// it to stream to several at once (e.g. watch live and save).
+    #[arg(long = "rerun", value_name = "TARGET")]
+    pub targets: Vec<flexloop::viz::RerunTarget>,
+}
+
+impl Rerun {
+    /// Opens the targets, if any were given.
+    pub fn open(&self) -> Result<Option<flexloop::viz::RerunSinks>> {
+        if self.targets.is_empty() {
+            return Ok(None);
+        }
+        Ok(Some(
+            flexloop::viz::RerunSinks::open(&self.targets).context("opening --rerun")?,
+        ))
+    }
+}
+
 /// Parses a comma-separated list of numbers, naming the flag and the bad entry on error.
 pub fn number_list(flag: &str, text: &str) -> Result<Vec<f64>> {
     text.split(',')

@@ -5,7 +5,7 @@ use super::args;
 use anyhow::{bail, Result};
 use clap::Args;
 use flexloop::mechanism::Point;
-use flexloop::sim::{measure_probe_stiffness, ProbeSettings};
+use flexloop::sim::{measure_probe_stiffness_observed, ProbeSettings};
 use serde::Serialize;
 
 #[derive(Debug, Args)]
@@ -21,6 +21,8 @@ pub struct ProbeArgs {
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
+    #[command(flatten)]
+    rerun: args::Rerun,
 }
 
 #[derive(Serialize)]
@@ -48,7 +50,13 @@ pub fn run(a: &ProbeArgs) -> Result<()> {
     if d.len() != 2 || (d[0] == 0.0 && d[1] == 0.0) {
         bail!("--dir takes a non-zero direction NX,NY");
     }
-    let m = measure_probe_stiffness(
+    let sinks = a.rerun.open()?;
+    let stream = match &sinks {
+        Some(s) => Some(s.recording(&format!("{}-probe-P{}", scene.name, a.point))?),
+        None => None,
+    };
+    let mut stream_error = None;
+    let m = measure_probe_stiffness_observed(
         &scene.mechanism,
         &scene.drive,
         &q,
@@ -56,7 +64,17 @@ pub fn run(a: &ProbeArgs) -> Result<()> {
         Point::new(d[0], d[1]),
         &ProbeSettings::default(),
         scene.simulation,
+        &mut |sim, reading| {
+            if let (Some(s), None) = (&stream, &stream_error) {
+                stream_error = s.log_probe(sim, reading).err();
+            }
+        },
     )?;
+    if let Some(s) = &stream {
+        if stream_error.is_none() {
+            stream_error = s.flush().err();
+        }
+    }
     let out = ProbeJson {
         point: a.point,
         direction: [m.direction.x, m.direction.y],
@@ -69,8 +87,17 @@ pub fn run(a: &ProbeArgs) -> Result<()> {
     };
     if a.json {
         println!("{}", serde_json::to_string(&out)?);
-        return Ok(());
+    } else {
+        print_text(a, &m);
     }
+    match stream_error {
+        // The measurement is printed first: a failed stream loses none of it.
+        Some(e) => Err(anyhow::Error::new(e).context("streaming to --rerun")),
+        None => Ok(()),
+    }
+}
+
+fn print_text(a: &ProbeArgs, m: &flexloop::sim::ProbeMeasurement) {
     let measured = if m.beyond_resolution {
         format!(
             "at least {:.0} N/m (stiffer than the gauge resolves)",
@@ -97,5 +124,4 @@ pub fn run(a: &ProbeArgs) -> Result<()> {
     for (d, f) in &m.samples {
         println!("{:>16.5} {:>12.5}", d * 1e3, f);
     }
-    Ok(())
 }

@@ -19,11 +19,15 @@ pub struct RegressArgs {
     /// Scenes run at once (default: the machine's cores).
     #[arg(long)]
     jobs: Option<usize>,
+    /// Each scene is one recording.
+    #[command(flatten)]
+    rerun: super::args::Rerun,
 }
 
 /// Returns whether every scene passed.
 pub fn run(a: &RegressArgs) -> Result<bool> {
     let files = discover(&a.dir)?;
+    let sinks = a.rerun.open()?;
     let jobs = a
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
@@ -45,7 +49,7 @@ pub fn run(a: &RegressArgs) -> Result<bool> {
             eprintln!("{}: {}", o.scene, if o.pass { "pass" } else { "FAIL" });
         }
     };
-    let summary = run_suite(&files, a.out.as_deref(), jobs, &progress)?;
+    let summary = run_suite(&files, a.out.as_deref(), jobs, sinks.as_ref(), &progress)?;
     bar.finish_and_clear();
     println!(
         "{:<22} {:<16} {:>16} {:>12} {:>5}",
@@ -59,6 +63,9 @@ pub fn run(a: &RegressArgs) -> Result<bool> {
             );
             println!("  {e}");
             continue;
+        }
+        if let Some(e) = &s.stream_error {
+            println!("  {}: streaming to --rerun failed: {e}", s.scene);
         }
         for c in &s.checks {
             println!(

@@ -4,8 +4,8 @@ use super::args;
 use anyhow::{Context, Result};
 use clap::Args;
 use flexloop::record;
-use flexloop::sim::grasp::run_grasp_observed;
-use flexloop::viz::{RerunStream, RerunTarget};
+use flexloop::sim::grasp::run_grasp;
+use flexloop::viz::stream::run_grasp_streamed;
 use std::path::PathBuf;
 
 #[derive(Debug, Args)]
@@ -18,9 +18,8 @@ pub struct RunArgs {
     /// Print the metrics as JSON.
     #[arg(long)]
     json: bool,
-    /// Stream the run to Rerun: `spawn`, `connect`, `connect=URL` or `save=FILE.rrd`.
-    #[arg(long)]
-    rerun: Option<RerunTarget>,
+    #[command(flatten)]
+    rerun: args::Rerun,
 }
 
 pub fn run(a: &RunArgs) -> Result<()> {
@@ -31,23 +30,25 @@ pub fn run(a: &RunArgs) -> Result<()> {
             a.scene.display()
         )
     })?;
-    let stream = match &a.rerun {
-        Some(t) => Some(RerunStream::open(t)?),
-        None => None,
-    };
-    let mut stream_error = None;
-    let run = run_grasp_observed(&scene, grasp, &mut |sim, row| {
-        if let (Some(s), None) = (&stream, &stream_error) {
-            stream_error = s.log_grasp_row(sim, row).err();
+    let sinks = a.rerun.open()?;
+    let running = || format!("running {}", a.scene.display());
+    let run = match &sinks {
+        None => run_grasp(&scene, grasp).with_context(running)?,
+        Some(sinks) => {
+            let stream = sinks
+                .recording(&scene.name)?
+                .with_main_point(grasp.main_point);
+            let (run, failed) = run_grasp_streamed(&scene, grasp, &stream).with_context(running)?;
+            if let Some(e) = failed {
+                // The run itself is good: keep its logs, then report the streaming failure.
+                if let Some(dir) = &a.out {
+                    record::write_run(dir, &scene.name, &run)?;
+                }
+                return Err(anyhow::Error::new(e).context("streaming to --rerun"));
+            }
+            run
         }
-    })
-    .with_context(|| format!("running {}", a.scene.display()))?;
-    if let Some(s) = &stream {
-        s.flush()?;
-    }
-    if let Some(e) = stream_error {
-        return Err(e.into());
-    }
+    };
     if let Some(dir) = &a.out {
         record::write_run(dir, &scene.name, &run)?;
     }

@@ -164,6 +164,8 @@ pub struct SceneOutcome {
     pub checks: Vec<Check>,
     /// Why the picture at the hold could not be drawn, if it could not (the checks stand).
     pub picture_error: Option<String>,
+    /// Why streaming the run to Rerun failed, if it did (the checks stand).
+    pub stream_error: Option<String>,
     /// The grasp plan's stiffness targets and planned values.
     pub planned_stiffness: Vec<crate::sim::grasp::PlannedStiffness>,
     /// `(time s, pull N, slip m)` during the pull, for the report.
@@ -185,8 +187,13 @@ impl Summary {
     }
 }
 
-/// Runs one scene file and checks it against its expectations; writes its logs to `out`.
-pub fn run_scene(path: &Path, out: Option<&Path>) -> SceneOutcome {
+/// Runs one scene file and checks it against its expectations; writes its logs to `out` and
+/// streams it, as a recording named after the scene, to `rerun`.
+pub fn run_scene(
+    path: &Path,
+    out: Option<&Path>,
+    rerun: Option<&crate::viz::RerunSinks>,
+) -> SceneOutcome {
     let stem = path
         .file_stem()
         .map_or("?".into(), |s| s.to_string_lossy().into_owned());
@@ -197,6 +204,7 @@ pub fn run_scene(path: &Path, out: Option<&Path>) -> SceneOutcome {
         metrics: None,
         checks: Vec::new(),
         picture_error: None,
+        stream_error: None,
         planned_stiffness: Vec::new(),
         pull: Vec::new(),
     };
@@ -218,7 +226,16 @@ pub fn run_scene(path: &Path, out: Option<&Path>) -> SceneOutcome {
         Some(Err(e)) => return fail(scene.name, e),
         None => Vec::new(),
     };
-    let run = match run_grasp(&scene, grasp) {
+    let ran = match rerun.map(|sinks| sinks.recording(&scene.name)) {
+        None => run_grasp(&scene, grasp).map(|run| (run, None)),
+        Some(Ok(stream)) => {
+            let stream = stream.with_main_point(grasp.main_point);
+            crate::viz::stream::run_grasp_streamed(&scene, grasp, &stream)
+                .map(|(run, failed)| (run, failed.map(|e| e.to_string())))
+        }
+        Some(Err(e)) => run_grasp(&scene, grasp).map(|run| (run, Some(e.to_string()))),
+    };
+    let (run, stream_error) = match ran {
         Ok(r) => r,
         Err(e) => return fail(scene.name, format!("{}: {e}", path.display())),
     };
@@ -276,6 +293,7 @@ pub fn run_scene(path: &Path, out: Option<&Path>) -> SceneOutcome {
         metrics: Some(run.metrics),
         checks,
         picture_error,
+        stream_error,
     }
 }
 
@@ -302,11 +320,13 @@ pub fn discover(dir: &Path) -> Result<Vec<PathBuf>, RegressError> {
 }
 
 /// Runs every scene of `files` on `jobs` threads; `progress` is called as each finishes.
-/// Writes `out/summary.json` (and each run's logs) when `out` is given.
+/// Writes `out/summary.json` (and each run's logs) when `out` is given; streams every scene, one
+/// recording each, to `rerun` when given.
 pub fn run_suite(
     files: &[PathBuf],
     out: Option<&Path>,
     jobs: usize,
+    rerun: Option<&crate::viz::RerunSinks>,
     progress: &(dyn Fn(&SceneOutcome) + Sync),
 ) -> Result<Summary, RegressError> {
     let next = AtomicUsize::new(0);
@@ -318,7 +338,7 @@ pub fn run_suite(
                 if i >= files.len() {
                     break;
                 }
-                let outcome = run_scene(&files[i], out);
+                let outcome = run_scene(&files[i], out, rerun);
                 progress(&outcome);
                 results.lock().expect("no thread panicked holding the lock")[i] = Some(outcome);
             });

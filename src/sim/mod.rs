@@ -18,7 +18,10 @@ mod sponge;
 
 pub use contacts::{contact_forces, ContactForce};
 pub use object::{insert_object, ObjectShape};
-pub use probe::{measure_probe_stiffness, ProbeMeasurement, ProbeSettings};
+pub use probe::{
+    measure_probe_stiffness, measure_probe_stiffness_observed, ProbeMeasurement, ProbeObserver,
+    ProbeReading, ProbeSettings,
+};
 pub use robot::{Placement, SimRobot, LINK_RADIUS};
 pub use servo::{Servo, ServoSettings};
 pub use speed::{measure_speed, SpeedReport};

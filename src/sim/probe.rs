@@ -91,6 +91,24 @@ impl ProbeMeasurement {
     }
 }
 
+/// What the gauge reads at one moment of a probe measurement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProbeReading {
+    /// Stage displacement along the push direction from where the point settled, m.
+    pub stage_m: f64,
+    /// Gauge force (pushing the point along `direction`), N.
+    pub force_n: f64,
+    /// Where the gauge's tip is, world frame, m.
+    pub tip: Point,
+    /// Push direction (unit).
+    pub direction: Point,
+    /// The control point's displacement along `direction` from where it settled, m.
+    pub point_displacement_m: f64,
+}
+
+/// What an observer of a probe measurement sees every 10 ms: the world and the gauge.
+pub type ProbeObserver<'a> = dyn FnMut(&Simulation, &ProbeReading) + 'a;
+
 /// Settles a robot at `q`, pushes control point `point` (0-based) along `direction` with the
 /// gauge and fits the stiffness.
 pub fn measure_probe_stiffness(
@@ -101,6 +119,31 @@ pub fn measure_probe_stiffness(
     direction: Point,
     settings: &ProbeSettings,
     sim_settings: SimSettings,
+) -> Result<ProbeMeasurement, SimError> {
+    measure_probe_stiffness_observed(
+        mechanism,
+        drive,
+        q,
+        point,
+        direction,
+        settings,
+        sim_settings,
+        &mut |_, _| {},
+    )
+}
+
+/// As [`measure_probe_stiffness`], calling `observer` every 10 ms of the push (from when the
+/// gauge touches), e.g. to stream the measurement to a viewer.
+#[allow(clippy::too_many_arguments)]
+pub fn measure_probe_stiffness_observed(
+    mechanism: &Mechanism,
+    drive: &DriveModel,
+    q: &[f64],
+    point: usize,
+    direction: Point,
+    settings: &ProbeSettings,
+    sim_settings: SimSettings,
+    observer: &mut ProbeObserver<'_>,
 ) -> Result<ProbeMeasurement, SimError> {
     if point >= mechanism.control_points.len() {
         return Err(SimError::Build(format!(
@@ -175,11 +218,32 @@ pub fn measure_probe_stiffness(
         (gauge.force(&sim.world), moved)
     };
     let dt = sim_settings.timestep;
-    let (f0, x0) = average(&mut sim, settings.hold, read)?;
+    let every = ((0.01 / dt).round() as u64).max(1);
+    let mut watch = |sim: &Simulation, stage_m: f64| {
+        if sim.steps % every == 0 {
+            let (force_n, moved) = read(sim);
+            let t = sim.world.bodies[tip].translation();
+            observer(
+                sim,
+                &ProbeReading {
+                    stage_m,
+                    force_n,
+                    tip: Point::new(t.x, t.y),
+                    direction: n,
+                    point_displacement_m: moved,
+                },
+            );
+        }
+    };
+    let (f0, x0) = average(&mut sim, settings.hold, read, 0.0, &mut watch)?;
     // A first slow push finds the travel that reaches the force limit; the samples then spread
     // evenly over it.
     let mut stage_d = 0.0;
-    let move_stage = |sim: &mut Simulation, from: f64, to: f64| -> Result<(), SimError> {
+    let move_stage = |sim: &mut Simulation,
+                      from: f64,
+                      to: f64,
+                      watch: &mut dyn FnMut(&Simulation, f64)|
+     -> Result<(), SimError> {
         let mut d = from;
         while (to - d).abs() > 0.0 {
             let step = settings.stage_speed * dt;
@@ -191,13 +255,14 @@ pub fn measure_probe_stiffness(
             let p = p0 + n * d;
             sim.world.bodies[stage].set_next_kinematic_translation(Vector::new(p.x, p.y));
             sim.step()?;
+            watch(sim, d);
         }
         Ok(())
     };
     let mut travel = settings.max_travel;
     while stage_d < settings.max_travel {
         let next = (stage_d + settings.max_travel / 50.0).min(settings.max_travel);
-        move_stage(&mut sim, stage_d, next)?;
+        move_stage(&mut sim, stage_d, next, &mut watch)?;
         stage_d = next;
         let (f, x) = read(&sim);
         if f - f0 >= settings.max_force || x - x0 >= settings.max_displacement {
@@ -205,9 +270,9 @@ pub fn measure_probe_stiffness(
             break;
         }
     }
-    move_stage(&mut sim, stage_d, 0.0)?;
+    move_stage(&mut sim, stage_d, 0.0, &mut watch)?;
     let (f0, x0) = {
-        let (f, x) = average(&mut sim, settings.hold, read)?;
+        let (f, x) = average(&mut sim, settings.hold, read, 0.0, &mut watch)?;
         (0.5 * (f + f0), 0.5 * (x + x0))
     };
     let mut samples = vec![(0.0, 0.0)];
@@ -215,9 +280,9 @@ pub fn measure_probe_stiffness(
     stage_d = 0.0;
     for i in 1..=settings.samples {
         let target = travel * i as f64 / settings.samples as f64;
-        move_stage(&mut sim, stage_d, target)?;
+        move_stage(&mut sim, stage_d, target, &mut watch)?;
         stage_d = target;
-        let (f, x) = average(&mut sim, settings.hold, read)?;
+        let (f, x) = average(&mut sim, settings.hold, read, stage_d, &mut watch)?;
         samples.push((stage_d, f - f0));
         displacements.push(x - x0);
     }
@@ -238,16 +303,19 @@ pub fn measure_probe_stiffness(
     })
 }
 
-/// Holds for `hold` seconds and averages the reading over the second half.
+/// Holds the stage at `stage_m` for `hold` seconds and averages the reading over the second half.
 fn average(
     sim: &mut Simulation,
     hold: f64,
     read: impl Fn(&Simulation) -> (f64, f64),
+    stage_m: f64,
+    watch: &mut dyn FnMut(&Simulation, f64),
 ) -> Result<(f64, f64), SimError> {
     let steps = (hold / sim.settings().timestep).round().max(2.0) as usize;
     let (mut f, mut x, mut count) = (0.0, 0.0, 0.0);
     for i in 0..steps {
         sim.step()?;
+        watch(sim, stage_m);
         if i >= steps / 2 {
             let (fi, xi) = read(sim);
             f += fi;

@@ -448,6 +448,28 @@ impl SimRobot {
         -self.placement.rotate_to_local(world_force)
     }
 
+    /// The analytic model of this robot at its servo targets: the equilibrium (from scratch) and
+    /// every control point's position and stiffness there, in the robot's frame. What the
+    /// simulated robot should settle to when nothing touches it.
+    pub fn model_at_targets(
+        &self,
+    ) -> Result<(Equilibrium, Vec<crate::statics::PointStiffness>), crate::statics::StaticsError>
+    {
+        use crate::statics::{
+            control_point_stiffness, solve, SolveOptions, Start, StiffnessMethod,
+        };
+        let q: Vec<f64> = self.servos.iter().map(|s| s.target).collect();
+        let eq = solve(
+            &self.mechanism,
+            &q,
+            Start::Scratch,
+            &[],
+            &SolveOptions::default(),
+        )?;
+        let points = control_point_stiffness(&self.mechanism, &eq, StiffnessMethod::Exact)?;
+        Ok((eq, points))
+    }
+
     /// World position of a control point (0-based), m.
     pub fn control_point_world(&self, world: &PhysicsWorld, index: usize) -> Point {
         let cp = self.mechanism.control_points[index];

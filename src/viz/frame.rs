@@ -73,53 +73,15 @@ impl Frame {
         b
     }
 
-    /// Adds the stiffness ellipse of every control point that has a stiffness matrix, for each
-    /// robot's analytic equilibrium at its servo targets: axes along the eigenvectors of `K`,
-    /// semi-axis `4 mm × log10(k / 1 N/m)` (10 N/m: 4 mm, 1000 N/m: 12 mm), drawn at the
-    /// simulated point.
-    pub fn add_stiffness_ellipses(&mut self, sim: &Simulation) {
-        use crate::statics::{
-            control_point_stiffness, solve, SolveOptions, Start, StiffnessMethod,
-        };
-        for r in &sim.robots {
-            let q: Vec<f64> = r.servos.iter().map(|s| s.target).collect();
-            let Ok(eq) = solve(
-                &r.mechanism,
-                &q,
-                Start::Scratch,
-                &[],
-                &SolveOptions::default(),
-            ) else {
-                continue;
-            };
-            let Ok(points) = control_point_stiffness(&r.mechanism, &eq, StiffnessMethod::Exact)
-            else {
-                continue;
-            };
-            for p in points {
-                let Some(k) = p.stiffness else { continue };
-                let eig = nalgebra::SymmetricEigen::new(0.5 * (k + k.transpose()));
-                let axis = |i: usize| {
-                    let v = eig.eigenvectors.column(i);
-                    let (s, c) = r.placement.angle.sin_cos();
-                    let world = Point::new(c * v[0] - s * v[1], s * v[0] + c * v[1]);
-                    world * (0.004 * eig.eigenvalues[i].max(1.0).log10())
-                };
-                let (a, b) = (axis(0), axis(1));
-                let centre = r.control_point_world(&sim.world, p.index);
-                let pts = (0..48)
-                    .map(|i| {
-                        let t = std::f64::consts::TAU * i as f64 / 48.0;
-                        centre + a * t.cos() + b * t.sin()
-                    })
-                    .collect();
-                self.lines.push(Polyline {
-                    points: pts,
-                    closed: true,
-                    width_px: 1.5,
-                    colour: ELLIPSE_COLOUR,
-                });
-            }
+    /// Adds the stiffness ellipses of [`stiffness_ellipses`].
+    pub fn add_stiffness_ellipses(&mut self, ellipses: &[StiffnessEllipse]) {
+        for e in ellipses {
+            self.lines.push(Polyline {
+                points: e.outline.clone(),
+                closed: true,
+                width_px: 1.5,
+                colour: ELLIPSE_COLOUR,
+            });
         }
     }
 
@@ -174,55 +136,156 @@ impl Frame {
                 });
             }
         }
-        for (_, h) in &sim.objects {
-            let b = &sim.world.bodies[*h];
-            for &c in b.colliders() {
-                let col = &sim.world.colliders[c];
-                // Outline vertices in the collider's frame: a convex polygon's, or a box's corners.
-                let local: Vec<rapier2d_f64::math::Vector> =
-                    if let Some(poly) = col.shape().as_convex_polygon() {
-                        poly.points().to_vec()
-                    } else if let Some(cub) = col.shape().as_cuboid() {
-                        let h = cub.half_extents;
-                        [(-h.x, -h.y), (h.x, -h.y), (h.x, h.y), (-h.x, h.y)]
-                            .iter()
-                            .map(|&(x, y)| rapier2d_f64::math::Vector::new(x, y))
-                            .collect()
-                    } else {
-                        continue;
-                    };
-                let points = local
-                    .into_iter()
-                    .map(|p| {
-                        let w = col.position().transform_point(p);
-                        Point::new(w.x, w.y)
-                    })
-                    .collect();
+        for (name, outlines) in object_outlines(sim) {
+            // A sponge's cells are drawn thinner than a rigid object's outline.
+            let width_px = if name.starts_with("sponge") { 2.0 } else { 3.0 };
+            for points in outlines {
                 f.lines.push(Polyline {
                     points,
                     closed: true,
-                    width_px: 3.0,
-                    colour: OBJECT_COLOUR,
-                });
-            }
-        }
-        for s in &sim.sponges {
-            let half = 0.5 * s.spec.side / s.spec.nodes as f64;
-            for &h in &s.nodes {
-                let t = sim.world.bodies[h].translation();
-                let c = Point::new(t.x, t.y);
-                let pts = [(-half, -half), (half, -half), (half, half), (-half, half)]
-                    .iter()
-                    .map(|&(x, y)| c + Point::new(x, y))
-                    .collect();
-                f.lines.push(Polyline {
-                    points: pts,
-                    closed: true,
-                    width_px: 2.0,
+                    width_px,
                     colour: OBJECT_COLOUR,
                 });
             }
         }
         f
     }
+}
+
+/// A control point's stiffness ellipse: axes along the eigenvectors of its stiffness matrix `K`
+/// (of the analytic equilibrium at the robot's servo targets), semi-axis `4 mm × log10(k / 1 N/m)`
+/// (10 N/m: 4 mm, 1000 N/m: 12 mm), drawn about the simulated point.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StiffnessEllipse {
+    /// The robot (0-based).
+    pub robot: usize,
+    /// The control point (0-based).
+    pub point: usize,
+    /// Principal stiffnesses (eigenvalues of `K`), smaller first, N/m.
+    pub principal: [f64; 2],
+    /// The outline, world frame, m.
+    pub outline: Vec<Point>,
+}
+
+impl StiffnessEllipse {
+    /// `P3 616–1041 N/m`: the point and its principal stiffnesses.
+    pub fn label(&self) -> String {
+        format!(
+            "P{} {:.0}–{:.0} N/m",
+            self.point + 1,
+            self.principal[0],
+            self.principal[1]
+        )
+    }
+}
+
+/// The stiffness ellipse of every control point with a full-rank stiffness, for every robot whose
+/// servo targets give a stable equilibrium.
+pub fn stiffness_ellipses(sim: &Simulation) -> Vec<StiffnessEllipse> {
+    let mut out = Vec::new();
+    for (ri, r) in sim.robots.iter().enumerate() {
+        let Ok((_, points)) = r.model_at_targets() else {
+            continue;
+        };
+        out.extend(ellipses_of(sim, ri, &points));
+    }
+    out
+}
+
+/// The stiffness ellipses of robot `robot` from its model's control points.
+pub fn ellipses_of(
+    sim: &Simulation,
+    robot: usize,
+    points: &[crate::statics::PointStiffness],
+) -> Vec<StiffnessEllipse> {
+    let r = &sim.robots[robot];
+    points
+        .iter()
+        .filter_map(|p| {
+            let k = p.stiffness?;
+            let eig = nalgebra::SymmetricEigen::new(0.5 * (k + k.transpose()));
+            let (lo, hi) = if eig.eigenvalues[0] <= eig.eigenvalues[1] {
+                (0, 1)
+            } else {
+                (1, 0)
+            };
+            let axis = |i: usize| {
+                let v = eig.eigenvectors.column(i);
+                r.placement.rotate_to_world(Point::new(v[0], v[1]))
+                    * (0.004 * eig.eigenvalues[i].max(1.0).log10())
+            };
+            let (a, b) = (axis(0), axis(1));
+            let centre = r.control_point_world(&sim.world, p.index);
+            let outline = (0..48)
+                .map(|i| {
+                    let t = std::f64::consts::TAU * i as f64 / 48.0;
+                    centre + a * t.cos() + b * t.sin()
+                })
+                .collect();
+            Some(StiffnessEllipse {
+                robot,
+                point: p.index,
+                principal: [eig.eigenvalues[lo], eig.eigenvalues[hi]],
+                outline,
+            })
+        })
+        .collect()
+}
+
+/// Every object's outlines by name, world frame: a rigid object's collider polygons, a sponge's
+/// cells (`sponge`, or `sponge0`, `sponge1`, .. if there are several).
+pub fn object_outlines(sim: &Simulation) -> Vec<(String, Vec<Vec<Point>>)> {
+    let mut out = Vec::new();
+    for (name, h) in &sim.objects {
+        let b = &sim.world.bodies[*h];
+        let mut outlines = Vec::new();
+        for &c in b.colliders() {
+            let col = &sim.world.colliders[c];
+            // Outline vertices in the collider's frame: a convex polygon's, or a box's corners.
+            let local: Vec<rapier2d_f64::math::Vector> =
+                if let Some(poly) = col.shape().as_convex_polygon() {
+                    poly.points().to_vec()
+                } else if let Some(cub) = col.shape().as_cuboid() {
+                    let h = cub.half_extents;
+                    [(-h.x, -h.y), (h.x, -h.y), (h.x, h.y), (-h.x, h.y)]
+                        .iter()
+                        .map(|&(x, y)| rapier2d_f64::math::Vector::new(x, y))
+                        .collect()
+                } else {
+                    continue;
+                };
+            outlines.push(
+                local
+                    .into_iter()
+                    .map(|p| {
+                        let w = col.position().transform_point(p);
+                        Point::new(w.x, w.y)
+                    })
+                    .collect(),
+            );
+        }
+        out.push((name.clone(), outlines));
+    }
+    for (i, s) in sim.sponges.iter().enumerate() {
+        let name = if sim.sponges.len() == 1 {
+            "sponge".to_string()
+        } else {
+            format!("sponge{i}")
+        };
+        let half = 0.5 * s.spec.side / s.spec.nodes as f64;
+        let cells = s
+            .nodes
+            .iter()
+            .map(|&h| {
+                let t = sim.world.bodies[h].translation();
+                let c = Point::new(t.x, t.y);
+                [(-half, -half), (half, -half), (half, half), (-half, half)]
+                    .iter()
+                    .map(|&(x, y)| c + Point::new(x, y))
+                    .collect()
+            })
+            .collect();
+        out.push((name, cells));
+    }
+    out
 }

@@ -5,6 +5,8 @@ pub mod render;
 pub mod report;
 pub mod stream;
 
-pub use frame::{Disc, Frame, Polyline, Rgba};
+pub use frame::{
+    ellipses_of, object_outlines, stiffness_ellipses, Disc, Frame, Polyline, Rgba, StiffnessEllipse,
+};
 pub use render::{Image, Renderer, View, VizError};
-pub use stream::{RerunStream, RerunTarget};
+pub use stream::{RerunSinks, RerunStream, RerunTarget};

@@ -1,34 +1,56 @@
 //! Streaming runs to the Rerun viewer, live or to an `.rrd` recording (rerun SDK 0.36.3).
 //!
+//! Every run (a grasp scene, a probe measurement) is one recording, named after it, of the
+//! application `flexloop`; several targets (`spawn`, `connect`, `save=`) can take the same
+//! recordings at once, and the recordings of a regression suite share them.
+//!
 //! Entity tree (timelines `step`, the simulation step, and `sim_time`, seconds):
 //!
 //! ```text
-//! robots/{lower,upper,robot0,..}/actuator_chains   LineStrips2D: the two chains
-//! robots/NAME/spring_part                          LineStrips2D: the spring links
-//! robots/NAME/control_points                       Points2D, labelled P1..
-//! robots/NAME/stiffness                            LineStrips2D: stiffness ellipses, labelled in N/m
-//! robots/NAME/actuator_angles/{L1,..}              Scalars, rad
-//! robots/NAME/spring_torques/{J1,..}               Scalars, N·m
-//! objects/NAME                                     LineStrips2D: outlines (sponge: every cell)
-//! grasp/pull_force                                 Scalars, N
-//! grasp/slip                                       Scalars, m
-//! grasp/contact_force/{lower,upper}                Scalars, N
+//! robots/{lower,upper|robot0,..}/actuator_chains  LineStrips2D: the two chains
+//! robots/NAME/spring_part                 LineStrips2D: the spring links
+//! robots/NAME/elastic_joints              Points2D, labelled J1..JNe
+//! robots/NAME/control_points              Points2D, labelled P1..
+//! robots/NAME/stiffness                   LineStrips2D: stiffness ellipses, labelled
+//!                                         `P3 616–1041 N/m` (principal stiffnesses)
+//! robots/NAME/actuator_angles/{L1,..}     Scalars, rad
+//! robots/NAME/spring_torques/{J1,..}      Scalars, N·m
+//! robots/NAME/internal_force/{x,y}        Scalars, N (closing joint, robot frame)
+//! robots/NAME/main_point_error            Scalars, m (grasp runs: main point vs its model)
+//! objects/{octagon,sponge,..}             LineStrips2D: outlines (a sponge: every cell)
+//! contacts/points                         Points2D: link–object contact points
+//! contacts/forces                         Arrows2D: force on the object, 10 mm per N, labelled
+//! grasp/pull_force                        Scalars, N
+//! grasp/slip                              Scalars, m
+//! grasp/contact_force/{lower,upper}       Scalars, N
+//! grasp/margin                            Scalars, N (once, at the end of the run)
+//! probe/gauge                             Points2D + Arrows2D: the tip and its force, labelled
+//! probe/force                             Scalars, N
+//! probe/displacement                      Scalars, m (the point's, along the push)
 //! ```
 
 use super::frame::{
-    Frame, CHAIN_COLOUR, ELLIPSE_COLOUR, OBJECT_COLOUR, POINT_COLOUR, SPRING_COLOUR,
+    ellipses_of, object_outlines, Frame, CHAIN_COLOUR, CONTACT_COLOUR, ELLIPSE_COLOUR,
+    OBJECT_COLOUR, POINT_COLOUR, SPRING_COLOUR,
 };
 use super::VizError;
 use crate::mechanism::Point;
-use crate::sim::grasp::SeriesRow;
-use crate::sim::Simulation;
+use crate::sim::grasp::{GraspMetrics, SeriesRow};
+use crate::sim::{contact_forces, ProbeReading, Simulation};
+use re_sdk::sink::{FileSink, GrpcSink, LogSink, SinkFlushError};
 use re_sdk::{RecordingStream, RecordingStreamBuilder};
-use re_sdk_types::archetypes::{LineStrips2D, Points2D, Scalars};
+use re_sdk_types::archetypes::{Arrows2D, LineStrips2D, Points2D, Scalars};
 use re_sdk_types::components::Color;
 use std::path::PathBuf;
 use std::str::FromStr;
+use std::sync::Arc;
 
-/// Where a run is streamed.
+/// Length of a contact-force arrow per newton, m.
+pub const CONTACT_ARROW_M_PER_N: f64 = 0.01;
+/// Length of the probe's force arrow per newton, m.
+pub const PROBE_ARROW_M_PER_N: f64 = 0.02;
+
+/// Where runs are streamed.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum RerunTarget {
     /// Spawn a viewer (the `rerun` binary on PATH) and stream to it.
@@ -64,9 +86,90 @@ impl FromStr for RerunTarget {
     }
 }
 
-/// A Rerun recording of flexloop runs.
+/// One sink shared by several recordings (a suite's scenes run on several threads); the file
+/// behind a [`FileSink`] is finished when the last recording and the [`RerunSinks`] are gone.
+struct SharedSink(Arc<dyn LogSink>);
+
+impl LogSink for SharedSink {
+    fn send(&self, msg: re_sdk::log::LogMsg) {
+        self.0.send(msg);
+    }
+
+    fn flush_blocking(&self, timeout: std::time::Duration) -> Result<(), SinkFlushError> {
+        self.0.flush_blocking(timeout)
+    }
+
+    fn defers_finalization_to_shutdown(&self) -> bool {
+        self.0.defers_finalization_to_shutdown()
+    }
+}
+
+/// The targets of a session's recordings, opened once: a spawned viewer, gRPC connections,
+/// `.rrd` files.
+pub struct RerunSinks {
+    sinks: Vec<Arc<dyn LogSink>>,
+}
+
+impl RerunSinks {
+    /// Opens every target: spawns the viewer, parses the URLs, creates the files.
+    pub fn open(targets: &[RerunTarget]) -> Result<Self, VizError> {
+        let stream_error = |e: String| VizError::Stream(e);
+        let grpc = |url: &str| -> Result<Arc<dyn LogSink>, VizError> {
+            match url.parse::<re_sdk::external::re_uri::RedapUri>() {
+                Ok(re_sdk::external::re_uri::RedapUri::Proxy(uri)) => {
+                    Ok(Arc::new(GrpcSink::new(uri)))
+                }
+                Ok(_) => Err(stream_error(format!(
+                    "`{url}` is not a viewer's proxy address; use e.g. rerun+http://127.0.0.1:9876/proxy"
+                ))),
+                Err(e) => Err(stream_error(format!(
+                    "`{url}`: {e}; use e.g. rerun+http://127.0.0.1:9876/proxy"
+                ))),
+            }
+        };
+        let mut sinks = Vec::new();
+        for t in targets {
+            sinks.push(match t {
+                RerunTarget::Spawn => {
+                    let info = re_sdk::spawn(&re_sdk::SpawnOptions::default()).map_err(|e| {
+                        stream_error(format!(
+                            "cannot spawn the viewer: {e} (install it with `pip install rerun-sdk==0.36.*`)"
+                        ))
+                    })?;
+                    grpc(&format!("rerun+http://127.0.0.1:{}/proxy", info.port))?
+                }
+                RerunTarget::Connect(None) => grpc(&format!(
+                    "rerun+http://127.0.0.1:{}/proxy",
+                    re_sdk::DEFAULT_SERVER_PORT
+                ))?,
+                RerunTarget::Connect(Some(url)) => grpc(url)?,
+                RerunTarget::Save(path) => Arc::new(FileSink::new(path.clone()).map_err(|e| {
+                    stream_error(format!("{}: {e}", path.display()))
+                })?),
+            });
+        }
+        Ok(RerunSinks { sinks })
+    }
+
+    /// A new recording named `name` to every target.
+    pub fn recording(&self, name: &str) -> Result<RerunStream, VizError> {
+        let sinks: Vec<Box<dyn LogSink>> = self
+            .sinks
+            .iter()
+            .map(|s| Box::new(SharedSink(s.clone())) as Box<dyn LogSink>)
+            .collect();
+        let rec = RecordingStreamBuilder::new("flexloop")
+            .recording_name(name)
+            .set_sinks(sinks)
+            .map_err(|e| VizError::Stream(e.to_string()))?;
+        Ok(RerunStream::new(rec))
+    }
+}
+
+/// A Rerun recording of one flexloop run.
 pub struct RerunStream {
     rec: RecordingStream,
+    main_point: Option<usize>,
 }
 
 fn colour(c: [u8; 4]) -> Color {
@@ -77,18 +180,16 @@ fn strip(points: &[Point]) -> Vec<[f32; 2]> {
     points.iter().map(|p| [p.x as f32, p.y as f32]).collect()
 }
 
+fn xy(p: Point) -> [f32; 2] {
+    [p.x as f32, p.y as f32]
+}
+
 impl RerunStream {
-    /// Opens a recording to the target.
-    pub fn open(target: &RerunTarget) -> Result<Self, VizError> {
-        let b = RecordingStreamBuilder::new("flexloop");
-        let rec = match target {
-            RerunTarget::Spawn => b.spawn(),
-            RerunTarget::Connect(None) => b.connect_grpc(),
-            RerunTarget::Connect(Some(url)) => b.connect_grpc_opts(url.clone()),
-            RerunTarget::Save(path) => b.save(path.clone()),
+    fn new(rec: RecordingStream) -> Self {
+        RerunStream {
+            rec,
+            main_point: None,
         }
-        .map_err(|e| VizError::Stream(e.to_string()))?;
-        Ok(RerunStream { rec })
     }
 
     /// A recording kept in memory (for tests).
@@ -96,7 +197,14 @@ impl RerunStream {
         let (rec, storage) = RecordingStreamBuilder::new("flexloop")
             .memory()
             .map_err(|e| VizError::Stream(e.to_string()))?;
-        Ok((RerunStream { rec }, storage))
+        Ok((RerunStream::new(rec), storage))
+    }
+
+    /// Also logs each robot's main-point error: control point `main_point` (0-based) against
+    /// where the model at the servo targets puts it.
+    pub fn with_main_point(mut self, main_point: usize) -> Self {
+        self.main_point = Some(main_point);
+        self
     }
 
     fn log(&self, path: &str, what: &impl re_sdk::AsComponents) -> Result<(), VizError> {
@@ -109,44 +217,69 @@ impl RerunStream {
         self.log(path, &Scalars::new([v]))
     }
 
-    /// Logs the state of a simulation at its current step.
-    pub fn log_state(&self, sim: &Simulation) -> Result<(), VizError> {
+    fn set_time(&self, sim: &Simulation) {
         self.rec.set_time_sequence("step", sim.steps as i64);
         self.rec.set_duration_secs("sim_time", sim.time);
+    }
+
+    /// Logs the state of a simulation at its current step: robots, objects, contacts.
+    pub fn log_state(&self, sim: &Simulation) -> Result<(), VizError> {
+        self.set_time(sim);
         let names = robot_names(sim.robots.len());
-        let frame = {
-            let mut f = Frame::from_simulation(sim);
-            f.add_stiffness_ellipses(sim);
-            f
-        };
+        let frame = Frame::from_simulation(sim);
         for (i, r) in sim.robots.iter().enumerate() {
             let base = format!("robots/{}", names[i]);
-            // The frame lists, per robot: left chain, right chain, spring part; then objects;
-            // ellipses come after all of them.
+            // The frame lists, per robot: left chain, right chain, spring part; then objects.
             let chains = [&frame.lines[3 * i], &frame.lines[3 * i + 1]];
             self.log(
                 &format!("{base}/actuator_chains"),
                 &LineStrips2D::new(chains.iter().map(|l| strip(&l.points)))
                     .with_colors([colour(CHAIN_COLOUR)]),
             )?;
+            let spring = &frame.lines[3 * i + 2].points;
             self.log(
                 &format!("{base}/spring_part"),
-                &LineStrips2D::new([strip(&frame.lines[3 * i + 2].points)])
-                    .with_colors([colour(SPRING_COLOUR)]),
+                &LineStrips2D::new([strip(spring)]).with_colors([colour(SPRING_COLOUR)]),
+            )?;
+            // The spring part's vertices are its elastic joints J1 (left tip) .. JNe (right tip).
+            self.log(
+                &format!("{base}/elastic_joints"),
+                &Points2D::new(strip(spring))
+                    .with_colors([colour(SPRING_COLOUR)])
+                    .with_radii([-3.0])
+                    .with_labels((1..=spring.len()).map(|k| format!("J{k}"))),
             )?;
             let n = r.mechanism.control_points.len();
-            let pts: Vec<[f32; 2]> = (0..n)
-                .map(|k| {
-                    let p = r.control_point_world(&sim.world, k);
-                    [p.x as f32, p.y as f32]
-                })
+            let pts: Vec<Point> = (0..n)
+                .map(|k| r.control_point_world(&sim.world, k))
                 .collect();
             self.log(
                 &format!("{base}/control_points"),
-                &Points2D::new(pts)
+                &Points2D::new(pts.iter().map(|&p| xy(p)))
                     .with_colors([colour(POINT_COLOUR)])
+                    .with_radii([-4.0])
                     .with_labels((1..=n).map(|k| format!("P{k}"))),
             )?;
+            if let Ok((_, model)) = r.model_at_targets() {
+                let ellipses = ellipses_of(sim, i, &model);
+                self.log(
+                    &format!("{base}/stiffness"),
+                    &LineStrips2D::new(ellipses.iter().map(|e| {
+                        let mut p = strip(&e.outline);
+                        p.push(p[0]);
+                        p
+                    }))
+                    .with_colors([colour(ELLIPSE_COLOUR)])
+                    .with_labels(ellipses.iter().map(|e| e.label())),
+                )?;
+                if let Some(k) = self.main_point.filter(|&k| k < model.len()) {
+                    let target = r.placement.to_world(model[k].position);
+                    self.scalar(
+                        &format!("{base}/main_point_error"),
+                        (pts[k] - target).norm(),
+                    )?;
+                }
+            }
             for (name, angle) in r
                 .mechanism
                 .actuated_joint_names()
@@ -168,35 +301,39 @@ impl RerunStream {
                     -rate * (t - rest),
                 )?;
             }
+            let f = sim.internal_force(i);
+            self.scalar(&format!("{base}/internal_force/x"), f.x)?;
+            self.scalar(&format!("{base}/internal_force/y"), f.y)?;
         }
-        let ellipses: Vec<_> = frame
-            .lines
-            .iter()
-            .filter(|l| l.colour == ELLIPSE_COLOUR)
-            .collect();
-        if !ellipses.is_empty() {
-            self.log(
-                "stiffness_ellipses",
-                &LineStrips2D::new(ellipses.iter().map(|l| strip(&l.points)))
-                    .with_colors([colour(ELLIPSE_COLOUR)]),
-            )?;
-        }
-        let outlines: Vec<_> = frame
-            .lines
-            .iter()
-            .filter(|l| l.colour == OBJECT_COLOUR)
-            .collect();
-        if !outlines.is_empty() {
+        for (name, outlines) in object_outlines(sim) {
             let closed = outlines.iter().map(|l| {
-                let mut p = strip(&l.points);
+                let mut p = strip(l);
                 if let Some(&first) = p.first() {
                     p.push(first);
                 }
                 p
             });
             self.log(
-                "objects/outline",
+                &format!("objects/{name}"),
                 &LineStrips2D::new(closed).with_colors([colour(OBJECT_COLOUR)]),
+            )?;
+        }
+        if !sim.objects.is_empty() || !sim.sponges.is_empty() {
+            let contacts = contact_forces(sim);
+            self.log(
+                "contacts/points",
+                &Points2D::new(contacts.iter().map(|c| xy(c.position)))
+                    .with_colors([colour(CONTACT_COLOUR)])
+                    .with_radii([-3.0]),
+            )?;
+            self.log(
+                "contacts/forces",
+                &Arrows2D::from_vectors(
+                    contacts.iter().map(|c| xy(c.force * CONTACT_ARROW_M_PER_N)),
+                )
+                .with_origins(contacts.iter().map(|c| xy(c.position)))
+                .with_colors([colour(CONTACT_COLOUR)])
+                .with_labels(contacts.iter().map(|c| format!("{:.2} N", c.force.norm()))),
             )?;
         }
         Ok(())
@@ -211,12 +348,63 @@ impl RerunStream {
         self.scalar("grasp/contact_force/upper", row.upper_contact_n)
     }
 
-    /// Waits until everything logged has reached the sink.
+    /// Logs a finished grasp run's margin, at its last step.
+    pub fn log_grasp_result(&self, metrics: &GraspMetrics) -> Result<(), VizError> {
+        self.rec.set_time_sequence("step", metrics.steps as i64);
+        self.rec.set_duration_secs("sim_time", metrics.sim_time_s);
+        self.scalar("grasp/margin", metrics.grasp_margin_n)
+    }
+
+    /// Logs a probe reading and the world state.
+    pub fn log_probe(&self, sim: &Simulation, reading: &ProbeReading) -> Result<(), VizError> {
+        self.log_state(sim)?;
+        // The gauge pushes the point along the direction: the arrow ends at the tip.
+        let arrow = reading.direction * (reading.force_n * PROBE_ARROW_M_PER_N);
+        self.log(
+            "probe/gauge",
+            &Points2D::new([xy(reading.tip)])
+                .with_colors([colour(CONTACT_COLOUR)])
+                .with_radii([-5.0]),
+        )?;
+        self.log(
+            "probe/gauge",
+            &Arrows2D::from_vectors([xy(arrow)])
+                .with_origins([xy(reading.tip - arrow)])
+                .with_colors([colour(CONTACT_COLOUR)])
+                .with_labels([format!("{:.3} N", reading.force_n)]),
+        )?;
+        self.scalar("probe/force", reading.force_n)?;
+        self.scalar("probe/displacement", reading.point_displacement_m)
+    }
+
+    /// Waits until everything logged has reached the sinks.
     pub fn flush(&self) -> Result<(), VizError> {
         self.rec
             .flush_blocking()
             .map_err(|e| VizError::Stream(e.to_string()))
     }
+}
+
+/// Runs a grasp scene with every recorded row (10 ms) and the margin streamed to `stream`. A
+/// streaming failure stops the streaming, not the run: it comes back beside the run.
+pub fn run_grasp_streamed(
+    scene: &crate::scene::Scene,
+    spec: &crate::sim::grasp::GraspSpec,
+    stream: &RerunStream,
+) -> Result<(crate::sim::grasp::GraspRun, Option<VizError>), crate::sim::SimError> {
+    let mut failed = None;
+    let run = crate::sim::grasp::run_grasp_observed(scene, spec, &mut |sim, row| {
+        if failed.is_none() {
+            failed = stream.log_grasp_row(sim, row).err();
+        }
+    })?;
+    if failed.is_none() {
+        failed = stream
+            .log_grasp_result(&run.metrics)
+            .and_then(|()| stream.flush())
+            .err();
+    }
+    Ok((run, failed))
 }
 
 fn robot_names(n: usize) -> Vec<String> {
