@@ -8,6 +8,7 @@ mod common;
 use common::flexloop;
 use re_sdk::external::re_log_encoding::DecoderApp;
 use re_sdk::log::{Chunk, LogMsg};
+use re_sdk::StoreKind;
 use re_sdk_types::archetypes::LineStrips2D;
 use re_sdk_types::components::Text;
 use std::collections::{BTreeMap, BTreeSet};
@@ -36,17 +37,27 @@ impl Drop for Scratch {
     }
 }
 
-/// Every data chunk of a recording file, with the recording it belongs to.
+/// Every data chunk of a file's recordings, with the recording it belongs to (the viewer
+/// layouts, blueprint stores, are counted apart).
 fn chunks(path: &Path) -> Vec<(String, Chunk)> {
+    chunks_and_layouts(path).0
+}
+
+fn chunks_and_layouts(path: &Path) -> (Vec<(String, Chunk)>, usize) {
     let reader = std::io::BufReader::new(std::fs::File::open(path).unwrap());
     let mut out = Vec::new();
+    let mut layouts = BTreeSet::new();
     for msg in DecoderApp::decode_lazy(reader) {
         if let LogMsg::ArrowMsg(store, arrow) = msg.unwrap() {
+            if store.kind() == StoreKind::Blueprint {
+                layouts.insert(store.recording_id().to_string());
+                continue;
+            }
             let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
             out.push((store.recording_id().to_string(), chunk));
         }
     }
-    out
+    (out, layouts.len())
 }
 
 fn rows_per_entity(chunks: &[(String, Chunk)]) -> BTreeMap<String, usize> {
@@ -108,7 +119,8 @@ fn a_saved_grasp_recording_holds_the_documented_entities() {
     let dir = Scratch::new("rrd-grasp");
     let rrd = dir.path("octagon.rrd");
     let csv_rows = run_octagon(&[format!("save={}", rrd.display())], &dir.path("out"));
-    let chunks = chunks(&rrd);
+    let (chunks, layouts) = chunks_and_layouts(&rrd);
+    assert_eq!(layouts, 1, "the recording carries its viewer layout");
     let rows = rows_per_entity(&chunks);
     for entity in GRASP_ENTITIES {
         assert_eq!(

@@ -2,7 +2,9 @@
 //!
 //! Every run (a grasp scene, a probe measurement) is one recording, named after it, of the
 //! application `flexloop`; several targets (`spawn`, `connect`, `save=`) can take the same
-//! recordings at once, and the recordings of a regression suite share them.
+//! recordings at once, and the recordings of a regression suite share them. Each recording
+//! carries its viewer layout (a blueprint), and a static mirror on the spatial roots, since
+//! Rerun's 2D views draw y downward.
 //!
 //! Entity tree (timelines `step`, the simulation step, and `sim_time`, seconds):
 //!
@@ -37,12 +39,17 @@ use super::VizError;
 use crate::mechanism::Point;
 use crate::sim::grasp::{GraspMetrics, SeriesRow};
 use crate::sim::{contact_forces, ProbeReading, Simulation};
+use re_sdk::blueprint::{
+    Blueprint, BlueprintActivation, ContainerLike, Horizontal, Spatial2DView, TimeSeriesView,
+    Vertical,
+};
 use re_sdk::sink::{FileSink, GrpcSink, LogSink, SinkFlushError};
 use re_sdk::{RecordingStream, RecordingStreamBuilder};
-use re_sdk_types::archetypes::{Arrows2D, LineStrips2D, Points2D, Scalars};
+use re_sdk_types::archetypes::{Arrows2D, LineStrips2D, Points2D, Scalars, Transform3D};
 use re_sdk_types::components::Color;
 use std::path::PathBuf;
 use std::str::FromStr;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 /// Length of a contact-force arrow per newton, m.
@@ -170,6 +177,69 @@ impl RerunSinks {
 pub struct RerunStream {
     rec: RecordingStream,
     main_point: Option<usize>,
+    layout_sent: AtomicBool,
+}
+
+/// What a recording shows, for its viewer layout.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum RunKind {
+    Grasp,
+    Probe,
+}
+
+/// The viewer layout of a recording: the world on the left, the time series stacked on the
+/// right, each robot's series of a kind in one plot.
+fn layout(robots: &[String], kind: RunKind) -> Blueprint {
+    let per_robot = |title: &str, part: &str| -> ContainerLike {
+        TimeSeriesView::new(title)
+            .with_contents(robots.iter().map(|r| format!("/robots/{r}/{part}/**")))
+            .into()
+    };
+    let mut plots = vec![
+        per_robot("actuator angles [rad]", "actuator_angles"),
+        per_robot("spring torques [N·m]", "spring_torques"),
+        per_robot("internal force [N]", "internal_force"),
+    ];
+    match kind {
+        RunKind::Grasp => {
+            plots.push(
+                TimeSeriesView::new("pull, contact forces, margin [N]")
+                    .with_contents([
+                        "/grasp/pull_force",
+                        "/grasp/contact_force/**",
+                        "/grasp/margin",
+                    ])
+                    .into(),
+            );
+            let mut lengths = vec!["/grasp/slip".to_string()];
+            lengths.extend(
+                robots
+                    .iter()
+                    .map(|r| format!("/robots/{r}/main_point_error")),
+            );
+            plots.push(
+                TimeSeriesView::new("slip, main-point error [m]")
+                    .with_contents(lengths)
+                    .into(),
+            );
+        }
+        RunKind::Probe => {
+            plots.push(
+                TimeSeriesView::new("gauge force [N]")
+                    .with_contents(["/probe/force"])
+                    .into(),
+            );
+            plots.push(
+                TimeSeriesView::new("point displacement [m]")
+                    .with_contents(["/probe/displacement"])
+                    .into(),
+            );
+        }
+    }
+    let world = ContainerLike::from(Spatial2DView::new("world").with_origin("/"));
+    Blueprint::new(
+        Horizontal::new([world, Vertical::new(plots).into()]).with_column_shares([3.0, 2.0]),
+    )
 }
 
 fn colour(c: [u8; 4]) -> Color {
@@ -189,7 +259,26 @@ impl RerunStream {
         RerunStream {
             rec,
             main_point: None,
+            layout_sent: AtomicBool::new(false),
         }
+    }
+
+    /// Sends the viewer layout with the first state logged.
+    fn send_layout_once(&self, sim: &Simulation, kind: RunKind) -> Result<(), VizError> {
+        if self.layout_sent.swap(true, Ordering::SeqCst) {
+            return Ok(());
+        }
+        layout(&robot_names(sim.robots.len()), kind)
+            .send(&self.rec, BlueprintActivation::default())
+            .map_err(|e| VizError::Stream(e.to_string()))?;
+        // Rerun's 2D views draw y downward (image coordinates); the world's y is up. A mirror on
+        // each spatial root shows the scene upright and leaves the logged values as they are.
+        for root in ["robots", "objects", "contacts", "probe"] {
+            self.rec
+                .log_static(root, &Transform3D::from_scale([1.0, -1.0, 1.0]))
+                .map_err(|e| VizError::Stream(e.to_string()))?;
+        }
+        Ok(())
     }
 
     /// A recording kept in memory (for tests).
@@ -224,6 +313,7 @@ impl RerunStream {
 
     /// Logs the state of a simulation at its current step: robots, objects, contacts.
     pub fn log_state(&self, sim: &Simulation) -> Result<(), VizError> {
+        self.send_layout_once(sim, RunKind::Grasp)?;
         self.set_time(sim);
         let names = robot_names(sim.robots.len());
         let frame = Frame::from_simulation(sim);
@@ -247,7 +337,8 @@ impl RerunStream {
                 &Points2D::new(strip(spring))
                     .with_colors([colour(SPRING_COLOUR)])
                     .with_radii([-3.0])
-                    .with_labels((1..=spring.len()).map(|k| format!("J{k}"))),
+                    .with_labels((1..=spring.len()).map(|k| format!("J{k}")))
+                    .with_show_labels(false),
             )?;
             let n = r.mechanism.control_points.len();
             let pts: Vec<Point> = (0..n)
@@ -258,7 +349,8 @@ impl RerunStream {
                 &Points2D::new(pts.iter().map(|&p| xy(p)))
                     .with_colors([colour(POINT_COLOUR)])
                     .with_radii([-4.0])
-                    .with_labels((1..=n).map(|k| format!("P{k}"))),
+                    .with_labels((1..=n).map(|k| format!("P{k}")))
+                    .with_show_labels(false),
             )?;
             if let Ok((_, model)) = r.model_at_targets() {
                 let ellipses = ellipses_of(sim, i, &model);
@@ -357,6 +449,7 @@ impl RerunStream {
 
     /// Logs a probe reading and the world state.
     pub fn log_probe(&self, sim: &Simulation, reading: &ProbeReading) -> Result<(), VizError> {
+        self.send_layout_once(sim, RunKind::Probe)?;
         self.log_state(sim)?;
         // The gauge pushes the point along the direction: the arrow ends at the tip.
         let arrow = reading.direction * (reading.force_n * PROBE_ARROW_M_PER_N);
