@@ -1,10 +1,13 @@
-//! Grasp benchmarks: the whole bundled regression suite (wall time, two jobs) and one grasp run
-//! of each object type (the steps of a run over its time give steps per second).
+//! Grasp benchmarks: the whole bundled regression suite (wall time, two jobs), one grasp run of
+//! each object type (the steps of a run over its time give steps per second), and the sponge run
+//! streamed to an in-memory Rerun recording (the cost of streaming, every 10 ms of the run).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use flexloop::regress::run_suite;
 use flexloop::scene;
 use flexloop::sim::grasp::run_grasp;
+use flexloop::viz::stream::run_grasp_streamed;
+use flexloop::viz::RerunStream;
 use std::path::PathBuf;
 
 fn grasp(c: &mut Criterion) {
@@ -30,6 +33,15 @@ fn grasp(c: &mut Criterion) {
         let steps = run_grasp(&s, &spec).unwrap().metrics.steps;
         group.bench_function(format!("run_{name}_{steps}_steps"), |b| {
             b.iter(|| run_grasp(&s, &spec).unwrap())
+        });
+        group.bench_function(format!("run_{name}_streamed_to_memory"), |b| {
+            b.iter(|| {
+                let (stream, storage) = RerunStream::memory().unwrap();
+                let stream = stream.with_main_point(spec.main_point);
+                let (_, failed) = run_grasp_streamed(&s, &spec, &stream).unwrap();
+                assert!(failed.is_none());
+                storage
+            })
         });
     }
     group.finish();
