@@ -266,6 +266,19 @@ impl Receiver {
     }
 }
 
+impl Receiver {
+    /// Kills the receiver at once, as a crash would.
+    fn crash(mut self) {
+        let group = format!("-{}", self.child.id());
+        Command::new("kill")
+            .args(["-KILL", "--", &group])
+            .status()
+            .ok();
+        self.child.wait().ok();
+        std::mem::forget(self);
+    }
+}
+
 impl Drop for Receiver {
     fn drop(&mut self) {
         let group = format!("-{}", self.child.id());
@@ -328,4 +341,63 @@ fn a_run_streamed_live_arrives_as_it_was_saved() {
         "rerun rrd compare: {}",
         String::from_utf8_lossy(&compare.stdout)
     );
+}
+
+#[test]
+fn connecting_to_a_viewer_that_is_not_there_is_refused_at_once() {
+    // Port 1 on loopback: nothing listens there.
+    let (code, _, err) = flexloop(&[
+        "run",
+        "scenes/grasp-octagon-i.toml",
+        "--rerun",
+        "connect=rerun+http://127.0.0.1:1/proxy",
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("nothing answers at 127.0.0.1:1") && err.contains("--rerun spawn"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_viewer_that_crashes_mid_run_loses_nothing_of_the_run() {
+    let dir = Scratch::new("rrd-dies");
+    let live = dir.path("live.rrd");
+    let out = dir.path("out");
+    let receiver = Receiver::start(&live);
+    let url = format!("connect=rerun+http://127.0.0.1:{}/proxy", receiver.port);
+    let child = Command::new(env!("CARGO_BIN_EXE_flexloop"))
+        .args([
+            "run",
+            "scenes/grasp-sponge-i.toml",
+            "--rerun",
+            &url,
+            "--out",
+        ])
+        .arg(&out)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Kill the viewer while the run (about 1 s in the test profile) streams to it.
+    std::thread::sleep(Duration::from_millis(250));
+    let mut child = child;
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "the run ended before the viewer was killed: this test needs a longer run"
+    );
+    receiver.crash();
+    let done = child.wait_with_output().unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&done.stdout),
+        String::from_utf8_lossy(&done.stderr),
+    );
+    // The run goes on to its end: metrics printed, logs written, then the stream's failure.
+    assert_ne!(done.status.code(), Some(0), "{stdout}");
+    assert!(stdout.contains("grasp-sponge-i: held true"), "{stdout}");
+    assert!(stderr.contains("streaming to --rerun"), "{stderr}");
+    for log in ["grasp-sponge-i.json", "grasp-sponge-i.csv"] {
+        assert!(out.join(log).exists(), "{log} missing");
+    }
 }

@@ -32,25 +32,27 @@ pub fn run(a: &RunArgs) -> Result<()> {
     })?;
     let sinks = a.rerun.open()?;
     let running = || format!("running {}", a.scene.display());
-    let run = match &sinks {
-        None => run_grasp(&scene, grasp).with_context(running)?,
+    let (run, stream_failure) = match &sinks {
+        None => (run_grasp(&scene, grasp).with_context(running)?, None),
         Some(sinks) => {
             let stream = sinks
                 .recording(&scene.name)?
                 .with_main_point(grasp.main_point);
-            let (run, failed) = run_grasp_streamed(&scene, grasp, &stream).with_context(running)?;
-            if let Some(e) = failed {
-                // The run itself is good: keep its logs, then report the streaming failure.
-                if let Some(dir) = &a.out {
-                    record::write_run(dir, &scene.name, &run)?;
-                }
-                return Err(anyhow::Error::new(e).context("streaming to --rerun"));
-            }
-            run
+            run_grasp_streamed(&scene, grasp, &stream).with_context(running)?
         }
     };
+    // A failed stream loses nothing of the run: its logs are written and its metrics printed,
+    // then the failure is reported.
+    report(a, &scene.name, &run)?;
+    match stream_failure {
+        Some(e) => Err(anyhow::Error::new(e).context("streaming to --rerun")),
+        None => Ok(()),
+    }
+}
+
+fn report(a: &RunArgs, name: &str, run: &flexloop::sim::grasp::GraspRun) -> Result<()> {
     if let Some(dir) = &a.out {
-        record::write_run(dir, &scene.name, &run)?;
+        record::write_run(dir, name, run)?;
     }
     let m = &run.metrics;
     if a.json {
@@ -59,7 +61,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
     }
     println!(
         "{}: held {}, grasp margin {:.3} N{}, slip {:.2} mm",
-        scene.name,
+        name,
         m.held,
         m.grasp_margin_n,
         if m.margin_capped {

@@ -1,6 +1,7 @@
 //! Pictures of simulation states: a frame of plain geometry and an offscreen wgpu renderer.
 
 pub mod frame;
+mod live_sink;
 pub mod render;
 pub mod report;
 pub mod stream;

@@ -35,6 +35,7 @@ use super::frame::{
     ellipses_of, object_outlines, Frame, CHAIN_COLOUR, CONTACT_COLOUR, ELLIPSE_COLOUR,
     OBJECT_COLOUR, POINT_COLOUR, SPRING_COLOUR,
 };
+use super::live_sink::LiveSink;
 use super::VizError;
 use crate::mechanism::Point;
 use crate::sim::grasp::{GraspMetrics, SeriesRow};
@@ -43,14 +44,18 @@ use re_sdk::blueprint::{
     Blueprint, BlueprintActivation, ContainerLike, Horizontal, Spatial2DView, TimeSeriesView,
     Vertical,
 };
-use re_sdk::sink::{FileSink, GrpcSink, LogSink, SinkFlushError};
+use re_sdk::sink::{FileSink, LogSink, SinkFlushError};
 use re_sdk::{RecordingStream, RecordingStreamBuilder};
 use re_sdk_types::archetypes::{Arrows2D, LineStrips2D, Points2D, Scalars, Transform3D};
 use re_sdk_types::components::Color;
+use std::net::{TcpStream, ToSocketAddrs};
 use std::path::PathBuf;
 use std::str::FromStr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+
+/// How long a flush waits for the targets to take everything logged.
+pub const FLUSH_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(30);
 
 /// Length of a contact-force arrow per newton, m.
 pub const CONTACT_ARROW_M_PER_N: f64 = 0.01;
@@ -124,7 +129,18 @@ impl RerunSinks {
         let grpc = |url: &str| -> Result<Arc<dyn LogSink>, VizError> {
             match url.parse::<re_sdk::external::re_uri::RedapUri>() {
                 Ok(re_sdk::external::re_uri::RedapUri::Proxy(uri)) => {
-                    Ok(Arc::new(GrpcSink::new(uri)))
+                    // The SDK would queue for a viewer that is not there and block at the end;
+                    // one that does not answer now is an error now.
+                    let address = format!("{}:{}", uri.origin.host, uri.origin.port);
+                    let answers = address.to_socket_addrs().into_iter().flatten().any(|a| {
+                        TcpStream::connect_timeout(&a, std::time::Duration::from_secs(3)).is_ok()
+                    });
+                    if !answers {
+                        return Err(stream_error(format!(
+                            "nothing answers at {address} ({url}): start the viewer first (`rerun`), or use --rerun spawn"
+                        )));
+                    }
+                    Ok(Arc::new(LiveSink::new(uri, FLUSH_TIMEOUT)))
                 }
                 Ok(_) => Err(stream_error(format!(
                     "`{url}` is not a viewer's proxy address; use e.g. rerun+http://127.0.0.1:9876/proxy"
@@ -470,11 +486,17 @@ impl RerunStream {
         self.scalar("probe/displacement", reading.point_displacement_m)
     }
 
-    /// Waits until everything logged has reached the sinks.
+    /// Waits until everything logged has reached the sinks, at most [`FLUSH_TIMEOUT`].
     pub fn flush(&self) -> Result<(), VizError> {
         self.rec
-            .flush_blocking()
-            .map_err(|e| VizError::Stream(e.to_string()))
+            .flush_with_timeout(FLUSH_TIMEOUT)
+            .map_err(|e| match e {
+                SinkFlushError::Timeout => VizError::Stream(format!(
+                    "the recording did not reach every target within {} s (did the viewer stop?)",
+                    FLUSH_TIMEOUT.as_secs()
+                )),
+                e => VizError::Stream(e.to_string()),
+            })
     }
 }
 
