@@ -57,6 +57,9 @@ use std::sync::Arc;
 /// How long a flush waits for the targets to take everything logged.
 pub const FLUSH_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(30);
 
+/// What to do when `connect` finds nothing listening.
+const CONNECT_REMEDY: &str = "start the viewer first (`rerun`), or use --rerun spawn";
+
 /// Length of a contact-force arrow per newton, m.
 pub const CONTACT_ARROW_M_PER_N: f64 = 0.01;
 /// Length of the probe's force arrow per newton, m.
@@ -126,7 +129,7 @@ impl RerunSinks {
     /// Opens every target: spawns the viewer, parses the URLs, creates the files.
     pub fn open(targets: &[RerunTarget]) -> Result<Self, VizError> {
         let stream_error = |e: String| VizError::Stream(e);
-        let grpc = |url: &str| -> Result<Arc<dyn LogSink>, VizError> {
+        let grpc = |url: &str, remedy: &str| -> Result<Arc<dyn LogSink>, VizError> {
             match url.parse::<re_sdk::external::re_uri::RedapUri>() {
                 Ok(re_sdk::external::re_uri::RedapUri::Proxy(uri)) => {
                     // The SDK would queue for a viewer that is not there and block at the end;
@@ -137,7 +140,7 @@ impl RerunSinks {
                     });
                     if !answers {
                         return Err(stream_error(format!(
-                            "nothing answers at {address} ({url}): start the viewer first (`rerun`), or use --rerun spawn"
+                            "nothing answers at {address} ({url}): {remedy}"
                         )));
                     }
                     Ok(Arc::new(LiveSink::new(uri, FLUSH_TIMEOUT)))
@@ -159,13 +162,19 @@ impl RerunSinks {
                             "cannot spawn the viewer: {e} (install it with `pip install rerun-sdk==0.36.*`)"
                         ))
                     })?;
-                    grpc(&format!("rerun+http://127.0.0.1:{}/proxy", info.port))?
+                    grpc(
+                        &format!("rerun+http://127.0.0.1:{}/proxy", info.port),
+                        "the spawned viewer did not start (see its own message; without a display, use --rerun save=FILE.rrd and open the file where there is one)",
+                    )?
                 }
-                RerunTarget::Connect(None) => grpc(&format!(
-                    "rerun+http://127.0.0.1:{}/proxy",
-                    re_sdk::DEFAULT_SERVER_PORT
-                ))?,
-                RerunTarget::Connect(Some(url)) => grpc(url)?,
+                RerunTarget::Connect(None) => grpc(
+                    &format!(
+                        "rerun+http://127.0.0.1:{}/proxy",
+                        re_sdk::DEFAULT_SERVER_PORT
+                    ),
+                    CONNECT_REMEDY,
+                )?,
+                RerunTarget::Connect(Some(url)) => grpc(url, CONNECT_REMEDY)?,
                 RerunTarget::Save(path) => Arc::new(FileSink::new(path.clone()).map_err(|e| {
                     stream_error(format!("{}: {e}", path.display()))
                 })?),
