@@ -7,7 +7,9 @@ use common::{deg, paper_scene};
 use flexloop::control::constraints::crossing_links;
 use flexloop::control::{PlanError, PlanRequest, Planner, PlannerLimits, StiffnessTarget};
 use flexloop::mechanism::{LoopGeometry, Point};
-use flexloop::statics::{control_point_stiffness, solve, SolveOptions, Start, StiffnessMethod};
+use flexloop::statics::{
+    actuator_torques, control_point_stiffness, solve, SolveOptions, Start, StiffnessMethod,
+};
 use nalgebra::Vector2;
 
 fn probe(point: usize, stiffness: f64, weight: f64) -> StiffnessTarget {
@@ -39,6 +41,13 @@ fn check_plan_is_valid(plan: &flexloop::control::Plan, req: &PlanRequest, limits
     assert!(lp.joints.iter().chain(&rp.joints).all(|p| p.y >= 0.0));
     assert!(eq.tips.a.x < eq.tips.b.x);
     assert!(crossing_links(mech, &eq).is_none());
+    if let Some(limit) = limits.actuator_torque {
+        let torques = actuator_torques(mech, &eq).unwrap();
+        assert!(
+            torques.iter().all(|t| t.abs() <= limit),
+            "{torques:?} beyond {limit} N·m"
+        );
+    }
     // The reported achieved values are those of the scratch equilibrium.
     let points = control_point_stiffness(mech, &eq, StiffnessMethod::Exact).unwrap();
     for o in &plan.outcomes {
@@ -132,7 +141,7 @@ fn paper_distribution_ii_comes_close_and_i_matches_only_the_centre() {
 }
 
 #[test]
-fn soft_outer_points_are_limited_by_the_stability_margin() {
+fn soft_outer_points_are_limited_by_the_stability_margin_and_the_motors() {
     // Outer 10 N/m with P3 held low: reachable only next to a snap-through, so the margin binds.
     let scene = paper_scene();
     let mech = &scene.mechanism;
@@ -142,7 +151,19 @@ fn soft_outer_points_are_limited_by_the_stability_margin() {
         targets: vec![probe(1, 10.0, 1.0), probe(3, 10.0, 1.0)],
         tolerance: 0.1,
     };
-    let limits = scene.planner_limits;
+    // With the prototype's motors the torque binds first: the softest shapes need more than
+    // 0.389 N·m at one joint. Without a torque limit the stability margin binds.
+    let motors = Planner::new(mech, scene.planner_limits).plan(&req).unwrap();
+    check_plan_is_valid(&motors, &req, &scene.planner_limits);
+    assert!(
+        motors.binding.iter().any(|b| b.contains("torque")),
+        "{:?}",
+        motors.binding
+    );
+    let limits = PlannerLimits {
+        actuator_torque: None,
+        ..scene.planner_limits
+    };
     let plan = Planner::new(mech, limits).plan(&req).unwrap();
     check_plan_is_valid(&plan, &req, &limits);
     assert!(
@@ -160,6 +181,37 @@ fn soft_outer_points_are_limited_by_the_stability_margin() {
     let stiffer = Planner::new(mech, wide).plan(&req).unwrap();
     check_plan_is_valid(&stiffer, &req, &wide);
     assert!(stiffer.objective > plan.objective);
+}
+
+#[test]
+fn plans_stay_within_the_motors_torque() {
+    // Distribution (ii) needs 0.383 of the prototype's 0.389 N·m at L1. With motors of 0.30 N·m
+    // the planner must find another shape the motors can hold, with the torque rule binding.
+    let scene = paper_scene();
+    let mech = &scene.mechanism;
+    let req = scene.distributions[1].request.clone();
+    let free = Planner::new(mech, scene.planner_limits).plan(&req).unwrap();
+    let needed = actuator_torques(mech, &free.equilibrium)
+        .unwrap()
+        .iter()
+        .fold(0.0f64, |m, t| m.max(t.abs()));
+    assert!(
+        needed > 0.30 && needed <= scene.drive.joint_torque_limit(),
+        "{needed}"
+    );
+    let weak = PlannerLimits {
+        actuator_torque: Some(0.30),
+        ..scene.planner_limits
+    };
+    let plan = Planner::new(mech, weak).plan(&req).unwrap();
+    check_plan_is_valid(&plan, &req, &weak);
+    assert!(
+        plan.binding.iter().any(|b| b.contains("torque")),
+        "{:?}",
+        plan.binding
+    );
+    // Giving up torque costs stiffness accuracy.
+    assert!(plan.objective >= free.objective);
 }
 
 #[test]

@@ -1,5 +1,6 @@
-//! Exact sensitivities of the equilibrium, the control points, the compliance and the stability
-//! margin with respect to the actuator angles, against central finite differences.
+//! Exact sensitivities of the equilibrium, the control points, the compliance, the stability
+//! margin and the actuators' holding torques with respect to the actuator angles, against central
+//! finite differences.
 //!
 //! Tolerance 1e-5 relative (the contract), measured against the largest entry of each
 //! derivative. A step of 1e-5 rad gives a truncation error of order (1e-5)² relative to the
@@ -8,10 +9,11 @@
 
 mod common;
 
-use common::{deg, paper_scene, ASYMMETRIC_DEG};
+use common::{deg, max_abs_diff, paper_scene, ASYMMETRIC_DEG};
+use flexloop::control::constraints::holding_torques;
 use flexloop::mechanism::LoopGeometry;
 use flexloop::mechanism::Mechanism;
-use flexloop::statics::{sensitivity, solve, Equilibrium, SolveOptions, Start};
+use flexloop::statics::{actuator_torques, sensitivity, solve, Equilibrium, SolveOptions, Start};
 
 const STEP: f64 = 1e-5;
 const REL_TOL: f64 = 1e-5;
@@ -68,6 +70,14 @@ fn sensitivities_match_finite_differences() {
                 &[s.internal_force[(0, j)], s.internal_force[(1, j)]],
                 &[d(&|e| e.internal_force.x), d(&|e| e.internal_force.y)],
             );
+            // The torques the actuators hold (the planner's torque rule) and their gradient.
+            let (torques, grads) = holding_torques(mech, &eq, &s).unwrap();
+            assert!(max_abs_diff(&torques, &actuator_torques(mech, &eq).unwrap()) < 1e-12);
+            let fd_tau: Vec<f64> = (0..q.len())
+                .map(|i| d(&|e| actuator_torques(mech, e).unwrap()[i]))
+                .collect();
+            let ex_tau: Vec<f64> = grads.iter().map(|g| g[j]).collect();
+            check(&format!("{tag} dτ"), &ex_tau, &fd_tau);
             check(
                 &format!("{tag} λ_min"),
                 &[s.min_eigenvalue[j]],

@@ -20,6 +20,9 @@ pub struct PlannerLimits {
     /// Largest allowed height of the elastic joints, m: an object's face, so that the spring
     /// part closes on it from below instead of folding through it. `None`: no ceiling.
     pub ceiling: Option<f64>,
+    /// Largest torque an actuated joint may have to hold, N·m (the drive's limit: a plan the
+    /// motors cannot hold is not a plan). `None`: unlimited.
+    pub actuator_torque: Option<f64>,
 }
 
 impl Default for PlannerLimits {
@@ -28,6 +31,7 @@ impl Default for PlannerLimits {
             stability_margin: 0.01,
             ground_clearance: 0.0,
             ceiling: None,
+            actuator_torque: None,
         }
     }
 }
@@ -153,7 +157,80 @@ pub fn slacks(
         scale: mech.spring.max_rate(),
         gradient: sens.min_eigenvalue.clone(),
     });
+    if let Some(limit) = limits.actuator_torque {
+        if let Some(torques) = holding_torques(mech, eq, sens) {
+            for ((name, tau), grad) in names.iter().zip(torques.0).zip(torques.1) {
+                out.push(Slack {
+                    name: format!("joint {name} torque below {limit:.3} N·m"),
+                    value: limit - tau,
+                    scale: limit,
+                    gradient: -grad.clone(),
+                });
+                out.push(Slack {
+                    name: format!("joint {name} torque above −{limit:.3} N·m"),
+                    value: limit + tau,
+                    scale: limit,
+                    gradient: grad,
+                });
+            }
+        }
+    }
     out
+}
+
+/// The torques the actuated joints hold at the equilibrium ([`crate::statics::actuator_torques`])
+/// and their gradients `dτ_j/dq`.
+///
+/// Left chain: `τ_j = J_A[:,j]·λ − k_1 (θE1 − θ⁰_1)`; right chain:
+/// `τ_j = −J_B[:,j]·λ + k_Ne (θENe − θ⁰_Ne)`, with the tip Jacobians' columns
+/// `J[:,j] = ẑ × (tip − p_j)` and so `∂J[:,j]/∂q_i = −(tip − p_max(i,j))` within a chain. The
+/// equilibrium's response enters through `dλ/dq`, `dθE1/dq` and `dθENe/dq`.
+pub fn holding_torques(
+    mech: &Mechanism,
+    eq: &Equilibrium,
+    sens: &Sensitivity,
+) -> Option<(Vec<f64>, Vec<DVector<f64>>)> {
+    let (lp, rp) = mech.chain_poses(&eq.q).ok()?;
+    let nq = eq.q.len();
+    let nl = mech.left.joint_count();
+    let s = &mech.spring;
+    let last = s.joint_count() - 1;
+    let lam = eq.internal_force;
+    let dlam = |i: usize| Point::new(sens.internal_force[(0, i)], sens.internal_force[(1, i)]);
+    let mut torques = Vec::with_capacity(nq);
+    let mut grads = Vec::with_capacity(nq);
+    for (chain, pose, offset, sign) in [(&mech.left, &lp, 0, 1.0), (&mech.right, &rp, nl, -1.0)] {
+        let jac = chain.tip_jacobian(pose);
+        let tip = *pose.joints.last()?;
+        let n = chain.joint_count();
+        for j in 0..n {
+            let column = Point::new(jac[(0, j)], jac[(1, j)]);
+            // The end spring's twist: k_1(θE1 − θ⁰_1) on the left, k_Ne(θENe − θ⁰_Ne) on the right.
+            let (twist, dtwist): (f64, Box<dyn Fn(usize) -> f64>) = if sign > 0.0 {
+                (
+                    s.spring_rates[0] * (eq.theta_e[0] - s.rest_angles[0]),
+                    Box::new(|i| s.spring_rates[0] * sens.theta[(0, i)]),
+                )
+            } else {
+                (
+                    s.spring_rates[last] * (eq.theta_e[last] - s.rest_angles[last]),
+                    Box::new(|i| s.spring_rates[last] * sens.theta_last[i]),
+                )
+            };
+            torques.push(sign * (column.dot(&lam) - twist));
+            let g = DVector::from_fn(nq, |i, _| {
+                let own = i >= offset && i < offset + n;
+                let dcolumn = if own {
+                    -(tip - pose.joints[(i - offset).max(j)])
+                } else {
+                    Point::zeros()
+                };
+                sign * (dcolumn.dot(&lam) + column.dot(&dlam(i)) - dtwist(i))
+            });
+            grads.push(g);
+        }
+    }
+    Some((torques, grads))
 }
 
 /// The first pair of links that cross, if any (links named `L1`, `S3`, `R2`, ...).

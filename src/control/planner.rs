@@ -107,7 +107,7 @@ pub const MAIN_POINT_TOLERANCE: f64 = 1e-9;
 
 const SEEDS: usize = 400;
 const RESTORED_SEEDS: usize = 24;
-const LOCAL_STARTS: usize = 6;
+const LOCAL_STARTS: usize = 8;
 const BARRIER_WEIGHTS: [f64; 5] = [1e-2, 1e-3, 1e-4, 1e-5, 1e-6];
 
 /// The planner for one mechanism.
@@ -236,18 +236,31 @@ impl<'a> Planner<'a> {
             }
         }
         seeds.sort_by(|a, b| a.0.total_cmp(&b.0));
+        // Seeds are pulled onto the manifold under the geometric rules only (the way there may
+        // need more torque than the motors have); each restored seed is then judged under every
+        // rule.
+        let geometric = Planner::new(
+            self.mech,
+            PlannerLimits {
+                actuator_torque: None,
+                ..self.limits
+            },
+        );
         let mut restored: Vec<State> = Vec::new();
         let mut tried = 0;
         for (_, q) in seeds {
             if tried == RESTORED_SEEDS {
                 break;
             }
-            let Some(st) = self.evaluate(req, &q, Start::Scratch) else {
+            let Some(st) = geometric.evaluate(req, &q, Start::Scratch) else {
                 continue;
             };
             tried += 1;
             closest = closest.min((st.main - req.main_target).norm());
-            if let Some(r) = self.restore(req, st, &mut closest) {
+            let restored_here = geometric
+                .restore(req, st, &mut closest)
+                .and_then(|r| self.evaluate(req, &r.q, Start::Warm(&r.eq.theta)));
+            if let Some(r) = restored_here {
                 let distinct = restored.iter().all(|o| {
                     o.q.iter()
                         .zip(&r.q)

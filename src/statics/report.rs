@@ -18,6 +18,8 @@ pub struct StiffnessReport {
     pub energy: f64,
     /// Closure multipliers `λ` (internal force), N.
     pub internal_force: [f64; 2],
+    /// Torques the actuated joints hold, N·m (left chain first).
+    pub actuator_torques: Vec<f64>,
     /// Whether the equilibrium is stable.
     pub stable: bool,
     /// Solver iterations.
@@ -90,6 +92,7 @@ impl StiffnessReport {
             theta_e: eq.theta_e.clone(),
             energy: eq.energy,
             internal_force: [eq.internal_force.x, eq.internal_force.y],
+            actuator_torques: super::actuator_torques(mech, eq)?,
             stable: eq.stable,
             iterations: eq.iterations,
             min_reduced_eigenvalue: eq.min_reduced_eigenvalue,
@@ -125,6 +128,15 @@ impl fmt::Display for StiffnessReport {
             f,
             "internal force λ     [N]: ({:.6}, {:.6})",
             self.internal_force[0], self.internal_force[1]
+        )?;
+        writeln!(
+            f,
+            "actuator torques   [N·m]: {}",
+            self.actuator_torques
+                .iter()
+                .map(|t| format!("{t:.4}"))
+                .collect::<Vec<_>>()
+                .join(", ")
         )?;
         writeln!(
             f,
