@@ -7,7 +7,8 @@ mod common;
 use common::as_built;
 use common::paper_scene;
 use flexloop::control::{
-    ControlError, LearningGains, ModelPlant, OnlineController, Planner, Plant, StiffnessStep,
+    ControlError, LearningGains, ModelPlant, OnlineController, Planner, PlannerLimits, Plant,
+    PlantError, StiffnessStep,
 };
 use flexloop::mechanism::Point;
 use flexloop::statics::{solve, SolveOptions, Start};
@@ -24,9 +25,14 @@ fn learning_cuts_the_main_point_error_tenfold_within_ten_trials() {
     let scene = paper_scene();
     let mech = &scene.mechanism;
     let dist = scene.distributions.iter().find(|d| d.name == "ii").unwrap();
-    let plan = Planner::new(mech, scene.planner_limits)
-        .plan(&dist.request)
-        .unwrap();
+    // Planned with 10 % torque headroom: the as-built plant's springs are up to 10 % stiffer, and
+    // (ii)'s plan at the full 0.389 N·m asks the plant's L1 for 0.394 N·m along the trajectory
+    // (the next test).
+    let limits = PlannerLimits {
+        actuator_torque: Some(0.9 * scene.drive.joint_torque_limit()),
+        ..scene.planner_limits
+    };
+    let plan = Planner::new(mech, limits).plan(&dist.request).unwrap();
     let mut ctl = OnlineController::new(
         mech,
         dist.request.main_point,
@@ -59,6 +65,47 @@ fn learning_cuts_the_main_point_error_tenfold_within_ten_trials() {
     assert!(
         errors[9] < first.max_error / 10.0,
         "errors per trial: {errors:?}"
+    );
+}
+
+#[test]
+fn a_shape_the_plants_motors_cannot_hold_ends_the_trial_with_a_clear_error() {
+    // (ii)'s plan uses 0.383 of the 0.389 N·m on the drawing model; the as-built plant's stiffer
+    // springs need more along the trajectory. The trial stops there instead of learning from the
+    // motors' give.
+    let scene = paper_scene();
+    let mech = &scene.mechanism;
+    let dist = scene.distributions.iter().find(|d| d.name == "ii").unwrap();
+    let plan = Planner::new(mech, scene.planner_limits)
+        .plan(&dist.request)
+        .unwrap();
+    let mut ctl = OnlineController::new(
+        mech,
+        dist.request.main_point,
+        dist.request.targets.clone(),
+        trajectory(),
+        &plan.q,
+        LearningGains::default(),
+        StiffnessStep::default(),
+    )
+    .unwrap();
+    let mut plant = ModelPlant::new(as_built(mech), scene.drive, dist.request.main_point);
+    let err = ctl.run_trial(&mut plant).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            ControlError::Plant {
+                trial: 0,
+                source: PlantError::TorqueLimit(_),
+                ..
+            }
+        ),
+        "{err}"
+    );
+    let text = err.to_string();
+    assert!(
+        text.contains("joint L1 needs") && text.contains("0.389 N·m"),
+        "{text}"
     );
 }
 

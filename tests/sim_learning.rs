@@ -74,6 +74,51 @@ fn learning_against_the_simulated_rig_cuts_the_error_tenfold() {
 }
 
 #[test]
+fn the_simulated_rig_reports_a_shape_its_motors_cannot_hold() {
+    // A stretched shape needs 3.2 N·m at a joint (see `sim_physics`): the servos give way, and
+    // the port says so instead of reporting where the point sagged to.
+    let scene = paper_scene();
+    let q = common::deg(&[90.0, -0.5, 90.0, 0.5]);
+    let torques = flexloop::statics::actuator_torques(
+        &scene.mechanism,
+        &flexloop::statics::solve(
+            &scene.mechanism,
+            &q,
+            flexloop::statics::Start::Scratch,
+            &[],
+            &Default::default(),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    assert!(
+        torques
+            .iter()
+            .any(|t| t.abs() > scene.drive.joint_torque_limit()),
+        "{torques:?}"
+    );
+    let start = common::deg(&[90.0, -30.0, 90.0, 30.0]);
+    let mut sim = Simulation::new(SimSettings::default());
+    let robot = sim
+        .add_robot(&scene.mechanism, &scene.drive, Placement::default(), &start)
+        .unwrap();
+    let mut motors = SimulatedMotors {
+        sim,
+        robot,
+        main_point: 2,
+        settle_time: 0.5,
+    };
+    // The held shape is fine.
+    flexloop::control::Plant::apply(&mut motors, &start).unwrap();
+    let err = flexloop::control::Plant::apply(&mut motors, &q).unwrap_err();
+    assert!(
+        matches!(err, flexloop::control::PlantError::TorqueLimit(_)),
+        "{err}"
+    );
+    assert!(err.to_string().contains("0.389 N·m"), "{err}");
+}
+
+#[test]
 fn a_command_beyond_the_joint_limits_is_refused() {
     let scene = paper_scene();
     let mut sim = Simulation::new(SimSettings::default());

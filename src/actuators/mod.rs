@@ -93,8 +93,24 @@ impl Plant for SimulatedMotors {
             other => PlantError::Failed(other.to_string()),
         };
         self.command(q).map_err(fail)?;
-        self.wait(self.settle_time).map_err(fail)?;
+        // Servos may touch their torque limit while they move; one still there over the last
+        // fifth of the settle cannot hold the shape.
+        self.wait(0.8 * self.settle_time).map_err(fail)?;
+        let before = self.sim.robots[self.robot].saturated_steps;
+        let rest = 0.2 * self.settle_time;
+        self.wait(rest).map_err(fail)?;
         let robot = &self.sim.robots[self.robot];
+        let steps = robot.saturated_steps - before;
+        let of = (rest / self.sim.settings().timestep).round();
+        if steps as f64 >= 0.5 * of {
+            let limit = robot
+                .servos
+                .first()
+                .map_or(0.0, |s| s.settings.torque_limit);
+            return Err(PlantError::TorqueLimit(format!(
+                "a servo was at its {limit:.3} N·m limit in {steps} of the last {of:.0} steps of the settle"
+            )));
+        }
         let p = robot.control_point_world(&self.sim.world, self.main_point);
         Ok(robot.placement.to_local(p))
     }

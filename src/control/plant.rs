@@ -17,6 +17,11 @@ pub enum PlantError {
     /// The plant stopped answering or failed.
     #[error("the plant failed: {0}")]
     Failed(String),
+    /// The motors cannot hold the commanded shape: a servo is at its torque limit once settled.
+    /// A learning correction from such a trial would chase the motors' give, not the model's
+    /// error.
+    #[error("the motors cannot hold this command: {0}; plan a shape that needs less torque")]
+    TorqueLimit(String),
 }
 
 /// Something that moves the actuators and reports the main control point.
@@ -62,6 +67,15 @@ impl Plant for ModelPlant {
             None => Start::Scratch,
         };
         let eq = statics::solve(&self.mechanism, &held, start, &[], &SolveOptions::default())?;
+        let limit = self.drive.joint_torque_limit();
+        let torques = statics::actuator_torques(&self.mechanism, &eq)?;
+        let names = self.mechanism.actuated_joint_names();
+        if let Some((name, t)) = names.iter().zip(&torques).find(|(_, t)| t.abs() > limit) {
+            return Err(PlantError::TorqueLimit(format!(
+                "joint {name} needs {:.3} N·m of the {limit:.3} N·m the drive gives",
+                t.abs()
+            )));
+        }
         let geo = LoopGeometry::new(&self.mechanism.spring, eq.tips, &eq.theta);
         let p = geo.point_position(self.mechanism.control_points[self.main_point]);
         self.state = Some(eq.theta);
