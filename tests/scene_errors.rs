@@ -182,3 +182,21 @@ fn unknown_object_shape_is_refused_with_the_kinds_allowed() {
         "{message}"
     );
 }
+
+#[test]
+fn a_torque_share_beyond_the_limit_is_refused_and_a_smaller_one_limits_plans() {
+    let text = paper_text().replace(
+        "stability_margin = 0.01",
+        "stability_margin = 0.01\ntorque_share = 1.5",
+    );
+    let (line, _, message) = error_of(&text);
+    assert_eq!(line, line_of(&text, "torque_share"));
+    assert!(message.contains("at most 1"), "{message}");
+    let text = paper_text().replace(
+        "stability_margin = 0.01",
+        "stability_margin = 0.01\ntorque_share = 0.9",
+    );
+    let s = scene::parse(&text, Path::new("headroom.toml")).unwrap();
+    let limit = s.planner_limits.actuator_torque.unwrap();
+    assert!((limit - 0.9 * s.drive.joint_torque_limit()).abs() < 1e-12);
+}

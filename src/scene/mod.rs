@@ -265,7 +265,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
             stability_margin: c.stability_margin.0,
             ground_clearance: c.ground_clearance.0,
             ceiling: None,
-            actuator_torque: Some(drive.joint_torque_limit()),
+            actuator_torque: Some(c.torque_share.0 * drive.joint_torque_limit()),
         },
         tolerance,
         distributions,

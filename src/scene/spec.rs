@@ -208,6 +208,9 @@ pub struct ControlSpec {
     pub ground_clearance: NonNegative,
     /// Relative tolerance within which a stiffness target counts as met.
     pub tolerance: Positive,
+    /// Share of the drive's joint torque limit a plan may ask of a motor (1: the limit itself;
+    /// less leaves headroom, e.g. for a rig stiffer than its drawing).
+    pub torque_share: ShareOfLimit,
     /// `[[control.distributions]]`: named stiffness distributions with a held main point.
     pub distributions: Vec<DistributionSpec>,
 }
@@ -218,6 +221,7 @@ impl Default for ControlSpec {
             stability_margin: NonNegative(0.01),
             ground_clearance: NonNegative(0.0),
             tolerance: Positive(0.1),
+            torque_share: ShareOfLimit(1.0),
             distributions: Vec::new(),
         }
     }
@@ -431,6 +435,13 @@ checked_number!(
     "A number in [0, 1].",
     |v| (0.0..=1.0).contains(&v),
     "a number from 0 to 1"
+);
+checked_number!(
+    ShareOfLimit,
+    f64,
+    "A number in (0, 1].",
+    |v| v > 0.0 && v <= 1.0,
+    "greater than 0 and at most 1 (a share of the limit)"
 );
 checked_number!(
     PositiveCount,
