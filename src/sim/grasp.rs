@@ -360,6 +360,7 @@ pub fn run_grasp_observed(
     let contacts = point_contacts(&sim, mech.control_points.len());
     let mut hold_frame = crate::viz::Frame::from_simulation(&sim);
     hold_frame.add_stiffness_ellipses(&crate::viz::stiffness_ellipses(&sim));
+    hold_frame.add_contact_forces(&super::contact_forces(&sim));
     for c in &contacts {
         if let (true, Some(p)) = (c.force_n > 1e-3, c.position) {
             hold_frame.discs.push(crate::viz::Disc {

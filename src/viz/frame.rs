@@ -85,6 +85,40 @@ impl Frame {
         }
     }
 
+    /// Adds each contact's force on the object as an arrow from the contact point, 40 mm per N
+    /// ([`super::stream::CONTACT_ARROW_M_PER_N`]), in the contact colour.
+    pub fn add_contact_forces(&mut self, contacts: &[crate::sim::ContactForce]) {
+        for c in contacts {
+            let v = c.force * super::stream::CONTACT_ARROW_M_PER_N;
+            let length = v.norm();
+            if length < 1e-4 {
+                continue;
+            }
+            let tip = c.position + v;
+            // Arrowhead: two 3 mm strokes 25° either side of the shaft.
+            let back = -v / length * 0.003;
+            let (s, co) = 25f64.to_radians().sin_cos();
+            let side = |sign: f64| {
+                tip + Point::new(
+                    co * back.x - sign * s * back.y,
+                    sign * s * back.x + co * back.y,
+                )
+            };
+            self.lines.push(Polyline {
+                points: vec![c.position, tip, side(1.0)],
+                closed: false,
+                width_px: 2.0,
+                colour: CONTACT_COLOUR,
+            });
+            self.lines.push(Polyline {
+                points: vec![tip, side(-1.0)],
+                closed: false,
+                width_px: 2.0,
+                colour: CONTACT_COLOUR,
+            });
+        }
+    }
+
     /// The state of a simulation: every robot's links (chains blue, spring part red) and control
     /// points, every object's outline (green) and the sponges' cells.
     pub fn from_simulation(sim: &Simulation) -> Frame {

@@ -21,7 +21,7 @@
 //! robots/NAME/main_point_error            Scalars, m (grasp runs: main point vs its model)
 //! objects/{octagon,sponge,..}             LineStrips2D: outlines (a sponge: every cell)
 //! contacts/points                         Points2D: link–object contact points
-//! contacts/forces                         Arrows2D: force on the object, 10 mm per N, labelled
+//! contacts/forces                         Arrows2D: force on the object, 40 mm per N, labelled
 //! grasp/pull_force                        Scalars, N
 //! grasp/slip                              Scalars, m
 //! grasp/contact_force/{lower,upper}       Scalars, N
@@ -61,7 +61,7 @@ pub const FLUSH_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(30
 const CONNECT_REMEDY: &str = "start the viewer first (`rerun`), or use --rerun spawn";
 
 /// Length of a contact-force arrow per newton, m.
-pub const CONTACT_ARROW_M_PER_N: f64 = 0.01;
+pub const CONTACT_ARROW_M_PER_N: f64 = 0.04;
 /// Length of the probe's force arrow per newton, m.
 pub const PROBE_ARROW_M_PER_N: f64 = 0.02;
 
