@@ -20,20 +20,20 @@ fn trajectory() -> Vec<Point> {
         .collect()
 }
 
-#[test]
-fn learning_cuts_the_main_point_error_tenfold_within_ten_trials() {
-    let scene = paper_scene();
+/// Distribution (ii) planned with `torque_share` of the drive's limit, a controller along
+/// [`trajectory`] from it, and the as-built model plant.
+fn distribution_ii_on_the_as_built_plant(
+    scene: &flexloop::scene::Scene,
+    torque_share: f64,
+) -> (OnlineController<'_>, ModelPlant) {
     let mech = &scene.mechanism;
     let dist = scene.distributions.iter().find(|d| d.name == "ii").unwrap();
-    // Planned with 10 % torque headroom: the as-built plant's springs are up to 10 % stiffer, and
-    // (ii)'s plan at the full 0.389 N·m asks the plant's L1 for 0.394 N·m along the trajectory
-    // (the next test).
     let limits = PlannerLimits {
-        actuator_torque: Some(0.9 * scene.drive.joint_torque_limit()),
+        actuator_torque: Some(torque_share * scene.drive.joint_torque_limit()),
         ..scene.planner_limits
     };
     let plan = Planner::new(mech, limits).plan(&dist.request).unwrap();
-    let mut ctl = OnlineController::new(
+    let ctl = OnlineController::new(
         mech,
         dist.request.main_point,
         dist.request.targets.clone(),
@@ -43,7 +43,17 @@ fn learning_cuts_the_main_point_error_tenfold_within_ten_trials() {
         StiffnessStep::default(),
     )
     .unwrap();
-    let mut plant = ModelPlant::new(as_built(mech), scene.drive, dist.request.main_point);
+    let plant = ModelPlant::new(as_built(mech), scene.drive, dist.request.main_point);
+    (ctl, plant)
+}
+
+#[test]
+fn learning_cuts_the_main_point_error_tenfold_within_ten_trials() {
+    // Planned with 10 % torque headroom: the as-built plant's springs are up to 10 % stiffer, and
+    // (ii)'s plan at the full 0.389 N·m asks the plant's L1 for 0.394 N·m along the trajectory
+    // (the next test).
+    let scene = paper_scene();
+    let (mut ctl, mut plant) = distribution_ii_on_the_as_built_plant(&scene, 0.9);
     let first = ctl.run_trial(&mut plant).unwrap();
     assert!(
         first.max_error > 1e-3,
@@ -74,22 +84,7 @@ fn a_shape_the_plants_motors_cannot_hold_ends_the_trial_with_a_clear_error() {
     // springs need more along the trajectory. The trial stops there instead of learning from the
     // motors' give.
     let scene = paper_scene();
-    let mech = &scene.mechanism;
-    let dist = scene.distributions.iter().find(|d| d.name == "ii").unwrap();
-    let plan = Planner::new(mech, scene.planner_limits)
-        .plan(&dist.request)
-        .unwrap();
-    let mut ctl = OnlineController::new(
-        mech,
-        dist.request.main_point,
-        dist.request.targets.clone(),
-        trajectory(),
-        &plan.q,
-        LearningGains::default(),
-        StiffnessStep::default(),
-    )
-    .unwrap();
-    let mut plant = ModelPlant::new(as_built(mech), scene.drive, dist.request.main_point);
+    let (mut ctl, mut plant) = distribution_ii_on_the_as_built_plant(&scene, 1.0);
     let err = ctl.run_trial(&mut plant).unwrap_err();
     assert!(
         matches!(
