@@ -7,27 +7,7 @@ mod common;
 
 use common::crate_path;
 use flexloop::regress::run_suite;
-use std::path::Path;
 use std::process::Command;
-
-/// Decodes an RGB or RGBA PNG into RGBA rows.
-fn read_png(path: &Path) -> (u32, u32, Vec<[u8; 4]>) {
-    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));
-    let mut reader = decoder.read_info().unwrap();
-    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
-    let info = reader.next_frame(&mut buf).unwrap();
-    let channels = info.color_type.samples();
-    assert_eq!(info.bit_depth, png::BitDepth::Eight);
-    let pixels = buf[..info.buffer_size()]
-        .chunks(channels)
-        .map(|c| match channels {
-            3 => [c[0], c[1], c[2], 255],
-            4 => [c[0], c[1], c[2], c[3]],
-            _ => panic!("unexpected PNG colour type {:?}", info.color_type),
-        })
-        .collect();
-    (info.width, info.height, pixels)
-}
 
 /// Pixels within 24 per channel of `colour` (antialiasing and scaling blend the edges; the
 /// colours checked are at least 60 apart in some channel from each other and from grey).
@@ -76,7 +56,7 @@ fn the_report_renders_in_a_headless_browser() {
         "{}",
         String::from_utf8_lossy(&status.stderr)
     );
-    let (w, h, pixels) = read_png(&shot);
+    let (w, h, pixels) = common::read_png(&shot);
     assert_eq!((w, h), (1200, 2000));
     // Both scene pictures: thick chain links, hundreds of pixels each.
     let chain = count(&pixels, [40, 70, 160]);

@@ -196,6 +196,51 @@ fn a_saved_probe_recording_holds_the_gauge_and_the_robot() {
     }
     // The gauge logs its tip and its force arrow at every row.
     assert_eq!(rows.get("/probe/gauge").copied(), Some(2 * n), "{rows:?}");
+
+    // The real viewer, headless (on Mesa's software Vulkan where there is no GPU), opens the
+    // recording with its layout and shows the robot upright: in the world view (the left part
+    // of the window, right of the side panel) the spring part (red) lies above the actuator
+    // chains (blue), which stand on the ground.
+    let shot = dir.path("viewer.png");
+    let bin = std::env::var("FLEXLOOP_RERUN").unwrap_or_else(|_| "rerun".into());
+    let status = Command::new(&bin)
+        .arg(&rrd)
+        .args(["--headless", "--window-size", "1200x800", "--screenshot-to"])
+        .arg(&shot)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap_or_else(|e| panic!("cannot start `{bin}` ({e}): `pip install rerun-sdk==0.36.*`"));
+    assert!(status.success(), "the headless viewer failed: {status}");
+    let (w, h, pixels) = common::read_png(&shot);
+    let world = |x: u32, y: u32| {
+        x > w * 17 / 100 && x < w * 52 / 100 && y > h * 5 / 100 && y < h * 69 / 100
+    };
+    let rows_of = |colour: [u8; 3]| -> Vec<u32> {
+        (0..h)
+            .flat_map(|y| (0..w).map(move |x| (x, y)))
+            .filter(|&(x, y)| world(x, y))
+            .filter(|&(x, y)| {
+                let p = pixels[(y * w + x) as usize];
+                (0..3).all(|i| (p[i] as i32 - colour[i] as i32).abs() <= 30)
+            })
+            .map(|(_, y)| y)
+            .collect()
+    };
+    let mean = |v: &[u32]| v.iter().map(|&y| y as f64).sum::<f64>() / v.len().max(1) as f64;
+    let (spring, chains) = (rows_of([200, 60, 40]), rows_of([40, 70, 160]));
+    assert!(
+        spring.len() > 500 && chains.len() > 500,
+        "{} spring and {} chain pixels in the world view",
+        spring.len(),
+        chains.len()
+    );
+    assert!(
+        mean(&spring) < mean(&chains) - 0.1 * h as f64,
+        "spring part at row {:.0}, chains at row {:.0}: the robot is not upright",
+        mean(&spring),
+        mean(&chains)
+    );
 }
 
 #[test]

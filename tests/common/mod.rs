@@ -73,3 +73,24 @@ pub fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
         .map(|(x, y)| (x - y).abs())
         .fold(0.0, f64::max)
 }
+
+/// Decodes an 8-bit RGB or RGBA PNG (a screenshot) into RGBA pixels, row by row.
+pub fn read_png(path: &std::path::Path) -> (u32, u32, Vec<[u8; 4]>) {
+    let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut reader = png::Decoder::new(std::io::BufReader::new(file))
+        .read_info()
+        .unwrap();
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    assert_eq!(info.bit_depth, png::BitDepth::Eight, "{}", path.display());
+    let channels = info.color_type.samples();
+    let pixels = buf[..info.buffer_size()]
+        .chunks(channels)
+        .map(|c| match channels {
+            3 => [c[0], c[1], c[2], 255],
+            4 => [c[0], c[1], c[2], c[3]],
+            _ => panic!("{}: colour type {:?}", path.display(), info.color_type),
+        })
+        .collect();
+    (info.width, info.height, pixels)
+}
