@@ -298,7 +298,14 @@ impl RerunStream {
             .map_err(|e| VizError::Stream(e.to_string()))?;
         // Rerun's 2D views draw y downward (image coordinates); the world's y is up. A mirror on
         // each spatial root shows the scene upright and leaves the logged values as they are.
-        for root in ["robots", "objects", "contacts", "probe"] {
+        let has_objects = !sim.objects.is_empty() || !sim.sponges.is_empty();
+        let roots = [
+            ("robots", true),
+            ("objects", has_objects),
+            ("contacts", has_objects),
+            ("probe", kind == RunKind::Probe),
+        ];
+        for (root, _) in roots.iter().filter(|(_, present)| *present) {
             self.rec
                 .log_static(root, &Transform3D::from_scale([1.0, -1.0, 1.0]))
                 .map_err(|e| VizError::Stream(e.to_string()))?;
