@@ -307,7 +307,7 @@ impl RerunStream {
         ];
         for (root, _) in roots.iter().filter(|(_, present)| *present) {
             self.rec
-                .log_static(root, &Transform3D::from_scale([1.0, -1.0, 1.0]))
+                .log_static(*root, &Transform3D::from_scale([1.0, -1.0, 1.0]))
                 .map_err(|e| VizError::Stream(e.to_string()))?;
         }
         Ok(())
