@@ -80,5 +80,19 @@ pub fn run(a: &RegressArgs) -> Result<bool> {
     }
     let passed = summary.scenes.iter().filter(|s| s.pass).count();
     println!("{passed} of {} scenes pass", summary.scenes.len());
+    // The suite's results stand (printed and written); a recording asked for and not made is
+    // still an error.
+    let unstreamed: Vec<&str> = summary
+        .scenes
+        .iter()
+        .filter(|s| s.stream_error.is_some())
+        .map(|s| s.scene.as_str())
+        .collect();
+    if !unstreamed.is_empty() {
+        anyhow::bail!(
+            "streaming to --rerun failed for {} (see above)",
+            unstreamed.join(", ")
+        );
+    }
     Ok(summary.all_pass())
 }
