@@ -128,8 +128,11 @@ pub struct RerunSinks {
 impl RerunSinks {
     /// Opens every target: spawns the viewer, parses the URLs, creates the files.
     pub fn open(targets: &[RerunTarget]) -> Result<Self, VizError> {
-        let stream_error = |e: String| VizError::Stream(e);
-        let grpc = |url: &str, remedy: &str| -> Result<Arc<dyn LogSink>, VizError> {
+        let grpc = |url: &str, remedy: &'static str| -> Result<Arc<dyn LogSink>, VizError> {
+            let bad = |reason: String| VizError::ViewerAddress {
+                url: url.to_string(),
+                reason,
+            };
             match url.parse::<re_sdk::external::re_uri::RedapUri>() {
                 Ok(re_sdk::external::re_uri::RedapUri::Proxy(uri)) => {
                     // The SDK would queue for a viewer that is not there and block at the end;
@@ -139,29 +142,24 @@ impl RerunSinks {
                         TcpStream::connect_timeout(&a, std::time::Duration::from_secs(3)).is_ok()
                     });
                     if !answers {
-                        return Err(stream_error(format!(
-                            "nothing answers at {address} ({url}): {remedy}"
-                        )));
+                        return Err(VizError::ViewerAbsent {
+                            address,
+                            url: url.to_string(),
+                            remedy,
+                        });
                     }
                     Ok(Arc::new(LiveSink::new(uri, FLUSH_TIMEOUT)))
                 }
-                Ok(_) => Err(stream_error(format!(
-                    "`{url}` is not a viewer's proxy address; use e.g. rerun+http://127.0.0.1:9876/proxy"
-                ))),
-                Err(e) => Err(stream_error(format!(
-                    "`{url}`: {e}; use e.g. rerun+http://127.0.0.1:9876/proxy"
-                ))),
+                Ok(_) => Err(bad("not a viewer's proxy address".into())),
+                Err(e) => Err(bad(e.to_string())),
             }
         };
         let mut sinks = Vec::new();
         for t in targets {
             sinks.push(match t {
                 RerunTarget::Spawn => {
-                    let info = re_sdk::spawn(&re_sdk::SpawnOptions::default()).map_err(|e| {
-                        stream_error(format!(
-                            "cannot spawn the viewer: {e} (install it with `pip install rerun-sdk==0.36.*`)"
-                        ))
-                    })?;
+                    let info = re_sdk::spawn(&re_sdk::SpawnOptions::default())
+                        .map_err(|e| VizError::Spawn(e.to_string()))?;
                     grpc(
                         &format!("rerun+http://127.0.0.1:{}/proxy", info.port),
                         "the spawned viewer did not start (see its own message; without a display, use --rerun save=FILE.rrd and open the file where there is one)",
@@ -175,9 +173,14 @@ impl RerunSinks {
                     CONNECT_REMEDY,
                 )?,
                 RerunTarget::Connect(Some(url)) => grpc(url, CONNECT_REMEDY)?,
-                RerunTarget::Save(path) => Arc::new(FileSink::new(path.clone()).map_err(|e| {
-                    stream_error(format!("{}: {e}", path.display()))
-                })?),
+                RerunTarget::Save(path) => {
+                    Arc::new(FileSink::new(path.clone()).map_err(|e| {
+                        VizError::RecordingFile {
+                            path: path.display().to_string(),
+                            reason: e.to_string(),
+                        }
+                    })?)
+                }
             });
         }
         Ok(RerunSinks { sinks })
