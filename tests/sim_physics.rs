@@ -5,7 +5,9 @@ mod common;
 
 use common::{deg, max_abs_diff, paper_scene};
 use flexloop::mechanism::Point;
-use flexloop::sim::{measure_probe_stiffness, Placement, ProbeSettings, SimSettings, Simulation};
+use flexloop::sim::{
+    measure_probe_stiffness, Placement, ProbeRequest, ProbeSettings, SimSettings, Simulation,
+};
 use flexloop::statics::{actuator_torques, solve, PointLoad, SolveOptions, Start};
 
 /// Configurations the prototype's motors can hold (every holding torque below the 0.389 N·m
@@ -88,11 +90,13 @@ fn check_probe(q_deg: [f64; 4]) {
     let mut worst: f64 = 0.0;
     for k in 0..mech.control_points.len() {
         let m = measure_probe_stiffness(
-            mech,
-            &scene.drive,
-            &q,
-            k,
-            Point::y(),
+            &ProbeRequest {
+                mechanism: mech,
+                drive: &scene.drive,
+                q: &q,
+                point: k,
+                direction: Point::y(),
+            },
             &ProbeSettings::default(),
             SimSettings::default(),
         )
@@ -144,11 +148,13 @@ fn near_stretched_loop_reads_as_very_stiff_or_as_motors_giving_way() {
     let mut strong = scene.drive;
     strong.motor_rated_power *= 40.0;
     let m = measure_probe_stiffness(
-        mech,
-        &strong,
-        &q,
-        2,
-        Point::x(),
+        &ProbeRequest {
+            mechanism: mech,
+            drive: &strong,
+            q: &q,
+            point: 2,
+            direction: Point::x(),
+        },
         &ProbeSettings::default(),
         SimSettings::default(),
     )
@@ -159,11 +165,13 @@ fn near_stretched_loop_reads_as_very_stiff_or_as_motors_giving_way() {
     assert!(m.relative_error().is_none());
     // The prototype's own motors (0.389 N·m) cannot hold 3.2 N·m: the run says so.
     let weak = measure_probe_stiffness(
-        mech,
-        &scene.drive,
-        &q,
-        2,
-        Point::x(),
+        &ProbeRequest {
+            mechanism: mech,
+            drive: &scene.drive,
+            q: &q,
+            point: 2,
+            direction: Point::x(),
+        },
         &ProbeSettings::default(),
         SimSettings::default(),
     )

@@ -5,7 +5,7 @@ use super::args;
 use anyhow::{bail, Result};
 use clap::Args;
 use flexloop::mechanism::Point;
-use flexloop::sim::{measure_probe_stiffness_observed, ProbeSettings};
+use flexloop::sim::{measure_probe_stiffness_observed, ProbeRequest, ProbeSettings};
 use serde::Serialize;
 
 #[derive(Debug, Args)]
@@ -57,11 +57,13 @@ pub fn run(a: &ProbeArgs) -> Result<()> {
     };
     let mut stream_error = None;
     let m = measure_probe_stiffness_observed(
-        &scene.mechanism,
-        &scene.drive,
-        &q,
-        a.point - 1,
-        Point::new(d[0], d[1]),
+        &ProbeRequest {
+            mechanism: &scene.mechanism,
+            drive: &scene.drive,
+            q: &q,
+            point: a.point - 1,
+            direction: Point::new(d[0], d[1]),
+        },
         &ProbeSettings::default(),
         scene.simulation,
         &mut |sim, reading| {

@@ -20,7 +20,7 @@ pub use contacts::{contact_forces, ContactForce};
 pub use object::{insert_object, ObjectShape};
 pub use probe::{
     measure_probe_stiffness, measure_probe_stiffness_observed, ProbeMeasurement, ProbeObserver,
-    ProbeReading, ProbeSettings,
+    ProbeReading, ProbeRequest, ProbeSettings,
 };
 pub use robot::{Placement, SimRobot, LINK_RADIUS};
 pub use servo::{Servo, ServoSettings};

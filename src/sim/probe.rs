@@ -109,42 +109,46 @@ pub struct ProbeReading {
 /// What an observer of a probe measurement sees every 10 ms: the world and the gauge.
 pub type ProbeObserver<'a> = dyn FnMut(&Simulation, &ProbeReading) + 'a;
 
-/// Settles a robot at `q`, pushes control point `point` (0-based) along `direction` with the
-/// gauge and fits the stiffness.
+/// What to probe: a robot of `mechanism` driven by `drive` holding actuator angles `q`, pushed
+/// at control point `point` (0-based) along `direction`.
+#[derive(Debug, Clone, Copy)]
+pub struct ProbeRequest<'a> {
+    /// The mechanism.
+    pub mechanism: &'a Mechanism,
+    /// Its drive (servo limits, encoders).
+    pub drive: &'a DriveModel,
+    /// Actuator angles held, rad (left chain first).
+    pub q: &'a [f64],
+    /// Control point, 0-based.
+    pub point: usize,
+    /// Push direction (normalised here).
+    pub direction: Point,
+}
+
+/// Settles the robot of `req`, pushes its control point with the gauge and fits the stiffness.
 pub fn measure_probe_stiffness(
-    mechanism: &Mechanism,
-    drive: &DriveModel,
-    q: &[f64],
-    point: usize,
-    direction: Point,
+    req: &ProbeRequest<'_>,
     settings: &ProbeSettings,
     sim_settings: SimSettings,
 ) -> Result<ProbeMeasurement, SimError> {
-    measure_probe_stiffness_observed(
+    measure_probe_stiffness_observed(req, settings, sim_settings, &mut |_, _| {})
+}
+
+/// As [`measure_probe_stiffness`], calling `observer` every 10 ms of the push (from when the
+/// gauge touches), e.g. to stream the measurement to a viewer.
+pub fn measure_probe_stiffness_observed(
+    req: &ProbeRequest<'_>,
+    settings: &ProbeSettings,
+    sim_settings: SimSettings,
+    observer: &mut ProbeObserver<'_>,
+) -> Result<ProbeMeasurement, SimError> {
+    let ProbeRequest {
         mechanism,
         drive,
         q,
         point,
         direction,
-        settings,
-        sim_settings,
-        &mut |_, _| {},
-    )
-}
-
-/// As [`measure_probe_stiffness`], calling `observer` every 10 ms of the push (from when the
-/// gauge touches), e.g. to stream the measurement to a viewer.
-#[allow(clippy::too_many_arguments)]
-pub fn measure_probe_stiffness_observed(
-    mechanism: &Mechanism,
-    drive: &DriveModel,
-    q: &[f64],
-    point: usize,
-    direction: Point,
-    settings: &ProbeSettings,
-    sim_settings: SimSettings,
-    observer: &mut ProbeObserver<'_>,
-) -> Result<ProbeMeasurement, SimError> {
+    } = *req;
     if point >= mechanism.control_points.len() {
         return Err(SimError::Build(format!(
             "control point P{} does not exist (the mechanism has P1..P{})",
