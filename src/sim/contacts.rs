@@ -22,38 +22,24 @@ pub struct ContactForce {
 /// Every contact point between a robot link and an object that carries force, with that force.
 pub fn contact_forces(sim: &Simulation) -> Vec<ContactForce> {
     let dt = sim.substep();
-    let objects = object_colliders(sim);
     let mut out = Vec::new();
     for (robot, r) in sim.robots.iter().enumerate() {
-        for l in r.all_links() {
-            for &c in sim.world.bodies[l].colliders() {
-                for &o in &objects {
-                    let Some(pair) = sim.world.narrow_phase.contact_pair(c, o) else {
-                        continue;
-                    };
-                    // The manifold normal points from collider1 to collider2; the impulse pushes
-                    // collider2 along it.
-                    let sign = if pair.collider1 == c { 1.0 } else { -1.0 };
-                    let link_pose = sim.world.colliders[c].position();
-                    for m in pair.solver_manifolds() {
-                        let n = Point::new(m.data.normal.x, m.data.normal.y) * sign;
-                        for pt in &m.points {
-                            if pt.data.impulse <= 0.0 {
-                                continue;
-                            }
-                            let local = if pair.collider1 == c {
-                                pt.local_p1
-                            } else {
-                                pt.local_p2
-                            };
-                            let w = link_pose.transform_point(local);
-                            out.push(ContactForce {
-                                robot,
-                                position: Point::new(w.x, w.y),
-                                force: n * (pt.data.impulse / dt),
-                            });
-                        }
-                    }
+        for (c, pair) in link_object_pairs(sim, r.all_links()) {
+            // The manifold normal points from collider1 to collider2; the impulse pushes
+            // collider2 along it.
+            let link_first = pair.collider1 == c;
+            let sign = if link_first { 1.0 } else { -1.0 };
+            let link_pose = sim.world.colliders[c].position();
+            for m in pair.solver_manifolds() {
+                let n = Point::new(m.data.normal.x, m.data.normal.y) * sign;
+                for pt in m.points.iter().filter(|pt| pt.data.impulse > 0.0) {
+                    let local = if link_first { pt.local_p1 } else { pt.local_p2 };
+                    let w = link_pose.transform_point(local);
+                    out.push(ContactForce {
+                        robot,
+                        position: Point::new(w.x, w.y),
+                        force: n * (pt.data.impulse / dt),
+                    });
                 }
             }
         }
@@ -74,65 +60,66 @@ pub(crate) fn object_colliders(sim: &Simulation) -> Vec<ColliderHandle> {
     out
 }
 
+/// Every contact pair between a collider of `links` and an object's collider, with the link's
+/// collider.
+fn link_object_pairs(
+    sim: &Simulation,
+    links: impl IntoIterator<Item = RigidBodyHandle>,
+) -> impl Iterator<Item = (ColliderHandle, &ContactPair)> {
+    let objects = object_colliders(sim);
+    let link_colliders: Vec<ColliderHandle> = links
+        .into_iter()
+        .flat_map(|l| sim.world.bodies[l].colliders().iter().copied())
+        .collect();
+    link_colliders.into_iter().flat_map(move |c| {
+        objects
+            .iter()
+            .filter_map(|&o| sim.world.narrow_phase.contact_pair(c, o))
+            .map(move |pair| (c, pair))
+            .collect::<Vec<_>>()
+    })
+}
+
 /// Contact force between a robot's links (or one spring link) and the object, N.
 pub(crate) fn contact_force(sim: &Simulation, robot: usize, spring_link: Option<usize>) -> f64 {
-    let dt = sim.substep();
     let r = &sim.robots[robot];
     let links: Vec<RigidBodyHandle> = match spring_link {
         Some(k) => vec![r.spring_links[k]],
         None => r.all_links(),
     };
-    let objects = object_colliders(sim);
-    let mut total = Vector::ZERO;
-    for l in links {
-        for &c in sim.world.bodies[l].colliders() {
-            for &o in &objects {
-                if let Some(pair) = sim.world.narrow_phase.contact_pair(c, o) {
-                    total += pair.total_impulse();
-                }
-            }
-        }
-    }
-    total.length() / dt
+    let total: Vector = link_object_pairs(sim, links)
+        .map(|(_, pair)| pair.total_impulse())
+        .sum();
+    total.length() / sim.substep()
 }
 
 /// Contact force and deepest contact point per control point of both robots.
 pub(crate) fn point_contacts(sim: &Simulation, points: usize) -> Vec<PointContact> {
-    let objects = object_colliders(sim);
     let mut out = Vec::new();
     for robot in 0..2 {
-        for k in 0..points.min(sim.robots[robot].spring_links.len()) {
-            let link =
-                sim.robots[robot].spring_links[sim.robots[robot].mechanism.control_points[k].link];
-            let force = contact_force(
-                sim,
-                robot,
-                Some(sim.robots[robot].mechanism.control_points[k].link),
-            );
+        let r = &sim.robots[robot];
+        for k in 0..points.min(r.spring_links.len()) {
+            let link = r.mechanism.control_points[k].link;
             let mut position = None;
             let mut deepest = f64::INFINITY;
-            for &c in sim.world.bodies[link].colliders() {
-                for &o in &objects {
-                    if let Some(pair) = sim.world.narrow_phase.contact_pair(c, o) {
-                        if let Some((_, contact)) = pair.find_deepest_contact() {
-                            if contact.dist < deepest {
-                                deepest = contact.dist;
-                                let local = if pair.collider1 == c {
-                                    contact.local_p1
-                                } else {
-                                    contact.local_p2
-                                };
-                                let p = sim.world.colliders[c].position().transform_point(local);
-                                position = Some([p.x, p.y]);
-                            }
-                        }
+            for (c, pair) in link_object_pairs(sim, [r.spring_links[link]]) {
+                if let Some((_, contact)) = pair.find_deepest_contact() {
+                    if contact.dist < deepest {
+                        deepest = contact.dist;
+                        let local = if pair.collider1 == c {
+                            contact.local_p1
+                        } else {
+                            contact.local_p2
+                        };
+                        let p = sim.world.colliders[c].position().transform_point(local);
+                        position = Some([p.x, p.y]);
                     }
                 }
             }
             out.push(PointContact {
                 robot,
                 point: k + 1,
-                force_n: force,
+                force_n: contact_force(sim, robot, Some(link)),
                 position,
             });
         }
@@ -142,20 +129,9 @@ pub(crate) fn point_contacts(sim: &Simulation, points: usize) -> Vec<PointContac
 
 /// Deepest penetration of any link into an object, m.
 pub(crate) fn deepest_penetration(sim: &Simulation) -> f64 {
-    let objects = object_colliders(sim);
-    let mut depth: f64 = 0.0;
-    for r in &sim.robots {
-        for l in r.all_links() {
-            for &c in sim.world.bodies[l].colliders() {
-                for &o in &objects {
-                    if let Some(pair) = sim.world.narrow_phase.contact_pair(c, o) {
-                        if let Some((_, contact)) = pair.find_deepest_contact() {
-                            depth = depth.max(-contact.dist);
-                        }
-                    }
-                }
-            }
-        }
-    }
-    depth
+    sim.robots
+        .iter()
+        .flat_map(|r| link_object_pairs(sim, r.all_links()))
+        .filter_map(|(_, pair)| pair.find_deepest_contact())
+        .fold(0.0, |depth: f64, (_, contact)| depth.max(-contact.dist))
 }
