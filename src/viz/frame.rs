@@ -123,6 +123,14 @@ impl Frame {
     /// points, every object's outline (green) and the sponges' cells.
     pub fn from_simulation(sim: &Simulation) -> Frame {
         let mut f = Frame::default();
+        f.add_robots(sim);
+        f.add_objects(sim);
+        f
+    }
+
+    /// Adds every robot's links and control points: per robot, in order, the left chain, the
+    /// right chain and the spring part.
+    pub fn add_robots(&mut self, sim: &Simulation) {
         let pose = |h: rapier2d_f64::prelude::RigidBodyHandle| {
             let b = &sim.world.bodies[h];
             (b.translation(), b.rotation().angle())
@@ -149,32 +157,36 @@ impl Frame {
                 (&r.left_links, &m.left.link_lengths),
                 (&r.right_links, &m.right.link_lengths),
             ] {
-                f.lines.push(Polyline {
+                self.lines.push(Polyline {
                     points: chain_pts(links, lengths),
                     closed: false,
                     width_px: 5.0,
                     colour: CHAIN_COLOUR,
                 });
             }
-            f.lines.push(Polyline {
+            self.lines.push(Polyline {
                 points: chain_pts(&r.spring_links, &m.spring.link_lengths),
                 closed: false,
                 width_px: 4.0,
                 colour: SPRING_COLOUR,
             });
             for k in 0..m.control_points.len() {
-                f.discs.push(Disc {
+                self.discs.push(Disc {
                     center: r.control_point_world(&sim.world, k),
                     radius_px: 4.0,
                     colour: POINT_COLOUR,
                 });
             }
         }
+    }
+
+    /// Adds every object's outline and the sponges' cells.
+    pub fn add_objects(&mut self, sim: &Simulation) {
         for (name, outlines) in object_outlines(sim) {
             // A sponge's cells are drawn thinner than a rigid object's outline.
             let width_px = if name.starts_with("sponge") { 2.0 } else { 3.0 };
             for points in outlines {
-                f.lines.push(Polyline {
+                self.lines.push(Polyline {
                     points,
                     closed: true,
                     width_px,
@@ -182,7 +194,6 @@ impl Frame {
                 });
             }
         }
-        f
     }
 }
 

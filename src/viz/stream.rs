@@ -278,6 +278,20 @@ fn strip(points: &[Point]) -> Vec<[f32; 2]> {
     points.iter().map(|p| [p.x as f32, p.y as f32]).collect()
 }
 
+/// A closed outline as a strip: its first point again at the end.
+fn closed_strip(points: &[Point]) -> Vec<[f32; 2]> {
+    let mut p = strip(points);
+    if let Some(&first) = p.first() {
+        p.push(first);
+    }
+    p
+}
+
+/// Whether the world has objects (and so contacts) to log.
+fn has_objects(sim: &Simulation) -> bool {
+    !sim.objects.is_empty() || !sim.sponges.is_empty()
+}
+
 fn xy(p: Point) -> [f32; 2] {
     [p.x as f32, p.y as f32]
 }
@@ -301,11 +315,10 @@ impl RerunStream {
             .map_err(|e| VizError::Stream(e.to_string()))?;
         // Rerun's 2D views draw y downward (image coordinates); the world's y is up. A mirror on
         // each spatial root shows the scene upright and leaves the logged values as they are.
-        let has_objects = !sim.objects.is_empty() || !sim.sponges.is_empty();
         let roots = [
             ("robots", true),
-            ("objects", has_objects),
-            ("contacts", has_objects),
+            ("objects", has_objects(sim)),
+            ("contacts", has_objects(sim)),
             ("probe", kind == RunKind::Probe),
         ];
         for (root, _) in roots.iter().filter(|(_, present)| *present) {
@@ -351,10 +364,11 @@ impl RerunStream {
         self.send_layout_once(sim, RunKind::Grasp)?;
         self.set_time(sim);
         let names = robot_names(sim.robots.len());
-        let frame = Frame::from_simulation(sim);
+        let mut frame = Frame::default();
+        frame.add_robots(sim);
         for (i, r) in sim.robots.iter().enumerate() {
             let base = format!("robots/{}", names[i]);
-            // The frame lists, per robot: left chain, right chain, spring part; then objects.
+            // The frame lists, per robot: left chain, right chain, spring part.
             let chains = [&frame.lines[3 * i], &frame.lines[3 * i + 1]];
             self.log(
                 &format!("{base}/actuator_chains"),
@@ -391,13 +405,9 @@ impl RerunStream {
                 let ellipses = ellipses_of(sim, i, &model);
                 self.log(
                     &format!("{base}/stiffness"),
-                    &LineStrips2D::new(ellipses.iter().map(|e| {
-                        let mut p = strip(&e.outline);
-                        p.push(p[0]);
-                        p
-                    }))
-                    .with_colors([colour(ELLIPSE_COLOUR)])
-                    .with_labels(ellipses.iter().map(|e| e.label())),
+                    &LineStrips2D::new(ellipses.iter().map(|e| closed_strip(&e.outline)))
+                        .with_colors([colour(ELLIPSE_COLOUR)])
+                        .with_labels(ellipses.iter().map(|e| e.label())),
                 )?;
                 if let Some(k) = self.main_point.filter(|&k| k < model.len()) {
                     let target = r.placement.to_world(model[k].position);
@@ -433,19 +443,13 @@ impl RerunStream {
             self.scalar(&format!("{base}/internal_force/y"), f.y)?;
         }
         for (name, outlines) in object_outlines(sim) {
-            let closed = outlines.iter().map(|l| {
-                let mut p = strip(l);
-                if let Some(&first) = p.first() {
-                    p.push(first);
-                }
-                p
-            });
             self.log(
                 &format!("objects/{name}"),
-                &LineStrips2D::new(closed).with_colors([colour(OBJECT_COLOUR)]),
+                &LineStrips2D::new(outlines.iter().map(|l| closed_strip(l)))
+                    .with_colors([colour(OBJECT_COLOUR)]),
             )?;
         }
-        if !sim.objects.is_empty() || !sim.sponges.is_empty() {
+        if has_objects(sim) {
             let contacts = contact_forces(sim);
             self.log(
                 "contacts/points",
