@@ -22,6 +22,14 @@ const HELD_DEG: [[f64; 4]; 7] = [
     [49.5274, 43.7273, 111.2062, 84.8487],
 ];
 
+/// The second robot of a grasp scene: facing down from y = 0.40 m.
+fn upside_down() -> Placement {
+    Placement {
+        origin: Point::new(0.0, 0.40),
+        angle: std::f64::consts::PI,
+    }
+}
+
 #[test]
 fn settled_simulation_matches_the_analytic_equilibrium() {
     // 5e-4 rad is the contract; the encoder resolution (3.07e-5 rad) and the servo dead band
@@ -68,10 +76,7 @@ fn a_robot_placed_upside_down_settles_to_the_same_shape() {
     let q = deg(&HELD_DEG[1]);
     let eq = solve(mech, &q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
     let mut sim = Simulation::new(SimSettings::default());
-    let placement = Placement {
-        origin: Point::new(0.0, 0.40),
-        angle: std::f64::consts::PI,
-    };
+    let placement = upside_down();
     let r = sim.add_robot(mech, &scene.drive, placement, &q).unwrap();
     sim.run_for(2.0).unwrap();
     let theta = sim.robots[r].elastic_angles(&sim.world);
@@ -286,13 +291,7 @@ fn the_closing_joint_carries_the_analytic_internal_force() {
     let mech = &scene.mechanism;
     let mut worst: f64 = 0.0;
     for q_deg in HELD_DEG {
-        for placement in [
-            Placement::default(),
-            Placement {
-                origin: Point::new(0.0, 0.40),
-                angle: std::f64::consts::PI,
-            },
-        ] {
+        for placement in [Placement::default(), upside_down()] {
             let mut sim = Simulation::new(SimSettings::default());
             let r = sim
                 .add_robot(mech, &scene.drive, placement, &deg(&q_deg))
