@@ -179,7 +179,7 @@ pub fn slacks(
 }
 
 /// The torques the actuated joints hold at the equilibrium ([`crate::statics::actuator_torques`])
-/// and their gradients `dτ_j/dq`.
+/// and their gradients `dτ_j/dq`, by the chain rule through the torque's formula:
 ///
 /// Left chain: `τ_j = J_A[:,j]·λ − k_1 (θE1 − θ⁰_1)`; right chain:
 /// `τ_j = −J_B[:,j]·λ + k_Ne (θENe − θ⁰_Ne)`, with the tip Jacobians' columns
@@ -190,6 +190,7 @@ pub fn holding_torques(
     eq: &Equilibrium,
     sens: &Sensitivity,
 ) -> Option<(Vec<f64>, Vec<DVector<f64>>)> {
+    let torques = crate::statics::actuator_torques(mech, eq).ok()?;
     let (lp, rp) = mech.chain_poses(&eq.q).ok()?;
     let nq = eq.q.len();
     let nl = mech.left.joint_count();
@@ -197,37 +198,31 @@ pub fn holding_torques(
     let last = s.joint_count() - 1;
     let lam = eq.internal_force;
     let dlam = |i: usize| Point::new(sens.internal_force[(0, i)], sens.internal_force[(1, i)]);
-    let mut torques = Vec::with_capacity(nq);
+    // d/dq of the end springs' twists k_1(θE1 − θ⁰_1) (left) and k_Ne(θENe − θ⁰_Ne) (right).
+    let dtwist_left: Vec<f64> = (0..nq)
+        .map(|i| s.spring_rates[0] * sens.theta[(0, i)])
+        .collect();
+    let dtwist_right: Vec<f64> = (0..nq)
+        .map(|i| s.spring_rates[last] * sens.theta_last[i])
+        .collect();
     let mut grads = Vec::with_capacity(nq);
-    for (chain, pose, offset, sign) in [(&mech.left, &lp, 0, 1.0), (&mech.right, &rp, nl, -1.0)] {
+    for (chain, pose, offset, sign, dtwist) in [
+        (&mech.left, &lp, 0, 1.0, &dtwist_left),
+        (&mech.right, &rp, nl, -1.0, &dtwist_right),
+    ] {
         let jac = chain.tip_jacobian(pose);
         let tip = *pose.joints.last()?;
         let n = chain.joint_count();
         for j in 0..n {
             let column = Point::new(jac[(0, j)], jac[(1, j)]);
-            // The end spring's twist: k_1(θE1 − θ⁰_1) on the left, k_Ne(θENe − θ⁰_Ne) on the right.
-            let (twist, dtwist): (f64, Box<dyn Fn(usize) -> f64>) = if sign > 0.0 {
-                (
-                    s.spring_rates[0] * (eq.theta_e[0] - s.rest_angles[0]),
-                    Box::new(|i| s.spring_rates[0] * sens.theta[(0, i)]),
-                )
-            } else {
-                (
-                    s.spring_rates[last] * (eq.theta_e[last] - s.rest_angles[last]),
-                    Box::new(|i| s.spring_rates[last] * sens.theta_last[i]),
-                )
-            };
-            torques.push(sign * (column.dot(&lam) - twist));
-            let g = DVector::from_fn(nq, |i, _| {
-                let own = i >= offset && i < offset + n;
-                let dcolumn = if own {
+            grads.push(DVector::from_fn(nq, |i, _| {
+                let dcolumn = if (offset..offset + n).contains(&i) {
                     -(tip - pose.joints[(i - offset).max(j)])
                 } else {
                     Point::zeros()
                 };
-                sign * (dcolumn.dot(&lam) + column.dot(&dlam(i)) - dtwist(i))
-            });
-            grads.push(g);
+                sign * (dcolumn.dot(&lam) + column.dot(&dlam(i)) - dtwist[i])
+            }));
         }
     }
     Some((torques, grads))
