@@ -312,13 +312,18 @@ impl Receiver {
 }
 
 impl Receiver {
-    /// Kills the receiver at once, as a crash would.
-    fn crash(mut self) {
+    /// Sends `signal` (`INT`, `KILL`) to the receiver's whole process group.
+    fn signal(&self, signal: &str) {
         let group = format!("-{}", self.child.id());
         Command::new("kill")
-            .args(["-KILL", "--", &group])
+            .args([&format!("-{signal}"), "--", &group])
             .status()
             .ok();
+    }
+
+    /// Kills the receiver at once, as a crash would.
+    fn crash(mut self) {
+        self.signal("KILL");
         self.child.wait().ok();
         std::mem::forget(self);
     }
@@ -326,11 +331,7 @@ impl Receiver {
 
 impl Drop for Receiver {
     fn drop(&mut self) {
-        let group = format!("-{}", self.child.id());
-        Command::new("kill")
-            .args(["-INT", "--", &group])
-            .status()
-            .ok();
+        self.signal("INT");
         let start = Instant::now();
         while start.elapsed() < Duration::from_secs(5) {
             if let Ok(Some(_)) = self.child.try_wait() {
@@ -338,10 +339,7 @@ impl Drop for Receiver {
             }
             std::thread::sleep(Duration::from_millis(50));
         }
-        Command::new("kill")
-            .args(["-KILL", "--", &group])
-            .status()
-            .ok();
+        self.signal("KILL");
         self.child.wait().ok();
     }
 }
