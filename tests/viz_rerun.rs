@@ -37,6 +37,11 @@ impl Drop for Scratch {
     }
 }
 
+/// The `rerun` command of `rerun-sdk==0.36.*`: `FLEXLOOP_RERUN`, else `rerun` on the PATH.
+fn rerun_command() -> String {
+    std::env::var("FLEXLOOP_RERUN").unwrap_or_else(|_| "rerun".into())
+}
+
 /// Every data chunk of a file's recordings, with the recording it belongs to (the viewer
 /// layouts, blueprint stores, are counted apart).
 fn chunks(path: &Path) -> Vec<(String, Chunk)> {
@@ -202,7 +207,7 @@ fn a_saved_probe_recording_holds_the_gauge_and_the_robot() {
     // of the window, right of the side panel) the spring part (red) lies above the actuator
     // chains (blue), which stand on the ground.
     let shot = dir.path("viewer.png");
-    let bin = std::env::var("FLEXLOOP_RERUN").unwrap_or_else(|_| "rerun".into());
+    let bin = rerun_command();
     let status = Command::new(&bin)
         .arg(&rrd)
         .args(["--headless", "--window-size", "1200x800", "--screenshot-to"])
@@ -285,7 +290,7 @@ impl Receiver {
             .local_addr()
             .unwrap()
             .port();
-        let bin = std::env::var("FLEXLOOP_RERUN").unwrap_or_else(|_| "rerun".into());
+        let bin = rerun_command();
         let child = Command::new(&bin)
             .args(["--bind", "127.0.0.1", "--port", &port.to_string(), "--save"])
             .arg(save)
@@ -373,7 +378,7 @@ fn a_run_streamed_live_arrives_as_it_was_saved() {
     drop(receiver);
     // Component values and timelines too, by the rerun command's own comparison (which leaves
     // out the wall-clock `log_time`).
-    let bin = std::env::var("FLEXLOOP_RERUN").unwrap_or_else(|_| "rerun".into());
+    let bin = rerun_command();
     let compare = Command::new(&bin)
         .args(["rrd", "compare", "--unordered"])
         .args([&live, &saved])
