@@ -2,6 +2,7 @@
 //! prints their results; errors get `anyhow` context here.
 
 mod args;
+mod log;
 mod plan;
 mod probe;
 mod regress;
@@ -36,6 +37,8 @@ enum Command {
     Regress(regress::RegressArgs),
     /// Draw a scene's simulation state to PNG (offscreen, wgpu).
     Render(render::RenderArgs),
+    /// Read run logs: `log info LOG`, `log export LOG --csv DIR`.
+    Log(log::LogArgs),
 }
 
 /// Exit status for bad input (scene, flags, geometry).
@@ -64,6 +67,7 @@ pub fn run() -> i32 {
         Command::Speed(a) => speed::run(&a).map(|()| 0),
         Command::Run(a) => run::run(&a).map(|()| 0),
         Command::Render(a) => render::run(&a).map(|()| 0),
+        Command::Log(a) => log::run(&a).map(|()| 0),
         // A regression that ran but fell short exits 1.
         Command::Regress(a) => regress::run(&a).map(|pass| if pass { 0 } else { EXIT_FAILURE }),
     };

@@ -5,7 +5,9 @@ use super::args;
 use anyhow::{bail, Result};
 use clap::Args;
 use flexloop::mechanism::Point;
-use flexloop::sim::{measure_probe_stiffness_observed, ProbeRequest, ProbeSettings};
+use flexloop::experiment::probe::{ProbeMeasurement, ProbeSettings};
+use flexloop::experiment::{NoRecorder, Recorder};
+use flexloop::regress::simulate_probe;
 use serde::Serialize;
 
 #[derive(Debug, Args)]
@@ -51,32 +53,27 @@ pub fn run(a: &ProbeArgs) -> Result<()> {
         bail!("--dir takes a non-zero direction NX,NY");
     }
     let sinks = a.rerun.open()?;
-    let stream = match &sinks {
-        Some(s) => Some(s.recording(&format!("{}-probe-P{}", scene.name, a.point))?),
+    let mut stream = match &sinks {
+        Some(s) => Some(flexloop::viz::RerunRecorder::new(
+            s.recording(&format!("{}-probe-P{}", scene.name, a.point))?,
+            scene.mechanism.clone(),
+        )),
         None => None,
     };
-    let mut stream_error = None;
-    let m = measure_probe_stiffness_observed(
-        &ProbeRequest {
-            mechanism: &scene.mechanism,
-            drive: &scene.drive,
-            q: &q,
-            point: a.point - 1,
-            direction: Point::new(d[0], d[1]),
-        },
+    let rec: &mut dyn Recorder = match stream.as_mut() {
+        Some(s) => s,
+        None => &mut NoRecorder,
+    };
+    let m = simulate_probe(
+        &scene,
+        &scene.drive,
+        &q,
+        a.point - 1,
+        Point::new(d[0], d[1]),
         &ProbeSettings::default(),
-        scene.simulation,
-        &mut |sim, reading| {
-            if let (Some(s), None) = (&stream, &stream_error) {
-                stream_error = s.log_probe(sim, reading).err();
-            }
-        },
+        rec,
     )?;
-    if let Some(s) = &stream {
-        if stream_error.is_none() {
-            stream_error = s.flush().err();
-        }
-    }
+    let stream_error = stream.and_then(|s| s.close().err());
     let out = ProbeJson {
         point: a.point,
         direction: [m.direction.x, m.direction.y],
@@ -99,7 +96,7 @@ pub fn run(a: &ProbeArgs) -> Result<()> {
     }
 }
 
-fn print_text(a: &ProbeArgs, m: &flexloop::sim::ProbeMeasurement) {
+fn print_text(a: &ProbeArgs, m: &ProbeMeasurement) {
     let measured = if m.beyond_resolution {
         format!(
             "at least {:.0} N/m (stiffer than the gauge resolves)",

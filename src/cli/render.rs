@@ -3,8 +3,9 @@
 use super::args;
 use anyhow::{Context, Result};
 use clap::Args;
-use flexloop::sim::grasp::run_grasp;
-use flexloop::sim::Simulation;
+use flexloop::experiment::NoRecorder;
+use flexloop::rig::WorldObserver;
+use flexloop::sim::{SimRig, Simulation};
 use flexloop::viz::{Frame, Renderer};
 use std::path::PathBuf;
 
@@ -26,6 +27,11 @@ pub struct RenderArgs {
     height: u32,
 }
 
+/// One simulation step: the period of a rig that only draws.
+fn sim_period(scene: &flexloop::scene::Scene) -> f64 {
+    scene.simulation.timestep
+}
+
 pub fn run(a: &RenderArgs) -> Result<()> {
     if !(a.at.is_finite() && a.at >= 0.0) {
         anyhow::bail!("--at {} must be a time of at least 0 s", a.at);
@@ -36,14 +42,24 @@ pub fn run(a: &RenderArgs) -> Result<()> {
     let scene = args::load_scene(&a.scene)?;
     let frame = match &scene.grasp {
         Some(g) => {
-            run_grasp(&scene, g)
-                .with_context(|| format!("running {}", a.scene.display()))?
-                .hold_frame
+            let run = flexloop::regress::simulate_grasp(&scene, g, &mut NoRecorder)
+                .with_context(|| format!("running {}", a.scene.display()))?;
+            let (Some(snapshot), Some(m)) = (&run.hold_snapshot, &run.metrics) else {
+                anyhow::bail!("{}: the run has no picture of its hold", a.scene.display());
+            };
+            Frame::at_hold(
+                snapshot,
+                &scene.mechanism,
+                &m.contacts,
+                g.protocol.contact_threshold,
+            )
         }
         None => {
             let mut sim = Simulation::from_scene(&scene)?;
             sim.run_for(a.at)?;
-            Frame::from_simulation(&sim)
+            let names: Vec<&str> = scene.robots.iter().map(|r| r.name.as_str()).collect();
+            let rig = SimRig::new(sim, &names, sim_period(&scene))?;
+            Frame::from_snapshot(&rig.snapshot())
         }
     };
     let renderer = Renderer::new()?;

@@ -4,15 +4,15 @@ use super::args;
 use anyhow::{Context, Result};
 use clap::Args;
 use flexloop::record;
-use flexloop::sim::grasp::run_grasp;
-use flexloop::viz::stream::run_grasp_streamed;
+use flexloop::regress::run_recorded;
 use std::path::PathBuf;
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
     /// Scene file (TOML) with a [grasp] section.
     scene: PathBuf,
-    /// Directory for SCENE.json (metrics) and SCENE.csv (time series).
+    /// Directory for SCENE.mcap (the run log, written as the run goes), SCENE.json (metrics)
+    /// and SCENE.csv (time series).
     #[arg(long)]
     out: Option<PathBuf>,
     /// Print the metrics as JSON.
@@ -31,16 +31,8 @@ pub fn run(a: &RunArgs) -> Result<()> {
         )
     })?;
     let sinks = a.rerun.open()?;
-    let running = || format!("running {}", a.scene.display());
-    let (run, stream_failure) = match &sinks {
-        None => (run_grasp(&scene, grasp).with_context(running)?, None),
-        Some(sinks) => {
-            let stream = sinks
-                .recording(&scene.name)?
-                .with_main_point(grasp.main_point);
-            run_grasp_streamed(&scene, grasp, &stream).with_context(running)?
-        }
-    };
+    let (run, stream_failure) = run_recorded(&scene, grasp, a.out.as_deref(), sinks.as_ref())
+        .with_context(|| format!("running {}", a.scene.display()))?;
     // A failed stream loses nothing of the run: its logs are written and its metrics printed,
     // then the failure is reported.
     report(a, &scene.name, &run)?;
@@ -50,11 +42,18 @@ pub fn run(a: &RunArgs) -> Result<()> {
     }
 }
 
-fn report(a: &RunArgs, name: &str, run: &flexloop::sim::grasp::GraspRun) -> Result<()> {
+fn report(a: &RunArgs, name: &str, run: &flexloop::experiment::grasp::GraspRun) -> Result<()> {
     if let Some(dir) = &a.out {
         record::write_run(dir, name, run)?;
     }
-    let m = &run.metrics;
+    let Some(m) = &run.metrics else {
+        // A rig without an observer measures no contacts: say what ran.
+        println!(
+            "{name}: {} control ticks, {:.2} s; the rig observed no contacts, so no grasp metrics",
+            run.ticks, run.time_s
+        );
+        return Ok(());
+    };
     if a.json {
         println!("{}", serde_json::to_string(m)?);
         return Ok(());

@@ -5,13 +5,11 @@
 pub mod constraints;
 pub mod online;
 pub mod planner;
-pub mod plant;
 pub mod report;
 pub mod targets;
 
 pub use constraints::PlannerLimits;
 pub use online::{ControlError, LearningGains, OnlineController, StiffnessStep, TrialRecord};
 pub use planner::{Plan, PlanError, PlanRequest, Planner, TargetOutcome};
-pub use plant::{ModelPlant, Plant, PlantError};
 pub use report::PlanReport;
 pub use targets::StiffnessTarget;

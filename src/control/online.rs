@@ -16,7 +16,6 @@
 //! error is applied as a displacement of both chain tips, which moves the spring part, and so
 //! the main point, by about the error.
 
-use super::plant::{Plant, PlantError};
 use super::targets::{log_residuals, StiffnessTarget};
 use crate::mechanism::{LoopGeometry, Mechanism, Point};
 use crate::statics::{self, sensitivity, Equilibrium, SolveOptions, Start, StaticsError};
@@ -71,16 +70,6 @@ pub enum ControlError {
     /// The controller's model failed.
     #[error(transparent)]
     Model(#[from] StaticsError),
-    /// The plant failed or refused a command.
-    #[error("at trial {trial}, trajectory point {point}: {source}")]
-    Plant {
-        /// Trial, from 0.
-        trial: usize,
-        /// Trajectory point, from 0.
-        point: usize,
-        /// The plant's error.
-        source: PlantError,
-    },
     /// A learned command left the joint limits.
     #[error("at trial {trial}, trajectory point {point}: the learned command leaves the joint limits ({detail})")]
     JointLimit {
@@ -123,6 +112,17 @@ pub struct OnlineController<'a> {
     trial: usize,
     /// `J⁺` of Eq. 25 at each nominal point (nq × 2).
     error_maps: Vec<DMatrix<f64>>,
+    /// The trial under way.
+    progress: TrialProgress,
+}
+
+/// What the trial under way has commanded and measured so far.
+#[derive(Debug, Clone, Default, PartialEq)]
+struct TrialProgress {
+    commands: Vec<Vec<f64>>,
+    deltas: Vec<DVector<f64>>,
+    measured: Vec<Point>,
+    errors: Vec<Point>,
 }
 
 impl<'a> OnlineController<'a> {
@@ -169,6 +169,7 @@ impl<'a> OnlineController<'a> {
             previous_errors: Vec::new(),
             trial: 0,
             error_maps: Vec::new(),
+            progress: TrialProgress::default(),
         };
         ctl.build_nominal(q_start)?;
         Ok(ctl)
@@ -326,46 +327,73 @@ impl<'a> OnlineController<'a> {
         (q, delta)
     }
 
-    /// Runs one trial along the trajectory against a plant and learns from it.
-    pub fn run_trial(&mut self, plant: &mut dyn Plant) -> Result<TrialRecord, ControlError> {
-        let n = self.trajectory.len();
-        let mut errors: Vec<Point> = Vec::with_capacity(n);
-        let mut measured = Vec::with_capacity(n);
-        let mut commands = Vec::with_capacity(n);
-        let mut deltas = Vec::with_capacity(n);
-        for i in 0..n {
-            let (q, delta) = if self.trial == 0 {
-                (self.nominal[i].clone(), self.corrections[i].clone())
-            } else {
-                self.command(i, &errors)
-            };
-            self.model
-                .check_joint_limits(&q)
-                .map_err(|e| ControlError::JointLimit {
-                    trial: self.trial,
-                    point: i,
-                    detail: e.to_string(),
-                })?;
-            let r = plant.apply(&q).map_err(|source| ControlError::Plant {
+    /// The trial under way, from 0.
+    pub fn trial(&self) -> usize {
+        self.trial
+    }
+
+    /// The main control point, 0-based.
+    pub fn main_point(&self) -> usize {
+        self.main_point
+    }
+
+    /// The command for the next trajectory point of the trial under way (Eq. 25; the nominal
+    /// configuration in the first trial), or `None` when every point has been measured. A
+    /// command outside the joint limits is an error, not clipped.
+    pub fn next_command(&mut self) -> Result<Option<Vec<f64>>, ControlError> {
+        let i = self.progress.measured.len();
+        if i >= self.trajectory.len() {
+            return Ok(None);
+        }
+        if self.progress.commands.len() > i {
+            return Ok(Some(self.progress.commands[i].clone()));
+        }
+        let (q, delta) = if self.trial == 0 {
+            (self.nominal[i].clone(), self.corrections[i].clone())
+        } else {
+            self.command(i, &self.progress.errors)
+        };
+        self.model
+            .check_joint_limits(&q)
+            .map_err(|e| ControlError::JointLimit {
                 trial: self.trial,
                 point: i,
-                source,
+                detail: e.to_string(),
             })?;
-            errors.push(self.trajectory[i] - r);
-            measured.push(r);
-            commands.push(q);
-            deltas.push(delta);
+        self.progress.commands.push(q.clone());
+        self.progress.deltas.push(delta);
+        Ok(Some(q))
+    }
+
+    /// Records where the main point was measured (m, in the model's frame) after the last
+    /// command; when the trajectory's last point is in, the trial ends and its record is
+    /// returned, and the corrections for the next trial are learned from it.
+    pub fn record_measurement(&mut self, r: Point) -> Option<TrialRecord> {
+        let i = self.progress.measured.len();
+        if i >= self.progress.commands.len() {
+            return None;
         }
-        self.corrections = deltas;
-        self.previous_errors = errors.clone();
+        self.progress.errors.push(self.trajectory[i] - r);
+        self.progress.measured.push(r);
+        if self.progress.measured.len() < self.trajectory.len() {
+            return None;
+        }
+        let p = std::mem::take(&mut self.progress);
+        self.corrections = p.deltas;
+        self.previous_errors = p.errors.clone();
         let record = TrialRecord {
             trial: self.trial,
-            commands,
-            measured,
-            max_error: errors.iter().map(|e| e.norm()).fold(0.0, f64::max),
-            errors,
+            commands: p.commands,
+            measured: p.measured,
+            max_error: p.errors.iter().map(|e| e.norm()).fold(0.0, f64::max),
+            errors: p.errors,
         };
         self.trial += 1;
-        Ok(record)
+        Some(record)
+    }
+
+    /// Drops what the trial under way has measured: the next command starts it again.
+    pub fn abort_trial(&mut self) {
+        self.progress = TrialProgress::default();
     }
 }

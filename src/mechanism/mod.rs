@@ -7,14 +7,19 @@
 
 mod chain;
 mod drive;
+mod placement;
 mod spring_part;
 
 pub use chain::{ActuatorChain, ChainPose};
 pub use drive::DriveModel;
+pub use placement::Placement;
 pub use spring_part::{LoopGeometry, SpringPart};
 
 use nalgebra::Vector2;
 use thiserror::Error;
+
+/// Half the thickness of every link (the simulation's capsule radius), m.
+pub const LINK_RADIUS: f64 = 0.004;
 
 /// A point of the plane, in metres.
 pub type Point = Vector2<f64>;

@@ -6,10 +6,11 @@
 //! A scene that fails (bad file, blown-up simulation) is reported with its error; the others
 //! still run. Results come back in file-name order whatever the number of jobs.
 
-use crate::record::{self, RecordError};
+use crate::experiment::grasp::{run_grasp, GraspMetrics, GraspPlan};
+use crate::experiment::{Recorder, Recorders};
+pub use crate::record::{Check, SceneOutcome, Summary};
+use crate::record::{self, RecordError, RunLogWriter};
 use crate::scene;
-use crate::sim::grasp::{run_grasp, GraspMetrics};
-use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
@@ -136,55 +137,110 @@ pub fn parse_expectations(
     Ok(out)
 }
 
-/// One metric's comparison.
-#[derive(Debug, Clone, Serialize)]
-pub struct Check {
-    /// Metric name.
-    pub metric: String,
-    /// The expectation, as text.
-    pub expected: String,
-    /// What the run measured, as text.
-    pub got: String,
-    /// Whether it meets the expectation.
-    pub pass: bool,
+/// Why a simulated run could not be made.
+#[derive(Debug, Error)]
+pub enum RunError {
+    /// Planning or running the experiment failed.
+    #[error(transparent)]
+    Experiment(#[from] crate::experiment::ExperimentError),
+    /// The simulated world could not be built or run.
+    #[error(transparent)]
+    Sim(#[from] crate::sim::SimError),
+    /// The run log could not be written.
+    #[error(transparent)]
+    Log(#[from] record::LogWriteError),
 }
 
-/// One scene's outcome (an entry of `summary.json`).
-#[derive(Debug, Clone, Serialize)]
-pub struct SceneOutcome {
-    /// Scene name (the file stem if the file could not be read).
-    pub scene: String,
-    /// Whether every expectation was met.
-    pub pass: bool,
-    /// Why the scene could not be run, if it could not.
-    pub error: Option<String>,
-    /// The metrics, if it ran.
-    pub metrics: Option<GraspMetrics>,
-    /// Per metric.
-    pub checks: Vec<Check>,
-    /// Why the picture at the hold could not be drawn, if it could not (the checks stand).
-    pub picture_error: Option<String>,
-    /// Why streaming the run to Rerun failed, if it did (the checks stand).
-    pub stream_error: Option<String>,
-    /// The grasp plan's stiffness targets and planned values.
-    pub planned_stiffness: Vec<crate::sim::grasp::PlannedStiffness>,
-    /// `(time s, pull N, slip m)` during the pull, for the report.
-    #[serde(skip)]
-    pub pull: Vec<(f64, f64, f64)>,
+/// Plans a grasp scene, builds its simulated world with both robots at the start and runs the
+/// grasp through the rig port at the scene's control rate, recording to `rec`.
+pub fn simulate_grasp(
+    scene: &scene::Scene,
+    grasp: &scene::GraspSpec,
+    rec: &mut dyn Recorder,
+) -> Result<crate::experiment::grasp::GraspRun, RunError> {
+    let plan = GraspPlan::new(scene, grasp)?;
+    let world = crate::sim::build_grasp_world(scene, grasp, &plan.q_start)?;
+    let mut rig =
+        crate::sim::SimRig::new(world, &crate::sim::GRASP_ROBOTS, 1.0 / scene.control_rate)?;
+    Ok(run_grasp(scene, grasp, &plan, &mut rig, rec)?)
 }
 
-/// The suite's summary (`summary.json`).
-#[derive(Debug, Clone, Serialize)]
-pub struct Summary {
-    /// Per scene, in file-name order.
-    pub scenes: Vec<SceneOutcome>,
+/// Builds one robot of the scene's mechanism driven by `drive`, at rest holding `q`, in the
+/// scene's simulated world, and runs the force-gauge probe of control point `point` (0-based)
+/// along `direction` through the rig port at the scene's control rate, recording to `rec`.
+pub fn simulate_probe(
+    scene: &scene::Scene,
+    drive: &crate::mechanism::DriveModel,
+    q: &[f64],
+    point: usize,
+    direction: crate::mechanism::Point,
+    settings: &crate::experiment::probe::ProbeSettings,
+    rec: &mut dyn Recorder,
+) -> Result<crate::experiment::probe::ProbeMeasurement, RunError> {
+    let mut sim = crate::sim::Simulation::new(scene.simulation);
+    sim.add_robot(
+        &scene.mechanism,
+        drive,
+        crate::mechanism::Placement::default(),
+        q,
+    )?;
+    let mut rig = crate::sim::SimRig::new(sim, &["robot0"], 1.0 / scene.control_rate)?;
+    let req = crate::experiment::probe::ProbeRequest {
+        mechanism: &scene.mechanism,
+        q,
+        robot: 0,
+        point,
+        direction,
+    };
+    Ok(crate::experiment::probe::run_probe(
+        scene, &req, settings, &mut rig, rec,
+    )?)
 }
 
-impl Summary {
-    /// Whether every scene passed.
-    pub fn all_pass(&self) -> bool {
-        self.scenes.iter().all(|s| s.pass)
+/// A grasp scene's simulated run with its run log (`out/SCENE.mcap`, when `out` is given) and
+/// its Rerun recording (when `rerun` is given) as recorders. Returns the run and the stream's
+/// error, if any: a failed stream loses nothing of the run.
+pub fn run_recorded(
+    scene: &scene::Scene,
+    grasp: &scene::GraspSpec,
+    out: Option<&Path>,
+    rerun: Option<&crate::viz::RerunSinks>,
+) -> Result<(crate::experiment::grasp::GraspRun, Option<crate::viz::VizError>), RunError> {
+    let mut log = match out {
+        Some(dir) => Some(RunLogWriter::create(
+            &dir.join(format!("{}.mcap", scene.name)),
+        )?),
+        None => None,
+    };
+    let mut stream_error = None;
+    let mut stream = match rerun.map(|sinks| sinks.recording(&scene.name)) {
+        Some(Ok(s)) => Some(crate::viz::RerunRecorder::new(s, scene.mechanism.clone())),
+        Some(Err(e)) => {
+            stream_error = Some(e);
+            None
+        }
+        None => None,
+    };
+    let mut recorders: Vec<&mut dyn Recorder> = Vec::new();
+    if let Some(l) = log.as_mut() {
+        recorders.push(l);
     }
+    if let Some(s) = stream.as_mut() {
+        recorders.push(s);
+    }
+    let ran = simulate_grasp(scene, grasp, &mut Recorders(recorders));
+    // The log is closed whatever happened: what was recorded stays readable.
+    let closed = log.map(RunLogWriter::close);
+    if let Some(s) = stream {
+        if let Err(e) = s.close() {
+            stream_error.get_or_insert(e);
+        }
+    }
+    let run = ran?;
+    if let Some(Err(e)) = closed {
+        return Err(e.into());
+    }
+    Ok((run, stream_error))
 }
 
 /// Runs one scene file and checks it against its expectations; writes its logs to `out` and
@@ -226,34 +282,39 @@ pub fn run_scene(
         Some(Err(e)) => return fail(scene.name, e),
         None => Vec::new(),
     };
-    let ran = match rerun.map(|sinks| sinks.recording(&scene.name)) {
-        None => run_grasp(&scene, grasp).map(|run| (run, None)),
-        Some(Ok(stream)) => {
-            let stream = stream.with_main_point(grasp.main_point);
-            crate::viz::stream::run_grasp_streamed(&scene, grasp, &stream)
-                .map(|(run, failed)| (run, failed.map(|e| e.to_string())))
-        }
-        Some(Err(e)) => run_grasp(&scene, grasp).map(|run| (run, Some(e.to_string()))),
-    };
-    let (run, stream_error) = match ran {
-        Ok(r) => r,
+    let (run, stream_error) = match run_recorded(&scene, grasp, out, rerun) {
+        Ok((run, e)) => (run, e.map(|e| e.to_string())),
         Err(e) => return fail(scene.name, format!("{}: {e}", path.display())),
+    };
+    let Some(metrics) = run.metrics.clone() else {
+        return fail(
+            scene.name,
+            format!("{}: the simulated rig observed nothing", path.display()),
+        );
     };
     let mut picture_error = None;
     if let Some(dir) = out {
         if let Err(e) = record::write_run(dir, &scene.name, &run) {
             return fail(scene.name, e.to_string());
         }
-        let png = dir.join(format!("{}.png", scene.name));
-        let drawn = crate::viz::Renderer::new()
-            .and_then(|r| r.render(&run.hold_frame, 800, 600))
-            .and_then(|img| img.save_png(&png));
-        picture_error = drawn.err().map(|e| e.to_string());
+        if let Some(snapshot) = &run.hold_snapshot {
+            let png = dir.join(format!("{}.png", scene.name));
+            let frame = crate::viz::Frame::at_hold(
+                snapshot,
+                &scene.mechanism,
+                &metrics.contacts,
+                grasp.protocol.contact_threshold,
+            );
+            let drawn = crate::viz::Renderer::new()
+                .and_then(|r| r.render(&frame, 800, 600))
+                .and_then(|img| img.save_png(&png));
+            picture_error = drawn.err().map(|e| e.to_string());
+        }
     }
     let checks: Vec<Check> = expectations
         .iter()
         .map(|(name, e)| {
-            let got = metric(&run.metrics, name).expect("validated metric name");
+            let got = metric(&metrics, name).expect("validated metric name");
             let (pass, text) = match (&got, e) {
                 (Value::Bool(g), Expectation::Is(b)) => (g == b, g.to_string()),
                 (Value::Number(g), Expectation::Near { value, tolerance }) => {
@@ -272,11 +333,11 @@ pub fn run_scene(
             }
         })
         .collect();
-    let error = (!run.metrics.held).then(|| {
+    let error = (!metrics.held).then(|| {
         format!(
             "{}: the grasp did not hold: at the end of the hold {} of the robots touched the object",
             path.display(),
-            ["neither", "one", "both"][run.metrics.touching.min(2)]
+            ["neither", "one", "both"][metrics.touching.min(2)]
         )
     });
     SceneOutcome {
@@ -286,11 +347,11 @@ pub fn run_scene(
         pull: run
             .series
             .iter()
-            .filter(|r| r.phase == "pull")
+            .filter(|r| r.phase == crate::experiment::Phase::Pull)
             .map(|r| (r.time_s, r.pull_n, r.slip_m))
             .collect(),
         planned_stiffness: run.planned_stiffness,
-        metrics: Some(run.metrics),
+        metrics: Some(metrics),
         checks,
         picture_error,
         stream_error,

@@ -3,11 +3,16 @@
 //! what would fix it.
 
 pub mod spec;
+mod world;
 
 use crate::control::{PlanRequest, PlannerLimits, StiffnessTarget};
-use crate::mechanism::{ActuatorChain, ControlPoint, DriveModel, Mechanism, Point, SpringPart};
-use crate::sim::grasp::{GraspObject, GraspSpec, Setting};
-use crate::sim::{ObjectShape, Placement, SimSettings, SpongeSpec};
+use crate::mechanism::{
+    ActuatorChain, ControlPoint, DriveModel, Mechanism, Placement, Point, SpringPart,
+};
+pub use world::{
+    GraspObject, GraspProtocol, GraspSpec, ObjectShape, ServoGains, Setting, SimSettings,
+    SpongeSpec,
+};
 use nalgebra::{Matrix2, Vector2};
 use spec::{ChainSpec, SceneFile, SpringPartSpec};
 use std::ops::Range;
@@ -44,6 +49,10 @@ pub struct Scene {
     pub grasp: Option<GraspSpec>,
     /// The `[expect]` section, checked by the regression runner.
     pub expect: Option<toml::Table>,
+    /// Rate of the experiments' control loop (`[control] rate_hz`), Hz.
+    pub control_rate: f64,
+    /// The scene file's whole text, as read (run logs carry it).
+    pub text: String,
 }
 
 /// A robot of the scene's mechanism, placed and holding actuator angles.
@@ -187,6 +196,13 @@ pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
         solver_iterations: sim.substeps.0 as usize,
         pgs_iterations: sim.pgs_iterations.0 as usize,
         link_friction: sim.link_friction.0,
+        contact_frequency_hz: sim.contact_frequency_hz.0,
+        contact_damping_ratio: sim.contact_damping_ratio.0,
+        servo: ServoGains {
+            position_gain: sim.servo_position_gain.0,
+            integral_gain: sim.servo_integral_gain.0,
+            velocity_gain: sim.servo_velocity_gain.0,
+        },
         ..SimSettings::default()
     };
     let nq = left.joint_count() + right.joint_count();
@@ -274,6 +290,8 @@ pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
         objects,
         grasp,
         expect: file.expect.clone(),
+        control_rate: c.rate_hz.0,
+        text: text.to_string(),
     })
 }
 
@@ -376,11 +394,11 @@ impl Context<'_> {
                     center: Point::zeros(),
                     side: g.size.0,
                     depth: g.depth.0,
-                    nodes: 4,
+                    nodes: g.sponge_nodes.0 as usize,
                     density: m.density_kg_m3.0,
                     youngs_modulus: m.youngs_modulus_pa.0,
                     friction: m.friction_on_links.0,
-                    damping_ratio: 0.3,
+                    damping_ratio: g.sponge_damping_ratio.0,
                 })
             }
             "octagon" => {
@@ -432,6 +450,13 @@ impl Context<'_> {
             pull_rate: g.pull_rate.0,
             pull_max: g.pull_max.0,
             slip_distance: g.slip_distance.0,
+            protocol: GraspProtocol {
+                ceiling_offset: g.ceiling_offset.0,
+                settle_time: g.settle_time.0,
+                overshoot_time: g.overshoot_time.0,
+                sample_period: g.sample_period.0,
+                contact_threshold: g.contact_threshold.0,
+            },
         })
     }
 

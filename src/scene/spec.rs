@@ -81,6 +81,50 @@ pub struct GraspSpecFile {
     pub pull_max: Positive,
     /// Slip (relative to the pads) that ends the grasp, m.
     pub slip_distance: Positive,
+    /// How far above the centre control point's planned height the rest of the spring part may
+    /// rise, m (0.003).
+    #[serde(default = "default_ceiling_offset")]
+    pub ceiling_offset: NonNegative,
+    /// Time at the start configuration before closing, s (0.3).
+    #[serde(default = "default_settle_time")]
+    pub settle_time: NonNegative,
+    /// Time the pull stays at its maximum before the margin counts as capped, s (0.5).
+    #[serde(default = "default_overshoot_time")]
+    pub overshoot_time: NonNegative,
+    /// Period of the recorded series and snapshots, s (0.01).
+    #[serde(default = "default_sample_period")]
+    pub sample_period: Positive,
+    /// Contact force above which a link counts as touching, N (0.001).
+    #[serde(default = "default_contact_threshold")]
+    pub contact_threshold: Positive,
+    /// Lattice nodes per side of the sponge (4).
+    #[serde(default = "default_sponge_nodes")]
+    pub sponge_nodes: PositiveCount,
+    /// Damping ratio of the sponge lattice's edge springs (0.3).
+    #[serde(default = "default_sponge_damping")]
+    pub sponge_damping_ratio: NonNegative,
+}
+
+fn default_ceiling_offset() -> NonNegative {
+    NonNegative(0.003)
+}
+fn default_settle_time() -> NonNegative {
+    NonNegative(0.3)
+}
+fn default_overshoot_time() -> NonNegative {
+    NonNegative(0.5)
+}
+fn default_sample_period() -> Positive {
+    Positive(0.01)
+}
+fn default_contact_threshold() -> Positive {
+    Positive(1e-3)
+}
+fn default_sponge_nodes() -> PositiveCount {
+    PositiveCount(4)
+}
+fn default_sponge_damping() -> NonNegative {
+    NonNegative(0.3)
 }
 
 fn default_materials() -> String {
@@ -127,6 +171,16 @@ pub struct SimulationSpec {
     pub pgs_iterations: PositiveCount,
     /// Friction coefficient of the link colliders.
     pub link_friction: NonNegative,
+    /// Natural frequency of the soft contacts, Hz (400).
+    pub contact_frequency_hz: Positive,
+    /// Damping ratio of the soft contacts (1).
+    pub contact_damping_ratio: NonNegative,
+    /// Proportional gain of the simulated servos' position loop, 1/s (40).
+    pub servo_position_gain: Positive,
+    /// Integral gain of the simulated servos' position loop, 1/s² (400).
+    pub servo_integral_gain: NonNegative,
+    /// Velocity-loop gain of the simulated servos, N·m·s/rad (5).
+    pub servo_velocity_gain: Positive,
 }
 
 impl Default for SimulationSpec {
@@ -136,6 +190,11 @@ impl Default for SimulationSpec {
             substeps: PositiveCount(1),
             pgs_iterations: PositiveCount(4),
             link_friction: NonNegative(0.5),
+            contact_frequency_hz: Positive(400.0),
+            contact_damping_ratio: NonNegative(1.0),
+            servo_position_gain: Positive(40.0),
+            servo_integral_gain: NonNegative(400.0),
+            servo_velocity_gain: Positive(5.0),
         }
     }
 }
@@ -213,6 +272,8 @@ pub struct ControlSpec {
     pub torque_share: ShareOfLimit,
     /// `[[control.distributions]]`: named stiffness distributions with a held main point.
     pub distributions: Vec<DistributionSpec>,
+    /// Rate at which the experiments' control loop ticks (writes commands, reads states), Hz.
+    pub rate_hz: Positive,
 }
 
 impl Default for ControlSpec {
@@ -223,6 +284,7 @@ impl Default for ControlSpec {
             tolerance: Positive(0.1),
             torque_share: ShareOfLimit(1.0),
             distributions: Vec::new(),
+            rate_hz: Positive(1000.0),
         }
     }
 }

@@ -3,21 +3,10 @@
 //! drawing). A contact impulse is one solver substep's; divided by the substep's length it is the
 //! force.
 
-use super::grasp::PointContact;
 use super::Simulation;
+pub use crate::rig::{ContactForce, PointContact};
 use crate::mechanism::Point;
 use rapier2d_f64::prelude::*;
-
-/// One contact point between a robot link and an object, with the force on the object.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ContactForce {
-    /// The robot (0-based).
-    pub robot: usize,
-    /// World position (on the link's surface), m.
-    pub position: Point,
-    /// Force the link exerts on the object, world frame, N (normal part only).
-    pub force: Point,
-}
 
 /// Every contact point between a robot link and an object that carries force, with that force.
 pub fn contact_forces(sim: &Simulation) -> Vec<ContactForce> {
@@ -93,12 +82,11 @@ pub(crate) fn contact_force(sim: &Simulation, robot: usize, spring_link: Option<
     total.length() / sim.substep()
 }
 
-/// Contact force and deepest contact point per control point of both robots.
-pub(crate) fn point_contacts(sim: &Simulation, points: usize) -> Vec<PointContact> {
+/// Contact force and deepest contact point per control point of every robot.
+pub(crate) fn point_contacts(sim: &Simulation) -> Vec<PointContact> {
     let mut out = Vec::new();
-    for robot in 0..2 {
-        let r = &sim.robots[robot];
-        for k in 0..points.min(r.spring_links.len()) {
+    for (robot, r) in sim.robots.iter().enumerate() {
+        for k in 0..r.mechanism.control_points.len() {
             let link = r.mechanism.control_points[k].link;
             let mut position = None;
             let mut deepest = f64::INFINITY;

@@ -11,22 +11,24 @@ mod contacts;
 pub mod grasp;
 mod object;
 mod probe;
+mod rig;
 mod robot;
 mod servo;
 mod speed;
 mod sponge;
 
 pub use contacts::{contact_forces, ContactForce};
+pub use grasp::{build_grasp_world, grasp_placements, GRASP_ROBOTS};
 pub use object::{insert_object, ObjectShape};
-pub use probe::{
-    measure_probe_stiffness, measure_probe_stiffness_observed, ProbeMeasurement, ProbeObserver,
-    ProbeReading, ProbeRequest, ProbeSettings,
-};
-pub use robot::{Placement, SimRobot, LINK_RADIUS};
+pub use probe::GaugeSpec;
+pub use rig::SimRig;
+pub use robot::{SimRobot, LINK_RADIUS};
 pub use servo::{Servo, ServoSettings};
 pub use speed::{measure_speed, SpeedReport};
 pub use sponge::{Sponge, SpongeSpec, SPONGE_GROUP};
 
+pub use crate::mechanism::Placement;
+pub use crate::scene::SimSettings;
 use crate::mechanism::{DriveModel, Mechanism, MechanismError};
 use crate::statics::{self, SolveOptions, Start, StaticsError};
 use rapier2d_f64::prelude::*;
@@ -44,13 +46,15 @@ pub enum SimError {
     /// The world could not be assembled.
     #[error("cannot build the simulation: {0}")]
     Build(String),
-    /// The state became non-finite or energy grew without bound.
-    #[error("the simulation blew up at t = {time:.4} s: {what}")]
+    /// The state became non-finite or a body moved impossibly fast.
+    #[error("the simulation blew up at t = {time:.4} s: a body moves at {speed:.1} m/s, {spin:.0} rad/s (infinite: not finite); try a smaller timestep")]
     Diverged {
         /// Simulation time, s.
         time: f64,
-        /// What was detected.
-        what: String,
+        /// The body's linear speed, m/s (infinite when not finite).
+        speed: f64,
+        /// The body's angular speed, rad/s (infinite when not finite).
+        spin: f64,
     },
     /// The robot did not come to rest in time.
     #[error("the robot did not settle within {time:.2} s (largest joint speed {speed:.3e} rad/s)")]
@@ -60,49 +64,6 @@ pub enum SimError {
         /// Largest joint speed at the end, rad/s.
         speed: f64,
     },
-}
-
-/// World settings.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SimSettings {
-    /// Time step, s.
-    pub timestep: f64,
-    /// rapier solver iterations per step. In rapier 0.36 each is a substep of the time step,
-    /// over which the spring torques (computed once per step) stay constant; with more than one
-    /// that hold injects energy (about `ω² dt` per second), so flexloop keeps one and spends the
-    /// effort on `pgs_iterations` instead.
-    pub solver_iterations: usize,
-    /// Projected Gauss–Seidel iterations inside each substep (joint and contact accuracy).
-    pub pgs_iterations: usize,
-    /// rapier's length unit (slop and prediction distances scale with it), m.
-    pub length_unit: f64,
-    /// Friction coefficient of the link colliders.
-    pub link_friction: f64,
-    /// Natural frequency of rapier's soft contacts, Hz. rapier's default (30 Hz, ζ = 10) lets a
-    /// 0.2 g sponge node or a 2.5 g styrofoam block sink into a link under a few tens of mN
-    /// (its contact spring is `m ω²`); 400 Hz makes a node's contact about as stiff as its
-    /// lattice springs (ω dt = 0.63 at 0.25 ms).
-    pub contact_frequency_hz: f64,
-    /// Damping ratio of the soft contacts.
-    pub contact_damping_ratio: f64,
-}
-
-impl Default for SimSettings {
-    /// 0.25 ms steps, one substep with 4 PGS iterations, 0.1 m length unit (parts of
-    /// 50-100 mm). At 0.25 ms the undamped spring part keeps its total energy within 0.2 % over
-    /// 10 s and the settled shape within 6e-5 rad of the analytic equilibrium; at 1 ms with one
-    /// substep some stiff configurations go unstable.
-    fn default() -> Self {
-        SimSettings {
-            timestep: 2.5e-4,
-            solver_iterations: 1,
-            pgs_iterations: 4,
-            length_unit: 0.1,
-            link_friction: 0.5,
-            contact_frequency_hz: 400.0,
-            contact_damping_ratio: 1.0,
-        }
-    }
 }
 
 /// A rapier world with robots in it.
@@ -276,6 +237,7 @@ impl Simulation {
             placement,
             shape,
             self.settings.link_friction,
+            self.settings.servo,
         )?;
         self.robots.push(robot);
         Ok(self.robots.len() - 1)
@@ -297,10 +259,12 @@ impl Simulation {
         self.steps += 1;
         for (_, b) in self.world.bodies.iter() {
             let t = b.translation();
+            let finite = |v: f64| if v.is_finite() { v } else { f64::INFINITY };
             if !(t.x.is_finite() && t.y.is_finite() && b.angvel().is_finite()) {
                 return Err(SimError::Diverged {
                     time: self.time,
-                    what: "a body's position or velocity is not finite".into(),
+                    speed: finite(b.linvel().length()),
+                    spin: finite(b.angvel().abs()),
                 });
             }
             // Nothing in these scenes moves at 20 m/s or spins at 2000 rad/s (the servos are
@@ -309,9 +273,8 @@ impl Simulation {
             if v > MAX_SPEED || w > MAX_SPIN {
                 return Err(SimError::Diverged {
                     time: self.time,
-                    what: format!(
-                        "a body moves at {v:.1} m/s, {w:.0} rad/s; try a smaller timestep"
-                    ),
+                    speed: v,
+                    spin: w,
                 });
             }
         }

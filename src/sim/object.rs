@@ -2,45 +2,12 @@
 
 use super::SimError;
 use crate::mechanism::Point;
+pub use crate::scene::ObjectShape;
 use rapier2d_f64::prelude::*;
 
-/// The outline of a rigid object.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum ObjectShape {
-    /// A rectangle.
-    Box {
-        /// Width, m.
-        width: f64,
-        /// Height, m.
-        height: f64,
-    },
-    /// A regular polygon (e.g. the paper's octagonal prism, `sides = 8`).
-    RegularPolygon {
-        /// Number of sides.
-        sides: usize,
-        /// Radius of the circumscribed circle, m.
-        circumradius: f64,
-    },
-}
-
-impl ObjectShape {
-    /// Area, m².
-    pub fn area(&self) -> f64 {
-        match *self {
-            ObjectShape::Box { width, height } => width * height,
-            ObjectShape::RegularPolygon {
-                sides,
-                circumradius,
-            } => {
-                let n = sides as f64;
-                0.5 * n * circumradius * circumradius * (std::f64::consts::TAU / n).sin()
-            }
-        }
-    }
-
-    /// The rapier collider shape.
-    pub fn collider(&self) -> Result<ColliderBuilder, SimError> {
-        match *self {
+/// The rapier collider of an object's shape.
+pub fn collider(shape: &ObjectShape) -> Result<ColliderBuilder, SimError> {
+        match *shape {
             ObjectShape::Box { width, height } => {
                 Ok(ColliderBuilder::cuboid(0.5 * width, 0.5 * height))
             }
@@ -61,7 +28,6 @@ impl ObjectShape {
                 })
             }
         }
-    }
 }
 
 /// Inserts a free object of uniform density with the given mass; returns its body.
@@ -77,8 +43,7 @@ pub fn insert_object(
         .translation(Vector::new(position.x, position.y))
         .rotation(angle)
         .can_sleep(false);
-    let collider = shape
-        .collider()?
+    let collider = collider(shape)?
         .density(mass / shape.area())
         .friction(friction);
     Ok(world.insert(body, collider).0)

@@ -25,55 +25,11 @@
 
 use super::servo::{Servo, ServoSettings};
 use super::SimError;
-use crate::mechanism::{wrap_angle, DriveModel, Mechanism, Point};
+use crate::mechanism::{wrap_angle, DriveModel, Mechanism, Placement, Point};
 use crate::statics::Equilibrium;
 use rapier2d_f64::prelude::*;
 
-/// Where a robot's mechanism frame sits in the world: origin and rotation (rad). A robot facing
-/// down from y = 0.40 m is `Placement { origin: (0, 0.40), angle: π }`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Placement {
-    /// World position of the mechanism frame's origin, m.
-    pub origin: Point,
-    /// Rotation of the mechanism frame, rad.
-    pub angle: f64,
-}
-
-impl Default for Placement {
-    fn default() -> Self {
-        Placement {
-            origin: Point::zeros(),
-            angle: 0.0,
-        }
-    }
-}
-
-impl Placement {
-    /// Mechanism-frame point to world.
-    pub fn to_world(&self, p: Point) -> Point {
-        self.origin + self.rotate_to_world(p)
-    }
-
-    /// World point to mechanism frame.
-    pub fn to_local(&self, p: Point) -> Point {
-        self.rotate_to_local(p - self.origin)
-    }
-
-    /// Mechanism-frame direction (a force, an axis) to world.
-    pub fn rotate_to_world(&self, v: Point) -> Point {
-        let (s, c) = self.angle.sin_cos();
-        Point::new(c * v.x - s * v.y, s * v.x + c * v.y)
-    }
-
-    /// World direction to mechanism frame.
-    pub fn rotate_to_local(&self, v: Point) -> Point {
-        let (s, c) = self.angle.sin_cos();
-        Point::new(c * v.x + s * v.y, -s * v.x + c * v.y)
-    }
-}
-
-/// Collider radius of every link (a capsule along the link), m.
-pub const LINK_RADIUS: f64 = 0.004;
+pub use crate::mechanism::LINK_RADIUS;
 
 /// A robot in the world: its bodies and joints.
 #[derive(Debug, Clone)]
@@ -100,6 +56,10 @@ pub struct SimRobot {
     pub locked: bool,
     /// Steps in which some servo asked for more than its torque limit.
     pub saturated_steps: u64,
+    /// Each actuated joint's motor torque in the last step, N·m.
+    pub efforts: Vec<f64>,
+    /// Whether each actuated joint's motor was at its torque limit in the last step.
+    pub saturated: Vec<bool>,
 }
 
 fn vec(p: Point) -> Vector {
@@ -153,6 +113,7 @@ impl SimRobot {
         placement: Placement,
         start: &Equilibrium,
         friction: f64,
+        gains: crate::scene::ServoGains,
     ) -> Result<SimRobot, SimError> {
         let m = mechanism;
         let ground = world.insert_body(
@@ -245,7 +206,7 @@ impl SimRobot {
             closing,
         );
 
-        let settings = ServoSettings::for_drive(drive);
+        let settings = ServoSettings::for_drive(drive, gains);
         // Each servo starts holding the torque the start shape needs.
         let holding = crate::statics::actuator_torques(m, start)?;
         let servos = start
@@ -270,6 +231,8 @@ impl SimRobot {
             servos,
             locked: false,
             saturated_steps: 0,
+            efforts: vec![0.0; m.actuated_joint_count()],
+            saturated: vec![false; m.actuated_joint_count()],
         };
         robot.settle_layout(world, start)?;
         Ok(robot)
@@ -558,11 +521,16 @@ impl SimRobot {
             .servos
             .first()
             .map_or(f64::INFINITY, |s| s.settings.torque_limit);
-        let saturated = commands
-            .iter()
-            .zip(&velocities)
-            .any(|(c, v)| (gain * (c - v)).abs() >= limit);
-        if saturated && !locked {
+        for (i, (c, v)) in commands.iter().zip(&velocities).enumerate() {
+            let torque = gain * (c - v);
+            self.saturated[i] = !locked && torque.abs() >= limit;
+            self.efforts[i] = if locked {
+                0.0
+            } else {
+                torque.clamp(-limit, limit)
+            };
+        }
+        if self.saturated.iter().any(|&s| s) {
             self.saturated_steps += 1;
         }
         for (h, v) in self.actuated_links().into_iter().zip(commands) {

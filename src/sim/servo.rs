@@ -3,6 +3,7 @@
 //! to the motor's rating through the gear (`mechanics.md`, "Actuator and sensor model").
 
 use crate::mechanism::DriveModel;
+use crate::scene::ServoGains;
 
 /// Gains and limits of one position servo.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -20,14 +21,12 @@ pub struct ServoSettings {
 }
 
 impl ServoSettings {
-    /// Gains of the prototype's servo with the drive's torque and speed limits: a position loop
-    /// of 40 1/s with integral action (no steady-state error under load) and a stiff velocity
-    /// loop.
-    pub fn for_drive(drive: &DriveModel) -> Self {
+    /// A servo of the scene's gains with the drive's torque and speed limits.
+    pub fn for_drive(drive: &DriveModel, gains: ServoGains) -> Self {
         ServoSettings {
-            position_gain: 40.0,
-            integral_gain: 400.0,
-            velocity_gain: 5.0,
+            position_gain: gains.position_gain,
+            integral_gain: gains.integral_gain,
+            velocity_gain: gains.velocity_gain,
             torque_limit: drive.joint_torque_limit(),
             speed_limit: drive.joint_speed_limit(),
         }

@@ -16,31 +16,11 @@
 
 use super::SimError;
 use crate::mechanism::Point;
+pub use crate::scene::SpongeSpec;
 use rapier2d_f64::prelude::*;
 
 /// Collision group of sponge nodes: they do not collide with each other.
 pub const SPONGE_GROUP: Group = Group::GROUP_2;
-
-/// What a sponge is made of and how big it is.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SpongeSpec {
-    /// Centre, m.
-    pub center: Point,
-    /// Side of the square block, m.
-    pub side: f64,
-    /// Depth out of the plane, m.
-    pub depth: f64,
-    /// Nodes per side.
-    pub nodes: usize,
-    /// Density, kg/m³.
-    pub density: f64,
-    /// Young's modulus, Pa.
-    pub youngs_modulus: f64,
-    /// Friction coefficient against the links.
-    pub friction: f64,
-    /// Damping ratio of the edge springs (per node pair).
-    pub damping_ratio: f64,
-}
 
 /// A spring of the lattice.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,8 +1,10 @@
-//! A picture of a simulation state as plain geometry: polylines and discs in world coordinates,
-//! which the renderer draws. Building a frame needs no GPU.
+//! A picture of a run as plain geometry: polylines and discs in world coordinates, which the
+//! renderer draws. Frames are made from a run's snapshots (`rig::Snapshot`), whether they came
+//! from a simulation just run or from a run log; building one needs no GPU.
 
-use crate::mechanism::Point;
-use crate::sim::Simulation;
+use crate::mechanism::{Mechanism, Point};
+use crate::rig::{ContactForce, PointContact, RobotSnapshot, Snapshot};
+use crate::statics::{control_point_stiffness, solve, PointStiffness, SolveOptions, Start, StiffnessMethod};
 
 /// An RGBA colour, 0..=255 per channel.
 pub type Rgba = [u8; 4];
@@ -19,6 +21,11 @@ pub const OBJECT_COLOUR: Rgba = [60, 150, 70, 255];
 pub const CONTACT_COLOUR: Rgba = [230, 170, 0, 255];
 /// Colour of stiffness ellipses.
 pub const ELLIPSE_COLOUR: Rgba = [130, 50, 170, 255];
+/// Length of a contact-force arrow per newton, m.
+pub const CONTACT_ARROW_M_PER_N: f64 = 0.04;
+/// Length of the probe's force arrow per newton, m.
+pub const PROBE_ARROW_M_PER_N: f64 = 0.02;
+
 /// Background colour.
 pub const BACKGROUND: Rgba = [255, 255, 255, 255];
 
@@ -86,10 +93,10 @@ impl Frame {
     }
 
     /// Adds each contact's force on the object as an arrow from the contact point, 40 mm per N
-    /// ([`super::stream::CONTACT_ARROW_M_PER_N`]), in the contact colour.
-    pub fn add_contact_forces(&mut self, contacts: &[crate::sim::ContactForce]) {
+    /// ([`CONTACT_ARROW_M_PER_N`]), in the contact colour.
+    pub fn add_contact_forces(&mut self, contacts: &[ContactForce]) {
         for c in contacts {
-            let v = c.force * super::stream::CONTACT_ARROW_M_PER_N;
+            let v = c.force * CONTACT_ARROW_M_PER_N;
             let length = v.norm();
             if length < 1e-4 {
                 continue;
@@ -119,60 +126,60 @@ impl Frame {
         }
     }
 
-    /// The state of a simulation: every robot's links (chains blue, spring part red) and control
-    /// points, every object's outline (green) and the sponges' cells.
-    pub fn from_simulation(sim: &Simulation) -> Frame {
+    /// A snapshot: every robot's links (chains blue, spring part red) and control points, every
+    /// object's outline (green) and the sponges' cells.
+    pub fn from_snapshot(snapshot: &Snapshot) -> Frame {
         let mut f = Frame::default();
-        f.add_robots(sim);
-        f.add_objects(sim);
+        f.add_robots(snapshot);
+        f.add_objects(snapshot);
+        f
+    }
+
+    /// The picture of a grasp at its hold: the snapshot, the stiffness ellipses of the model at
+    /// the servo targets, each contact's force as an arrow, and a disc at the deepest contact of
+    /// every control point's link that carries more than `threshold` N.
+    pub fn at_hold(
+        snapshot: &Snapshot,
+        mechanism: &Mechanism,
+        contacts: &[PointContact],
+        threshold: f64,
+    ) -> Frame {
+        let mut f = Frame::from_snapshot(snapshot);
+        f.add_stiffness_ellipses(&stiffness_ellipses(mechanism, snapshot));
+        f.add_contact_forces(&snapshot.contacts);
+        for c in contacts {
+            if let (true, Some(p)) = (c.force_n > threshold, c.position) {
+                f.discs.push(Disc {
+                    center: Point::new(p[0], p[1]),
+                    radius_px: 5.0,
+                    colour: CONTACT_COLOUR,
+                });
+            }
+        }
         f
     }
 
     /// Adds every robot's links and control points: per robot, in order, the left chain, the
     /// right chain and the spring part.
-    pub fn add_robots(&mut self, sim: &Simulation) {
-        let pose = |h: rapier2d_f64::prelude::RigidBodyHandle| {
-            let b = &sim.world.bodies[h];
-            (b.translation(), b.rotation().angle())
-        };
-        for r in &sim.robots {
-            let seg = |h, len: f64| {
-                let (t, a) = pose(h);
-                let p = Point::new(t.x, t.y);
-                vec![p, p + len * Point::new(a.cos(), a.sin())]
-            };
-            let m = &r.mechanism;
-            let chain_pts = |links: &[rapier2d_f64::prelude::RigidBodyHandle], lengths: &[f64]| {
-                let mut pts = Vec::new();
-                for (&h, &l) in links.iter().zip(lengths) {
-                    let s = seg(h, l);
-                    if pts.is_empty() {
-                        pts.push(s[0]);
-                    }
-                    pts.push(s[1]);
-                }
-                pts
-            };
-            for (links, lengths) in [
-                (&r.left_links, &m.left.link_lengths),
-                (&r.right_links, &m.right.link_lengths),
-            ] {
+    pub fn add_robots(&mut self, snapshot: &Snapshot) {
+        for r in &snapshot.robots {
+            for points in [&r.left_chain, &r.right_chain] {
                 self.lines.push(Polyline {
-                    points: chain_pts(links, lengths),
+                    points: points.clone(),
                     closed: false,
                     width_px: 5.0,
                     colour: CHAIN_COLOUR,
                 });
             }
             self.lines.push(Polyline {
-                points: chain_pts(&r.spring_links, &m.spring.link_lengths),
+                points: r.spring_part.clone(),
                 closed: false,
                 width_px: 4.0,
                 colour: SPRING_COLOUR,
             });
-            for k in 0..m.control_points.len() {
+            for &center in &r.control_points {
                 self.discs.push(Disc {
-                    center: r.control_point_world(&sim.world, k),
+                    center,
                     radius_px: 4.0,
                     colour: POINT_COLOUR,
                 });
@@ -181,13 +188,13 @@ impl Frame {
     }
 
     /// Adds every object's outline and the sponges' cells.
-    pub fn add_objects(&mut self, sim: &Simulation) {
-        for (name, outlines) in object_outlines(sim) {
+    pub fn add_objects(&mut self, snapshot: &Snapshot) {
+        for o in &snapshot.objects {
             // A sponge's cells are drawn thinner than a rigid object's outline.
-            let width_px = if name.starts_with("sponge") { 2.0 } else { 3.0 };
-            for points in outlines {
+            let width_px = if o.name.starts_with("sponge") { 2.0 } else { 3.0 };
+            for points in &o.outlines {
                 self.lines.push(Polyline {
-                    points,
+                    points: points.clone(),
                     closed: true,
                     width_px,
                     colour: OBJECT_COLOUR,
@@ -224,26 +231,37 @@ impl StiffnessEllipse {
     }
 }
 
+/// The analytic model of a robot at its servo targets: every control point's position and
+/// stiffness there, in the robot's frame. What the robot should settle to when nothing touches
+/// it.
+pub fn model_at_targets(
+    mechanism: &Mechanism,
+    robot: &RobotSnapshot,
+) -> Result<Vec<PointStiffness>, crate::statics::StaticsError> {
+    let eq = solve(mechanism, &robot.targets, Start::Scratch, &[], &SolveOptions::default())?;
+    control_point_stiffness(mechanism, &eq, StiffnessMethod::Exact)
+}
+
 /// The stiffness ellipse of every control point with a full-rank stiffness, for every robot whose
 /// servo targets give a stable equilibrium.
-pub fn stiffness_ellipses(sim: &Simulation) -> Vec<StiffnessEllipse> {
+pub fn stiffness_ellipses(mechanism: &Mechanism, snapshot: &Snapshot) -> Vec<StiffnessEllipse> {
     let mut out = Vec::new();
-    for (ri, r) in sim.robots.iter().enumerate() {
-        let Ok((_, points)) = r.model_at_targets() else {
+    for (ri, r) in snapshot.robots.iter().enumerate() {
+        let Ok(points) = model_at_targets(mechanism, r) else {
             continue;
         };
-        out.extend(ellipses_of(sim, ri, &points));
+        out.extend(ellipses_of(r, ri, &points));
     }
     out
 }
 
-/// The stiffness ellipses of robot `robot` from its model's control points.
+/// The stiffness ellipses of robot `robot` (index `index`) from its model's control points,
+/// drawn about its measured points.
 pub fn ellipses_of(
-    sim: &Simulation,
-    robot: usize,
-    points: &[crate::statics::PointStiffness],
+    robot: &RobotSnapshot,
+    index: usize,
+    points: &[PointStiffness],
 ) -> Vec<StiffnessEllipse> {
-    let r = &sim.robots[robot];
     points
         .iter()
         .filter_map(|p| {
@@ -256,11 +274,11 @@ pub fn ellipses_of(
             };
             let axis = |i: usize| {
                 let v = eig.eigenvectors.column(i);
-                r.placement.rotate_to_world(Point::new(v[0], v[1]))
+                robot.placement.rotate_to_world(Point::new(v[0], v[1]))
                     * (0.004 * eig.eigenvalues[i].max(1.0).log10())
             };
             let (a, b) = (axis(0), axis(1));
-            let centre = r.control_point_world(&sim.world, p.index);
+            let centre = *robot.control_points.get(p.index)?;
             let outline = (0..48)
                 .map(|i| {
                     let t = std::f64::consts::TAU * i as f64 / 48.0;
@@ -268,69 +286,11 @@ pub fn ellipses_of(
                 })
                 .collect();
             Some(StiffnessEllipse {
-                robot,
+                robot: index,
                 point: p.index,
                 principal: [eig.eigenvalues[lo], eig.eigenvalues[hi]],
                 outline,
             })
         })
         .collect()
-}
-
-/// Every object's outlines by name, world frame: a rigid object's collider polygons, a sponge's
-/// cells (`sponge`, or `sponge0`, `sponge1`, .. if there are several).
-pub fn object_outlines(sim: &Simulation) -> Vec<(String, Vec<Vec<Point>>)> {
-    let mut out = Vec::new();
-    for (name, h) in &sim.objects {
-        let b = &sim.world.bodies[*h];
-        let mut outlines = Vec::new();
-        for &c in b.colliders() {
-            let col = &sim.world.colliders[c];
-            // Outline vertices in the collider's frame: a convex polygon's, or a box's corners.
-            let local: Vec<rapier2d_f64::math::Vector> =
-                if let Some(poly) = col.shape().as_convex_polygon() {
-                    poly.points().to_vec()
-                } else if let Some(cub) = col.shape().as_cuboid() {
-                    let h = cub.half_extents;
-                    [(-h.x, -h.y), (h.x, -h.y), (h.x, h.y), (-h.x, h.y)]
-                        .iter()
-                        .map(|&(x, y)| rapier2d_f64::math::Vector::new(x, y))
-                        .collect()
-                } else {
-                    continue;
-                };
-            outlines.push(
-                local
-                    .into_iter()
-                    .map(|p| {
-                        let w = col.position().transform_point(p);
-                        Point::new(w.x, w.y)
-                    })
-                    .collect(),
-            );
-        }
-        out.push((name.clone(), outlines));
-    }
-    for (i, s) in sim.sponges.iter().enumerate() {
-        let name = if sim.sponges.len() == 1 {
-            "sponge".to_string()
-        } else {
-            format!("sponge{i}")
-        };
-        let half = 0.5 * s.spec.side / s.spec.nodes as f64;
-        let cells = s
-            .nodes
-            .iter()
-            .map(|&h| {
-                let t = sim.world.bodies[h].translation();
-                let c = Point::new(t.x, t.y);
-                [(-half, -half), (half, -half), (half, half), (-half, half)]
-                    .iter()
-                    .map(|&(x, y)| c + Point::new(x, y))
-                    .collect()
-            })
-            .collect();
-        out.push((name, cells));
-    }
-    out
 }

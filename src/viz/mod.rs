@@ -1,13 +1,18 @@
-//! Pictures of simulation states: a frame of plain geometry and an offscreen wgpu renderer.
+//! Pictures of runs, made from their snapshots and logs only: frames of plain geometry, the
+//! offscreen wgpu renderer, the HTML report, and Rerun streaming (feature `rerun`).
 
 pub mod frame;
+#[cfg(feature = "rerun")]
 mod live_sink;
 pub mod render;
 pub mod report;
+#[cfg(feature = "rerun")]
 pub mod stream;
 
 pub use frame::{
-    ellipses_of, object_outlines, stiffness_ellipses, Disc, Frame, Polyline, Rgba, StiffnessEllipse,
+    ellipses_of, model_at_targets, stiffness_ellipses, Disc, Frame, Polyline, Rgba,
+    StiffnessEllipse,
 };
 pub use render::{Image, Renderer, View, VizError};
-pub use stream::{RerunSinks, RerunStream, RerunTarget};
+#[cfg(feature = "rerun")]
+pub use stream::{RerunRecorder, RerunSinks, RerunStream, RerunTarget};

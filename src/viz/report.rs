@@ -1,7 +1,7 @@
 //! The regression report: one HTML page with the results table, each scene's picture at the hold
 //! and SVG plots (pull force against time, stiffness targets against achieved).
 
-use crate::regress::Summary;
+use crate::record::Summary;
 use std::fmt::Write;
 
 fn esc(s: &str) -> String {

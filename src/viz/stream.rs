@@ -32,14 +32,16 @@
 //! ```
 
 use super::frame::{
-    ellipses_of, object_outlines, Frame, CHAIN_COLOUR, CONTACT_COLOUR, ELLIPSE_COLOUR,
-    OBJECT_COLOUR, POINT_COLOUR, SPRING_COLOUR,
+    ellipses_of, model_at_targets, CHAIN_COLOUR, CONTACT_ARROW_M_PER_N, CONTACT_COLOUR,
+    ELLIPSE_COLOUR, OBJECT_COLOUR, POINT_COLOUR, PROBE_ARROW_M_PER_N, SPRING_COLOUR,
 };
 use super::live_sink::LiveSink;
 use super::VizError;
-use crate::mechanism::Point;
-use crate::sim::grasp::{GraspMetrics, SeriesRow};
-use crate::sim::{contact_forces, ProbeReading, Simulation};
+use crate::experiment::{
+    Event, Outcome, ProbeReading, Recorder, RunInfo, RunKind, Sample, SeriesRow, TickRecord,
+};
+use crate::mechanism::{Mechanism, Point};
+use crate::rig::Snapshot;
 use re_sdk::blueprint::{
     Blueprint, BlueprintActivation, ContainerLike, Horizontal, Spatial2DView, TimeSeriesView,
     Vertical,
@@ -60,10 +62,6 @@ pub const FLUSH_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(30
 /// What to do when `connect` finds nothing listening.
 const CONNECT_REMEDY: &str = "start the viewer first (`rerun`), or use --rerun spawn";
 
-/// Length of a contact-force arrow per newton, m.
-pub const CONTACT_ARROW_M_PER_N: f64 = 0.04;
-/// Length of the probe's force arrow per newton, m.
-pub const PROBE_ARROW_M_PER_N: f64 = 0.02;
 
 /// Where runs are streamed.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -208,13 +206,6 @@ pub struct RerunStream {
     layout_sent: AtomicBool,
 }
 
-/// What a recording shows, for its viewer layout.
-#[derive(Clone, Copy, PartialEq, Eq)]
-enum RunKind {
-    Grasp,
-    Probe,
-}
-
 /// The viewer layout of a recording: the world on the left, the time series stacked on the
 /// right, each robot's series of a kind in one plot.
 fn layout(robots: &[String], kind: RunKind) -> Blueprint {
@@ -251,6 +242,7 @@ fn layout(robots: &[String], kind: RunKind) -> Blueprint {
                     .into(),
             );
         }
+        RunKind::Learning => {}
         RunKind::Probe => {
             plots.push(
                 TimeSeriesView::new("gauge force [N]")
@@ -288,8 +280,8 @@ fn closed_strip(points: &[Point]) -> Vec<[f32; 2]> {
 }
 
 /// Whether the world has objects (and so contacts) to log.
-fn has_objects(sim: &Simulation) -> bool {
-    !sim.objects.is_empty() || !sim.sponges.is_empty()
+fn has_objects(snapshot: &Snapshot) -> bool {
+    !snapshot.objects.is_empty()
 }
 
 fn xy(p: Point) -> [f32; 2] {
@@ -306,19 +298,20 @@ impl RerunStream {
     }
 
     /// Sends the viewer layout with the first state logged.
-    fn send_layout_once(&self, sim: &Simulation, kind: RunKind) -> Result<(), VizError> {
+    fn send_layout_once(&self, snapshot: &Snapshot, kind: RunKind) -> Result<(), VizError> {
         if self.layout_sent.swap(true, Ordering::SeqCst) {
             return Ok(());
         }
-        layout(&robot_names(sim.robots.len()), kind)
+        let names: Vec<String> = snapshot.robots.iter().map(|r| r.name.clone()).collect();
+        layout(&names, kind)
             .send(&self.rec, BlueprintActivation::default())
             .map_err(|e| VizError::Stream(e.to_string()))?;
         // Rerun's 2D views draw y downward (image coordinates); the world's y is up. A mirror on
         // each spatial root shows the scene upright and leaves the logged values as they are.
         let roots = [
             ("robots", true),
-            ("objects", has_objects(sim)),
-            ("contacts", has_objects(sim)),
+            ("objects", has_objects(snapshot)),
+            ("contacts", has_objects(snapshot)),
             ("probe", kind == RunKind::Probe),
         ];
         for (root, _) in roots.iter().filter(|(_, present)| *present) {
@@ -354,28 +347,29 @@ impl RerunStream {
         self.log(path, &Scalars::new([v]))
     }
 
-    fn set_time(&self, sim: &Simulation) {
-        self.rec.set_time_sequence("step", sim.steps as i64);
-        self.rec.set_duration_secs("sim_time", sim.time);
+    fn set_time(&self, step: u64, time: f64) {
+        self.rec.set_time_sequence("step", step as i64);
+        self.rec.set_duration_secs("sim_time", time);
     }
 
-    /// Logs the state of a simulation at its current step: robots, objects, contacts.
-    pub fn log_state(&self, sim: &Simulation) -> Result<(), VizError> {
-        self.send_layout_once(sim, RunKind::Grasp)?;
-        self.set_time(sim);
-        let names = robot_names(sim.robots.len());
-        let mut frame = Frame::default();
-        frame.add_robots(sim);
-        for (i, r) in sim.robots.iter().enumerate() {
-            let base = format!("robots/{}", names[i]);
-            // The frame lists, per robot: left chain, right chain, spring part.
-            let chains = [&frame.lines[3 * i], &frame.lines[3 * i + 1]];
+    /// Logs a snapshot of a run: robots, objects, contacts; the stiffness ellipses and the
+    /// main-point error from `mechanism`'s model at each robot's servo targets.
+    pub fn log_state(
+        &self,
+        snapshot: &Snapshot,
+        mechanism: &Mechanism,
+        kind: RunKind,
+    ) -> Result<(), VizError> {
+        self.send_layout_once(snapshot, kind)?;
+        self.set_time(snapshot.step, snapshot.time);
+        for (i, r) in snapshot.robots.iter().enumerate() {
+            let base = format!("robots/{}", r.name);
             self.log(
                 &format!("{base}/actuator_chains"),
-                &LineStrips2D::new(chains.iter().map(|l| strip(&l.points)))
+                &LineStrips2D::new([strip(&r.left_chain), strip(&r.right_chain)])
                     .with_colors([colour(CHAIN_COLOUR)]),
             )?;
-            let spring = &frame.lines[3 * i + 2].points;
+            let spring = &r.spring_part;
             self.log(
                 &format!("{base}/spring_part"),
                 &LineStrips2D::new([strip(spring)]).with_colors([colour(SPRING_COLOUR)]),
@@ -389,27 +383,24 @@ impl RerunStream {
                     .with_labels((1..=spring.len()).map(|k| format!("J{k}")))
                     .with_show_labels(false),
             )?;
-            let n = r.mechanism.control_points.len();
-            let pts: Vec<Point> = (0..n)
-                .map(|k| r.control_point_world(&sim.world, k))
-                .collect();
+            let pts = &r.control_points;
             self.log(
                 &format!("{base}/control_points"),
                 &Points2D::new(pts.iter().map(|&p| xy(p)))
                     .with_colors([colour(POINT_COLOUR)])
                     .with_radii([-4.0])
-                    .with_labels((1..=n).map(|k| format!("P{k}")))
+                    .with_labels((1..=pts.len()).map(|k| format!("P{k}")))
                     .with_show_labels(false),
             )?;
-            if let Ok((_, model)) = r.model_at_targets() {
-                let ellipses = ellipses_of(sim, i, &model);
+            if let Ok(model) = model_at_targets(mechanism, r) {
+                let ellipses = ellipses_of(r, i, &model);
                 self.log(
                     &format!("{base}/stiffness"),
                     &LineStrips2D::new(ellipses.iter().map(|e| closed_strip(&e.outline)))
                         .with_colors([colour(ELLIPSE_COLOUR)])
                         .with_labels(ellipses.iter().map(|e| e.label())),
                 )?;
-                if let Some(k) = self.main_point.filter(|&k| k < model.len()) {
+                if let Some(k) = self.main_point.filter(|&k| k < model.len() && k < pts.len()) {
                     let target = r.placement.to_world(model[k].position);
                     self.scalar(
                         &format!("{base}/main_point_error"),
@@ -417,17 +408,16 @@ impl RerunStream {
                     )?;
                 }
             }
-            for (name, angle) in r
-                .mechanism
+            for (name, angle) in mechanism
                 .actuated_joint_names()
                 .iter()
-                .zip(r.actuator_angles(&sim.world))
+                .zip(&r.actuator_angles)
             {
-                self.scalar(&format!("{base}/actuator_angles/{name}"), angle)?;
+                self.scalar(&format!("{base}/actuator_angles/{name}"), *angle)?;
             }
-            let s = &r.mechanism.spring;
+            let s = &mechanism.spring;
             for (k, ((t, rate), rest)) in r
-                .elastic_angles(&sim.world)
+                .elastic_angles
                 .iter()
                 .zip(&s.spring_rates)
                 .zip(&s.rest_angles)
@@ -438,19 +428,19 @@ impl RerunStream {
                     -rate * (t - rest),
                 )?;
             }
-            let f = sim.internal_force(i);
+            let f = r.internal_force;
             self.scalar(&format!("{base}/internal_force/x"), f.x)?;
             self.scalar(&format!("{base}/internal_force/y"), f.y)?;
         }
-        for (name, outlines) in object_outlines(sim) {
+        for o in &snapshot.objects {
             self.log(
-                &format!("objects/{name}"),
-                &LineStrips2D::new(outlines.iter().map(|l| closed_strip(l)))
+                &format!("objects/{}", o.name),
+                &LineStrips2D::new(o.outlines.iter().map(|l| closed_strip(l)))
                     .with_colors([colour(OBJECT_COLOUR)]),
             )?;
         }
-        if has_objects(sim) {
-            let contacts = contact_forces(sim);
+        if has_objects(snapshot) {
+            let contacts = &snapshot.contacts;
             self.log(
                 "contacts/points",
                 &Points2D::new(contacts.iter().map(|c| xy(c.position)))
@@ -470,9 +460,8 @@ impl RerunStream {
         Ok(())
     }
 
-    /// Logs a grasp run's recorded row (time series) and the world state.
-    pub fn log_grasp_row(&self, sim: &Simulation, row: &SeriesRow) -> Result<(), VizError> {
-        self.log_state(sim)?;
+    /// Logs a grasp's series row (at the time last set).
+    pub fn log_grasp_row(&self, row: &SeriesRow) -> Result<(), VizError> {
         self.scalar("grasp/pull_force", row.pull_n)?;
         self.scalar("grasp/slip", row.slip_m)?;
         self.scalar("grasp/contact_force/lower", row.lower_contact_n)?;
@@ -480,16 +469,13 @@ impl RerunStream {
     }
 
     /// Logs a finished grasp run's margin, at its last step.
-    pub fn log_grasp_result(&self, metrics: &GraspMetrics) -> Result<(), VizError> {
-        self.rec.set_time_sequence("step", metrics.steps as i64);
-        self.rec.set_duration_secs("sim_time", metrics.sim_time_s);
-        self.scalar("grasp/margin", metrics.grasp_margin_n)
+    pub fn log_grasp_margin(&self, step: u64, time: f64, margin: f64) -> Result<(), VizError> {
+        self.set_time(step, time);
+        self.scalar("grasp/margin", margin)
     }
 
-    /// Logs a probe reading and the world state.
-    pub fn log_probe(&self, sim: &Simulation, reading: &ProbeReading) -> Result<(), VizError> {
-        self.send_layout_once(sim, RunKind::Probe)?;
-        self.log_state(sim)?;
+    /// Logs a probe reading (at the time last set).
+    pub fn log_probe(&self, reading: &ProbeReading) -> Result<(), VizError> {
         // The gauge pushes the point along the direction: the arrow ends at the tip.
         let arrow = reading.direction * (reading.force_n * PROBE_ARROW_M_PER_N);
         self.log(
@@ -523,32 +509,90 @@ impl RerunStream {
     }
 }
 
-/// Runs a grasp scene with every recorded row (10 ms) and the margin streamed to `stream`. A
-/// streaming failure stops the streaming, not the run: it comes back beside the run.
-pub fn run_grasp_streamed(
-    scene: &crate::scene::Scene,
-    spec: &crate::sim::grasp::GraspSpec,
-    stream: &RerunStream,
-) -> Result<(crate::sim::grasp::GraspRun, Option<VizError>), crate::sim::SimError> {
-    let mut failed = None;
-    let run = crate::sim::grasp::run_grasp_observed(scene, spec, &mut |sim, row| {
-        if failed.is_none() {
-            failed = stream.log_grasp_row(sim, row).err();
-        }
-    })?;
-    if failed.is_none() {
-        failed = stream
-            .log_grasp_result(&run.metrics)
-            .and_then(|()| stream.flush())
-            .err();
-    }
-    Ok((run, failed))
+/// A run streamed to a recording as it goes: every sample with a snapshot (robots, objects,
+/// contacts, ellipses), the grasp's series or the probe's gauge, and the grasp's margin at the
+/// end. A streaming failure stops the streaming, not the run: it is kept for [`Self::close`].
+pub struct RerunRecorder {
+    stream: RerunStream,
+    mechanism: Mechanism,
+    kind: RunKind,
+    last: (u64, f64),
+    failed: Option<VizError>,
 }
 
-fn robot_names(n: usize) -> Vec<String> {
-    if n == 2 {
-        vec!["lower".into(), "upper".into()]
-    } else {
-        (0..n).map(|i| format!("robot{i}")).collect()
+impl RerunRecorder {
+    /// Streams runs of `mechanism`'s robots to `stream`.
+    pub fn new(stream: RerunStream, mechanism: Mechanism) -> Self {
+        RerunRecorder {
+            stream,
+            mechanism,
+            kind: RunKind::Grasp,
+            last: (0, 0.0),
+            failed: None,
+        }
+    }
+
+    fn attempt(&mut self, f: impl FnOnce(&RerunStream) -> Result<(), VizError>) {
+        if self.failed.is_none() {
+            self.failed = f(&self.stream).err();
+        }
+    }
+
+    /// Flushes the recording; the first streaming error of the run, if there was one.
+    pub fn close(mut self) -> Result<(), VizError> {
+        self.attempt(|s| s.flush());
+        match self.failed {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+}
+
+impl Recorder for RerunRecorder {
+    fn start(&mut self, info: &RunInfo<'_>) {
+        self.kind = info.kind;
+        if let Some(k) = info.main_point.filter(|_| info.kind == RunKind::Grasp) {
+            self.stream.main_point = Some(k);
+        }
+    }
+
+    fn tick(&mut self, _: &TickRecord<'_>) {}
+
+    fn sample(&mut self, s: &Sample<'_>) {
+        let (kind, mechanism) = (self.kind, &self.mechanism);
+        let step = s.snapshot.map_or(s.tick, |snap| snap.step);
+        self.last = (step, s.time);
+        let failed = &mut self.failed;
+        let stream = &self.stream;
+        let mut attempt = |f: &dyn Fn(&RerunStream) -> Result<(), VizError>| {
+            if failed.is_none() {
+                *failed = f(stream).err();
+            }
+        };
+        match s.snapshot {
+            Some(snap) => attempt(&|st| st.log_state(snap, mechanism, kind)),
+            None => attempt(&|st| {
+                st.set_time(step, s.time);
+                Ok(())
+            }),
+        }
+        if let Some(row) = s.grasp {
+            attempt(&|st| st.log_grasp_row(row));
+        }
+        if let Some(p) = s.probe {
+            attempt(&|st| st.log_probe(p));
+        }
+    }
+
+    fn event(&mut self, _: &Event) {}
+
+    fn finish(&mut self, outcome: &Outcome<'_>) {
+        if let Outcome::Grasp(run) = outcome {
+            if let Some(m) = &run.metrics {
+                let margin = m.grasp_margin_n;
+                let (step, time) = (m.steps, m.sim_time_s);
+                self.attempt(|s| s.log_grasp_margin(step, time, margin));
+            }
+        }
     }
 }

@@ -1,0 +1,372 @@
+//! The grasp protocol of the paper's experiment (Sec. 4): two prototypes facing each other close
+//! on an object with a stiffness distribution, hold it, and a pull force ramped along a
+//! direction measures how much the grasp bears before the object slips.
+//!
+//! Protocol: both robots plan (flexibility planner, the scene's distribution) a configuration
+//! whose centre control point sits `squeeze` past the object's face, and a start configuration
+//! `approach` further back ([`GraspPlan`]). On the rig they move to the start ([`Phase::Approach`],
+//! skipped when already there), rest for `settle_time` ([`Phase::Settle`]), move their targets
+//! linearly to the grasp over `close_time` ([`Phase::Close`]), hold for `hold_time`
+//! ([`Phase::Hold`]), then a force on the object grows at `pull_rate` along `pull_direction`
+//! until the object has slipped `slip_distance` relative to the pads (the midpoint of the two
+//! centre control points) or the force has stayed at `pull_max` for `overshoot_time`
+//! ([`Phase::Pull`]). The pull needs the rig's pull actuator and the slip the observer's object
+//! pose; without them the run ends after the hold.
+
+use super::{Driver, Event, ExperimentError, Outcome, Phase, Recorder, RunKind, SeriesRow};
+use crate::control::{Plan, PlanRequest, Planner, PlannerLimits, StiffnessTarget};
+use crate::mechanism::{Point, LINK_RADIUS};
+use crate::rig::{PointContact, RigPort, SensorKind, Snapshot};
+use crate::scene::{GraspSpec, Scene};
+use serde::{Deserialize, Serialize};
+
+/// A stiffness target of the grasp plan and what the plan achieves (analytically, before contact).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct PlannedStiffness {
+    /// Control point, counted from 1.
+    pub point: usize,
+    /// Target probe stiffness, N/m.
+    pub target_n_per_m: f64,
+    /// Achieved probe stiffness, N/m.
+    pub achieved_n_per_m: Option<f64>,
+}
+
+/// The two configurations of a grasp, planned on the model.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GraspPlan {
+    /// Where both robots start, rad.
+    pub q_start: Vec<f64>,
+    /// The grasp, rad.
+    pub q_grasp: Vec<f64>,
+    /// The grasp plan's probe-stiffness targets and achieved values.
+    pub planned_stiffness: Vec<PlannedStiffness>,
+}
+
+impl GraspPlan {
+    /// Plans the grasp and its start for the scene's distribution.
+    pub fn new(scene: &Scene, spec: &GraspSpec) -> Result<Self, ExperimentError> {
+        let mech = &scene.mechanism;
+        let hold_height = 0.5 * spec.gap - spec.half_height() - LINK_RADIUS;
+        let plan_at = |y: f64, what: &'static str| -> Result<Plan, ExperimentError> {
+            // The spring part stays within the ceiling offset of the centre's height: it closes
+            // on the object from below instead of folding through it.
+            let limits = PlannerLimits {
+                ceiling: Some(y + spec.protocol.ceiling_offset),
+                ..scene.planner_limits
+            };
+            let planner = Planner::new(mech, limits);
+            let req = PlanRequest {
+                main_point: spec.main_point,
+                main_target: Point::new(0.0, y),
+                targets: spec.targets.clone(),
+                tolerance: scene.tolerance,
+            };
+            planner
+                .plan(&req)
+                .map_err(|source| ExperimentError::Plan { what, source })
+        };
+        let grasp = plan_at(hold_height + spec.squeeze, "grasp")?;
+        let planned_stiffness = grasp
+            .outcomes
+            .iter()
+            .filter_map(|o| match o.target {
+                StiffnessTarget::Probe {
+                    point, stiffness, ..
+                } => Some(PlannedStiffness {
+                    point: point + 1,
+                    target_n_per_m: stiffness,
+                    achieved_n_per_m: o.achieved_probe,
+                }),
+                StiffnessTarget::Matrix { .. } => None,
+            })
+            .collect();
+        let q_start = plan_at(hold_height - spec.approach, "grasp's start")?.q;
+        Ok(GraspPlan {
+            q_start,
+            q_grasp: grasp.q,
+            planned_stiffness,
+        })
+    }
+}
+
+/// What a grasp run measured, where the rig's observer could see it.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct GraspMetrics {
+    /// Whether both robots held the object at the end of the hold.
+    pub held: bool,
+    /// The largest pull force borne before the object slipped `slip_distance`, N.
+    pub grasp_margin_n: f64,
+    /// Whether the pull reached its maximum without slip (the margin is then a lower bound).
+    pub margin_capped: bool,
+    /// Slip of the object relative to the pads at the end of the pull, m.
+    pub slip_m: f64,
+    /// Total normal squeeze (sum of contact forces of the lower robot) at the end of the hold, N.
+    pub squeeze_force_n: f64,
+    /// Deepest penetration between a link and the object at the end of the hold, m.
+    pub penetration_m: f64,
+    /// Sponge compression along the squeeze axis at the end of the hold, m (0 for rigid objects).
+    pub compression_m: f64,
+    /// Number of control points in contact at the end of the hold (both robots).
+    pub contact_points: usize,
+    /// How many of the two robots touched the object at the end of the hold.
+    pub touching: usize,
+    /// Contact per control point at the end of the hold.
+    pub contacts: Vec<PointContact>,
+    /// Simulated time, s.
+    pub sim_time_s: f64,
+    /// Steps taken.
+    pub steps: u64,
+}
+
+/// A finished grasp run.
+#[derive(Debug, Clone)]
+pub struct GraspRun {
+    /// The grasp plan's probe-stiffness targets and achieved values.
+    pub planned_stiffness: Vec<PlannedStiffness>,
+    /// The metrics; `None` on a rig without an observer.
+    pub metrics: Option<GraspMetrics>,
+    /// Time series, one row per sample period (empty without an observer).
+    pub series: Vec<SeriesRow>,
+    /// The scene at the end of the hold, where the rig has an observer.
+    pub hold_snapshot: Option<Snapshot>,
+    /// Control ticks run.
+    pub ticks: u64,
+    /// Time on the rig's clock at the end, s.
+    pub time_s: f64,
+}
+
+/// Runs the grasp of `spec` on `rig` (both robots' joints, the lower robot's first) from
+/// `plan`, recording to `rec`.
+pub fn run_grasp(
+    scene: &Scene,
+    spec: &GraspSpec,
+    plan: &GraspPlan,
+    rig: &mut dyn RigPort,
+    rec: &mut dyn Recorder,
+) -> Result<GraspRun, ExperimentError> {
+    let names: Vec<String> = ["lower", "upper"].map(String::from).to_vec();
+    let both = |q: &[f64]| [q, q].concat();
+    let mut d = Driver::start(
+        rig,
+        rec,
+        scene,
+        RunKind::Grasp,
+        &names,
+        Some(spec.main_point),
+        both(&plan.q_start),
+    )?;
+    let result = protocol(&mut d, spec, plan);
+    let result = d.end(result);
+    if let Ok(run) = &result {
+        d.rec.finish(&Outcome::Grasp(run));
+    }
+    result
+}
+
+fn protocol(
+    d: &mut Driver<'_>,
+    spec: &GraspSpec,
+    plan: &GraspPlan,
+) -> Result<GraspRun, ExperimentError> {
+    let p = spec.protocol;
+    let period = d.rig.period();
+    let every = ((p.sample_period / period).round() as u64).max(1);
+    let observed = d.rig.observer().is_some();
+    let both = |q: &[f64]| [q, q].concat();
+    let q_start = both(&plan.q_start);
+    let q_grasp = both(&plan.q_grasp);
+    let mut series = Vec::new();
+
+    // The object's centre relative to the pads, the midpoint of the two centre control points.
+    let relative = |d: &mut Driver<'_>| -> Result<Option<Point>, ExperimentError> {
+        let Some(center) = d.rig.observer().and_then(|o| o.object_center()) else {
+            return Ok(None);
+        };
+        let points = d.control_points(2)?;
+        if points.len() < 2 {
+            return Ok(None);
+        }
+        let pads = 0.5 * (points[0][spec.main_point] + points[1][spec.main_point]);
+        Ok(Some(center - pads))
+    };
+    let record = |d: &mut Driver<'_>,
+                  pull: f64,
+                  slip: f64,
+                  series: &mut Vec<SeriesRow>|
+     -> Result<(), ExperimentError> {
+        if d.ticks % every != 0 {
+            return Ok(());
+        }
+        let row = d.rig.observer().map(|o| {
+            let c = o.object_center().unwrap_or_else(Point::zeros);
+            SeriesRow {
+                time_s: d.rig.now(),
+                phase: d.phase,
+                pull_n: pull,
+                object_x_m: c.x,
+                object_y_m: c.y,
+                slip_m: slip,
+                lower_contact_n: o.contact_force(0),
+                upper_contact_n: o.contact_force(1),
+            }
+        });
+        d.sample(2, row.as_ref(), None)?;
+        series.extend(row);
+        Ok(())
+    };
+
+    // Approach: from wherever the rig is to the start, at a tenth of the drive's speed limit.
+    d.enter(Phase::Approach);
+    let from: Vec<f64> = d.state.joints.iter().map(|j| j.position).collect();
+    let speed = 0.1
+        * d.rig
+            .joints()
+            .iter()
+            .map(|j| j.speed_limit)
+            .fold(f64::INFINITY, f64::min);
+    let far = from
+        .iter()
+        .zip(&q_start)
+        .zip(d.rig.joints())
+        .map(|((a, b), j)| ((a - b).abs() - 2.0 * j.resolution).max(0.0))
+        .fold(0.0, f64::max);
+    let approach_ticks = d.ticks_for(far / speed);
+    for i in 1..=approach_ticks {
+        let s = i as f64 / approach_ticks as f64;
+        d.command.targets = from
+            .iter()
+            .zip(&q_start)
+            .map(|(a, b)| a + s * (b - a))
+            .collect();
+        d.tick()?;
+        record(d, 0.0, 0.0, &mut series)?;
+    }
+    d.command.targets.clone_from(&q_start);
+
+    d.enter(Phase::Settle);
+    for _ in 0..d.ticks_for(p.settle_time) {
+        d.tick()?;
+        record(d, 0.0, 0.0, &mut series)?;
+    }
+    d.enter(Phase::Close);
+    let close_ticks = d.ticks_for(spec.close_time).max(1);
+    for i in 1..=close_ticks {
+        let s = i as f64 / close_ticks as f64;
+        d.command.targets = q_start
+            .iter()
+            .zip(&q_grasp)
+            .map(|(a, b)| a + s * (b - a))
+            .collect();
+        d.tick()?;
+        record(d, 0.0, 0.0, &mut series)?;
+    }
+    let before_hold = relative(d)?;
+    d.enter(Phase::Hold);
+    for _ in 0..d.ticks_for(spec.hold_time) {
+        d.tick()?;
+        record(d, 0.0, 0.0, &mut series)?;
+    }
+    let rel0 = relative(d)?;
+    let Some(observer) = d.rig.observer().filter(|_| observed) else {
+        d.rec.event(&Event::Skipped {
+            time: d.rig.now(),
+            phase: Phase::Pull,
+            missing: SensorKind::Observer,
+        });
+        return Ok(GraspRun {
+            planned_stiffness: plan.planned_stiffness.clone(),
+            metrics: None,
+            series,
+            hold_snapshot: None,
+            ticks: d.ticks,
+            time_s: d.rig.now(),
+        });
+    };
+    let threshold = p.contact_threshold;
+    let hold_slip = match (rel0, before_hold) {
+        (Some(a), Some(b)) => (a - b).norm(),
+        _ => f64::INFINITY,
+    };
+    let contacts = observer.point_contacts();
+    let hold_snapshot = observer.snapshot();
+    let touching = [0, 1].map(|r| observer.contact_force(r) > threshold);
+    let held = touching[0] && touching[1] && hold_slip < spec.slip_distance;
+    let squeeze_force = observer.contact_force(0);
+    let penetration = observer.deepest_penetration();
+    let compression = match (observer.object_rest_extent(), observer.object_extent(Point::y())) {
+        (Some(rest), Some(now)) => rest - now,
+        _ => 0.0,
+    };
+
+    // Pull.
+    let mut margin = 0.0;
+    let mut capped = false;
+    let mut slip = 0.0;
+    let mut pull: f64 = 0.0;
+    if held {
+        if d.rig.pull().is_none() {
+            d.rec.event(&Event::Skipped {
+                time: d.rig.now(),
+                phase: Phase::Pull,
+                missing: SensorKind::Pull,
+            });
+        } else {
+            d.enter(Phase::Pull);
+            let rel0 = rel0.unwrap_or_else(Point::zeros);
+            let overshoot = d.ticks_for(p.overshoot_time);
+            let mut after_max = 0;
+            loop {
+                pull = (pull + spec.pull_rate * period).min(spec.pull_max);
+                let f = spec.pull_direction * pull;
+                let phase = d.phase;
+                if let Some(actuator) = d.rig.pull() {
+                    actuator
+                        .set_pull(f)
+                        .map_err(|source| ExperimentError::Rig { phase, source })?;
+                }
+                d.tick()?;
+                slip = relative(d)?.map_or(f64::INFINITY, |r| (r - rel0).norm());
+                record(d, pull, slip, &mut series)?;
+                if slip > spec.slip_distance {
+                    break;
+                }
+                margin = pull;
+                if pull >= spec.pull_max {
+                    after_max += 1;
+                    if after_max > overshoot {
+                        capped = true;
+                        break;
+                    }
+                }
+            }
+            let phase = d.phase;
+            if let Some(actuator) = d.rig.pull() {
+                actuator
+                    .set_pull(Point::zeros())
+                    .map_err(|source| ExperimentError::Rig { phase, source })?;
+            }
+        }
+    }
+    let steps = d.rig.observer().map_or(d.ticks, |o| o.steps());
+    Ok(GraspRun {
+        planned_stiffness: plan.planned_stiffness.clone(),
+        metrics: Some(GraspMetrics {
+            held,
+            grasp_margin_n: margin,
+            margin_capped: capped,
+            slip_m: slip,
+            squeeze_force_n: squeeze_force,
+            penetration_m: penetration,
+            compression_m: compression,
+            contact_points: contacts.iter().filter(|c| c.force_n > threshold).count(),
+            touching: touching.iter().filter(|t| **t).count(),
+            contacts,
+            sim_time_s: d.rig.now(),
+            steps,
+        }),
+        series,
+        hold_snapshot: Some(hold_snapshot),
+        ticks: d.ticks,
+        time_s: d.rig.now(),
+    })
+}
