@@ -3,11 +3,10 @@
 //! streamed to an in-memory Rerun recording (the cost of streaming, every 10 ms of the run).
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use flexloop::regress::run_suite;
+use flexloop::experiment::NoRecorder;
+use flexloop::regress::{run_suite, simulate_grasp};
 use flexloop::scene;
-use flexloop::sim::grasp::run_grasp;
-use flexloop::viz::stream::run_grasp_streamed;
-use flexloop::viz::RerunStream;
+use flexloop::viz::{RerunRecorder, RerunStream};
 use std::path::PathBuf;
 
 fn grasp(c: &mut Criterion) {
@@ -30,16 +29,20 @@ fn grasp(c: &mut Criterion) {
     for name in ["grasp-sponge-i", "grasp-octagon-i"] {
         let s = scene::load(root.join(format!("scenes/{name}.toml"))).unwrap();
         let spec = s.grasp.clone().unwrap();
-        let steps = run_grasp(&s, &spec).unwrap().metrics.steps;
+        let steps = simulate_grasp(&s, &spec, &mut NoRecorder)
+            .unwrap()
+            .metrics
+            .unwrap()
+            .steps;
         group.bench_function(format!("run_{name}_{steps}_steps"), |b| {
-            b.iter(|| run_grasp(&s, &spec).unwrap())
+            b.iter(|| simulate_grasp(&s, &spec, &mut NoRecorder).unwrap())
         });
         group.bench_function(format!("run_{name}_streamed_to_memory"), |b| {
             b.iter(|| {
                 let (stream, storage) = RerunStream::memory().unwrap();
-                let stream = stream.with_main_point(spec.main_point);
-                let (_, failed) = run_grasp_streamed(&s, &spec, &stream).unwrap();
-                assert!(failed.is_none());
+                let mut rec = RerunRecorder::new(stream, s.mechanism.clone());
+                simulate_grasp(&s, &spec, &mut rec).unwrap();
+                rec.close().unwrap();
                 storage
             })
         });

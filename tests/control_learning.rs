@@ -7,10 +7,36 @@ mod common;
 use common::as_built;
 use common::paper_scene;
 use flexloop::control::{
-    ControlError, LearningGains, ModelPlant, OnlineController, Planner, PlannerLimits, Plant,
-    PlantError, StiffnessStep,
+    ControlError, LearningGains, OnlineController, Planner, PlannerLimits, StiffnessStep,
+    TrialRecord,
 };
+use flexloop::experiment::learning::{run_trial, TrialSettings};
+use flexloop::experiment::{ExperimentError, NoRecorder};
 use flexloop::mechanism::Point;
+use flexloop::rig::{
+    Backend, Clock, ClockKind, ForceGauge, JointCommand, JointInfo, JointState, Lifecycle,
+    ModelRig, PointTracker, PullActuator, RigError, RigPort, WorldObserver,
+};
+use flexloop::scene::Scene;
+
+/// The quasi-static model rig settles at once: a short settle keeps the trials cheap.
+const SETTLE: TrialSettings = TrialSettings {
+    robot: 0,
+    placement: flexloop::mechanism::Placement {
+        origin: Point::new(0.0, 0.0),
+        angle: 0.0,
+    },
+    settle_time: 0.01,
+    sample_period: 0.01,
+};
+
+fn trial(
+    scene: &Scene,
+    ctl: &mut OnlineController<'_>,
+    rig: &mut dyn RigPort,
+) -> Result<TrialRecord, ExperimentError> {
+    run_trial(scene, ctl, &SETTLE, rig, &mut NoRecorder)
+}
 use flexloop::statics::{solve, SolveOptions, Start};
 
 /// A short trajectory of the main point: 6 points over 10 mm to the right and 5 mm up.
@@ -21,11 +47,11 @@ fn trajectory() -> Vec<Point> {
 }
 
 /// Distribution (ii) planned with `torque_share` of the drive's limit, a controller along
-/// [`trajectory`] from it, and the as-built model plant.
+/// [`trajectory`] from it, and the as-built model rig.
 fn distribution_ii_on_the_as_built_plant(
     scene: &flexloop::scene::Scene,
     torque_share: f64,
-) -> (OnlineController<'_>, ModelPlant) {
+) -> (OnlineController<'_>, ModelRig) {
     let mech = &scene.mechanism;
     let dist = scene.distributions.iter().find(|d| d.name == "ii").unwrap();
     let limits = PlannerLimits {
@@ -43,7 +69,13 @@ fn distribution_ii_on_the_as_built_plant(
         StiffnessStep::default(),
     )
     .unwrap();
-    let plant = ModelPlant::new(as_built(mech), scene.drive, dist.request.main_point);
+    let plant = ModelRig::new(
+        as_built(mech),
+        scene.drive,
+        &ctl.nominal()[0],
+        1.0 / scene.control_rate,
+    )
+    .unwrap();
     (ctl, plant)
 }
 
@@ -54,7 +86,7 @@ fn learning_cuts_the_main_point_error_tenfold_within_ten_trials() {
     // (the next test).
     let scene = paper_scene();
     let (mut ctl, mut plant) = distribution_ii_on_the_as_built_plant(&scene, 0.9);
-    let first = ctl.run_trial(&mut plant).unwrap();
+    let first = trial(&scene, &mut ctl, &mut plant).unwrap();
     assert!(
         first.max_error > 1e-3,
         "the plant should differ from the model: {}",
@@ -62,7 +94,7 @@ fn learning_cuts_the_main_point_error_tenfold_within_ten_trials() {
     );
     let mut errors = vec![first.max_error];
     for _ in 1..10 {
-        errors.push(ctl.run_trial(&mut plant).unwrap().max_error);
+        errors.push(trial(&scene, &mut ctl, &mut plant).unwrap().max_error);
     }
     println!("max main-point error per trial [m]: {errors:?}");
     let best = errors.iter().copied().fold(f64::INFINITY, f64::min);
@@ -85,21 +117,18 @@ fn a_shape_the_plants_motors_cannot_hold_ends_the_trial_with_a_clear_error() {
     // motors' give.
     let scene = paper_scene();
     let (mut ctl, mut plant) = distribution_ii_on_the_as_built_plant(&scene, 1.0);
-    let err = ctl.run_trial(&mut plant).unwrap_err();
+    let err = trial(&scene, &mut ctl, &mut plant).unwrap_err();
     assert!(
         matches!(
             err,
-            ControlError::Plant {
-                trial: 0,
-                source: PlantError::TorqueLimit(_),
-                ..
-            }
+            ExperimentError::AtPoint { trial: 0, ref source, .. }
+                if matches!(**source, ExperimentError::TorqueLimit { .. })
         ),
         "{err}"
     );
     let text = err.to_string();
     assert!(
-        text.contains("joint L1 needs") && text.contains("0.389 N·m"),
+        text.contains("joint L1 was at its") && text.contains("0.389 N·m"),
         "{text}"
     );
 }
@@ -174,12 +203,76 @@ fn gains_outside_their_ranges_are_refused() {
     }
 }
 
-struct DeadPlant;
-impl Plant for DeadPlant {
-    fn apply(&mut self, _q: &[f64]) -> Result<Point, flexloop::control::PlantError> {
-        Err(flexloop::control::PlantError::Failed(
-            "no answer from the rig within 1 s".into(),
-        ))
+/// A rig that answers until its `n`-th reading, then times out.
+struct DeadRig {
+    rig: ModelRig,
+    readings: usize,
+}
+
+impl Clock for DeadRig {
+    fn now(&self) -> f64 {
+        self.rig.now()
+    }
+    fn clock_kind(&self) -> ClockKind {
+        ClockKind::Monotonic
+    }
+}
+
+impl RigPort for DeadRig {
+    fn joints(&self) -> &[JointInfo] {
+        self.rig.joints()
+    }
+    fn backend(&self) -> Backend {
+        Backend::Rig
+    }
+    fn lifecycle(&self) -> Lifecycle {
+        self.rig.lifecycle()
+    }
+    fn configure(&mut self) -> Result<(), RigError> {
+        self.rig.configure()
+    }
+    fn activate(&mut self) -> Result<(), RigError> {
+        self.rig.activate()
+    }
+    fn deactivate(&mut self) -> Result<(), RigError> {
+        self.rig.deactivate()
+    }
+    fn shutdown(&mut self) -> Result<(), RigError> {
+        self.rig.shutdown()
+    }
+    fn emergency_stop(&mut self) {
+        self.rig.emergency_stop()
+    }
+    fn rearm(&mut self) -> Result<(), RigError> {
+        self.rig.rearm()
+    }
+    fn write(&mut self, cmd: &JointCommand) -> Result<(), RigError> {
+        self.rig.write(cmd)
+    }
+    fn read(&mut self) -> Result<JointState, RigError> {
+        if self.readings == 0 {
+            return Err(RigError::Timeout { waited_s: 1.0 });
+        }
+        self.readings -= 1;
+        self.rig.read()
+    }
+    fn tick(&mut self) -> Result<(), RigError> {
+        self.rig.tick()
+    }
+    fn period(&self) -> f64 {
+        self.rig.period()
+    }
+    fn tracker(&mut self) -> Option<&mut dyn PointTracker> {
+        self.rig.tracker()
+    }
+    fn gauge(&mut self) -> Option<&mut dyn ForceGauge> {
+        None
+    }
+    fn pull(&mut self) -> Option<&mut dyn PullActuator> {
+        None
+    }
+    fn observer(&self) -> Option<&dyn WorldObserver> {
+        None
     }
 }
 
@@ -197,10 +290,16 @@ fn a_plant_that_stops_answering_ends_the_trial_with_a_clear_error() {
         StiffnessStep::default(),
     )
     .unwrap();
-    let err = ctl.run_trial(&mut DeadPlant).unwrap_err();
+    let mut rig = DeadRig {
+        rig: ModelRig::new(scene.mechanism.clone(), scene.drive, &q0, 1e-3).unwrap(),
+        readings: 3,
+    };
+    let err = trial(&scene, &mut ctl, &mut rig).unwrap_err();
     assert!(
         err.to_string().contains("trial 0, trajectory point 0")
-            && err.to_string().contains("no answer"),
+            && err.to_string().contains("did not answer within 1.000 s"),
         "{err}"
     );
+    // The trial did not count: the controller starts it again.
+    assert_eq!(ctl.trial(), 0);
 }

@@ -4,6 +4,7 @@
 mod common;
 
 use common::{crate_path, flexloop};
+use flexloop::experiment::{Event, Outcome, Phase, Recorder, RunInfo, Sample, TickRecord};
 use flexloop::regress::{discover, run_suite};
 use std::path::{Path, PathBuf};
 
@@ -239,27 +240,41 @@ fn contact_points_add_up_to_the_contact_forces_and_balance_on_the_held_octagon()
     // point's force, summed per robot, is the robot's total contact force to rounding.
     let scene = flexloop::scene::load(crate_path("scenes/grasp-octagon-i.toml")).unwrap();
     let grasp = scene.grasp.clone().unwrap();
-    let mut held_rows = 0;
-    flexloop::sim::grasp::run_grasp_observed(&scene, &grasp, &mut |sim, row| {
-        let contacts = flexloop::sim::contact_forces(sim);
-        let per_robot = |r: usize| -> flexloop::mechanism::Point {
-            contacts
-                .iter()
-                .filter(|c| c.robot == r)
-                .map(|c| c.force)
-                .sum()
-        };
-        let (lower, upper) = (per_robot(0), per_robot(1));
-        assert!((lower.norm() - row.lower_contact_n).abs() < 1e-9 * (1.0 + lower.norm()));
-        assert!((upper.norm() - row.upper_contact_n).abs() < 1e-9 * (1.0 + upper.norm()));
-        if row.phase == "hold" && row.lower_contact_n > 0.1 {
-            held_rows += 1;
-            let net = (lower + upper).norm();
-            assert!(net < 7.4e-3, "t = {:.2} s: net {net:.2e} N", row.time_s);
-            // The lower robot pushes up, the upper down.
-            assert!(lower.y > 0.0 && upper.y < 0.0);
+    /// Checks every sample's contacts against its series row.
+    struct Balance {
+        held_rows: usize,
+    }
+    impl Recorder for Balance {
+        fn start(&mut self, _: &RunInfo<'_>) {}
+        fn tick(&mut self, _: &TickRecord<'_>) {}
+        fn event(&mut self, _: &Event) {}
+        fn finish(&mut self, _: &Outcome<'_>) {}
+        fn sample(&mut self, s: &Sample<'_>) {
+            let (Some(snapshot), Some(row)) = (s.snapshot, s.grasp) else {
+                panic!("the simulated rig observes every sample");
+            };
+            let per_robot = |r: usize| -> flexloop::mechanism::Point {
+                snapshot
+                    .contacts
+                    .iter()
+                    .filter(|c| c.robot == r)
+                    .map(|c| c.force)
+                    .sum()
+            };
+            let (lower, upper) = (per_robot(0), per_robot(1));
+            assert!((lower.norm() - row.lower_contact_n).abs() < 1e-9 * (1.0 + lower.norm()));
+            assert!((upper.norm() - row.upper_contact_n).abs() < 1e-9 * (1.0 + upper.norm()));
+            if row.phase == Phase::Hold && row.lower_contact_n > 0.1 {
+                self.held_rows += 1;
+                let net = (lower + upper).norm();
+                assert!(net < 7.4e-3, "t = {:.2} s: net {net:.2e} N", row.time_s);
+                // The lower robot pushes up, the upper down.
+                assert!(lower.y > 0.0 && upper.y < 0.0);
+            }
         }
-    })
-    .unwrap();
+    }
+    let mut balance = Balance { held_rows: 0 };
+    flexloop::regress::simulate_grasp(&scene, &grasp, &mut balance).unwrap();
+    let held_rows = balance.held_rows;
     assert!(held_rows > 10, "{held_rows} rows of hold with contact");
 }

@@ -6,10 +6,21 @@
 mod common;
 
 use common::{as_built, paper_scene};
-use flexloop::actuators::{Actuators, SimulatedMotors};
 use flexloop::control::{LearningGains, OnlineController, StiffnessStep};
-use flexloop::mechanism::Point;
-use flexloop::sim::{Placement, SimSettings, Simulation};
+use flexloop::experiment::learning::{run_trial, TrialSettings};
+use flexloop::experiment::NoRecorder;
+use flexloop::mechanism::{Mechanism, Point};
+use flexloop::rig::{Clock, JointCommand, RigError, RigPort};
+use flexloop::scene::Scene;
+use flexloop::sim::{Placement, SimRig, SimSettings, Simulation};
+
+/// One simulated robot of `mech` at rest holding `q`, behind the rig port at the scene's rate.
+fn simulated_rig(scene: &Scene, mech: &Mechanism, q: &[f64]) -> SimRig {
+    let mut sim = Simulation::new(SimSettings::default());
+    sim.add_robot(mech, &scene.drive, Placement::default(), q)
+        .unwrap();
+    SimRig::new(sim, &["robot0"], 1.0 / scene.control_rate).unwrap()
+}
 
 #[test]
 fn learning_against_the_simulated_rig_cuts_the_error_tenfold() {
@@ -43,21 +54,16 @@ fn learning_against_the_simulated_rig_cuts_the_error_tenfold() {
         StiffnessStep::default(),
     )
     .unwrap();
-    let rig = as_built(mech);
-    let mut sim = Simulation::new(SimSettings::default());
-    let robot = sim
-        .add_robot(&rig, &scene.drive, Placement::default(), &ctl.nominal()[0])
-        .unwrap();
-    let mut plant = SimulatedMotors {
-        sim,
-        robot,
-        main_point: 2,
+    let built = as_built(mech);
+    let mut rig = simulated_rig(&scene, &built, &ctl.nominal()[0]);
+    assert_eq!(rig.joints().len(), 4);
+    let settings = TrialSettings {
         settle_time: 0.4,
+        ..TrialSettings::default()
     };
-    assert_eq!(plant.joint_count(), 4);
     let mut errors = Vec::new();
     for _ in 0..10 {
-        let t = ctl.run_trial(&mut plant).unwrap();
+        let t = run_trial(&scene, &mut ctl, &settings, &mut rig, &mut NoRecorder).unwrap();
         println!(
             "trial {} errors {:?}",
             t.trial,
@@ -69,8 +75,7 @@ fn learning_against_the_simulated_rig_cuts_the_error_tenfold() {
     assert!(errors[0] > 1e-3, "the rig should differ from the model");
     let best_late = errors[5..].iter().copied().fold(f64::INFINITY, f64::min);
     assert!(best_late < errors[0] / 10.0, "{errors:?}");
-    let state = plant.read().unwrap();
-    assert!(state.time > 10.0 * 4.0 * 0.4 - 1e-6);
+    assert!(rig.now() > 10.0 * 4.0 * 0.4 - 1e-6);
 }
 
 #[test]
@@ -98,46 +103,84 @@ fn the_simulated_rig_reports_a_shape_its_motors_cannot_hold() {
         "{torques:?}"
     );
     let start = common::deg(&[90.0, -30.0, 90.0, 30.0]);
-    let mut sim = Simulation::new(SimSettings::default());
-    let robot = sim
-        .add_robot(&scene.mechanism, &scene.drive, Placement::default(), &start)
-        .unwrap();
-    let mut motors = SimulatedMotors {
-        sim,
-        robot,
-        main_point: 2,
-        settle_time: 0.5,
+    let mut rig = simulated_rig(&scene, &scene.mechanism, &start);
+    rig.configure().unwrap();
+    rig.activate().unwrap();
+    // Settles `q` for 0.5 s; per joint, the share of the last fifth spent at the torque limit.
+    let mut settle = |q: &[f64]| -> Vec<f64> {
+        let cmd = JointCommand {
+            targets: q.to_vec(),
+        };
+        let ticks = (0.5 * scene.control_rate) as usize;
+        let mut at_limit = [0usize; 4];
+        for i in 0..ticks {
+            rig.write(&cmd).unwrap();
+            rig.tick().unwrap();
+            let s = rig.read().unwrap();
+            if i >= ticks * 4 / 5 {
+                for (c, j) in at_limit.iter_mut().zip(&s.joints) {
+                    *c += usize::from(j.saturated);
+                }
+            }
+        }
+        at_limit
+            .iter()
+            .map(|&c| c as f64 / (ticks / 5) as f64)
+            .collect()
     };
     // The held shape is fine.
-    flexloop::control::Plant::apply(&mut motors, &start).unwrap();
-    let err = flexloop::control::Plant::apply(&mut motors, &q).unwrap_err();
-    assert!(
-        matches!(err, flexloop::control::PlantError::TorqueLimit(_)),
-        "{err}"
-    );
-    assert!(err.to_string().contains("0.389 N·m"), "{err}");
+    assert!(settle(&start).iter().all(|&s| s == 0.0));
+    // The stretched one: the joint the model says needs the most torque (8× the limit) stays
+    // at its limit; once it gives way the shape sags and the others' loads change.
+    let shares = settle(&q);
+    for ((name, share), t) in scene
+        .mechanism
+        .actuated_joint_names()
+        .iter()
+        .zip(&shares)
+        .zip(&torques)
+    {
+        println!(
+            "{name}: {:.3} N·m needed, at the limit {:.0} % of the rest",
+            t.abs(),
+            100.0 * share
+        );
+    }
+    let neediest = (0..4)
+        .max_by(|&a, &b| torques[a].abs().total_cmp(&torques[b].abs()))
+        .unwrap();
+    assert!(shares[neediest] > 0.5, "{shares:?}");
 }
 
 #[test]
 fn a_command_beyond_the_joint_limits_is_refused() {
     let scene = paper_scene();
-    let mut sim = Simulation::new(SimSettings::default());
     let q = common::deg(&[90.0, -30.0, 90.0, 30.0]);
-    let robot = sim
-        .add_robot(&scene.mechanism, &scene.drive, Placement::default(), &q)
-        .unwrap();
-    let mut motors = SimulatedMotors {
-        sim,
-        robot,
-        main_point: 2,
-        settle_time: 0.1,
-    };
-    let err = motors
-        .command(&common::deg(&[185.0, -30.0, 90.0, 30.0]))
+    let mut rig = simulated_rig(&scene, &scene.mechanism, &q);
+    rig.configure().unwrap();
+    // Refused unless active.
+    let cmd = JointCommand { targets: q.clone() };
+    assert!(matches!(rig.write(&cmd), Err(RigError::WrongState { .. })));
+    rig.activate().unwrap();
+    let err = rig
+        .write(&JointCommand {
+            targets: common::deg(&[185.0, -30.0, 90.0, 30.0]),
+        })
         .unwrap_err();
     assert!(err.to_string().contains("L1"), "{err}");
+    assert!(matches!(err, RigError::Limit { .. }), "{err}");
     // The servos keep the previous targets.
-    motors.wait(0.2).unwrap();
-    let s = motors.read().unwrap();
-    assert!((s.positions[0] - q[0]).abs() < 1e-4);
+    for _ in 0..(0.2 * scene.control_rate) as usize {
+        rig.tick().unwrap();
+    }
+    let s = rig.read().unwrap();
+    assert!((s.joints[0].position - q[0]).abs() < 1e-4);
+    assert!((s.joints[0].target - q[0]).abs() < 1e-12);
+    // An emergency stop latches: commands are refused until re-armed and activated again.
+    rig.emergency_stop();
+    assert!(matches!(rig.write(&cmd), Err(RigError::EmergencyStopped)));
+    assert!(matches!(rig.activate(), Err(RigError::WrongState { .. })));
+    rig.rearm().unwrap();
+    rig.activate().unwrap();
+    rig.write(&cmd).unwrap();
 }

@@ -4,10 +4,33 @@
 mod common;
 
 use common::{deg, max_abs_diff, paper_scene};
+use flexloop::experiment::probe::{ProbeMeasurement, ProbeSettings};
+use flexloop::experiment::NoRecorder;
+use flexloop::mechanism::DriveModel;
 use flexloop::mechanism::Point;
-use flexloop::sim::{
-    measure_probe_stiffness, Placement, ProbeRequest, ProbeSettings, SimSettings, Simulation,
-};
+use flexloop::regress::simulate_probe;
+use flexloop::scene::Scene;
+use flexloop::sim::{Placement, SimSettings, Simulation};
+
+/// The force-gauge probe of the scene's robot driven by `drive`, through the rig port.
+fn probe(
+    scene: &Scene,
+    drive: &DriveModel,
+    q: &[f64],
+    point: usize,
+    dir: Point,
+) -> ProbeMeasurement {
+    simulate_probe(
+        scene,
+        drive,
+        q,
+        point,
+        dir,
+        &ProbeSettings::default(),
+        &mut NoRecorder,
+    )
+    .unwrap()
+}
 use flexloop::statics::{actuator_torques, solve, PointLoad, SolveOptions, Start};
 
 /// Configurations the prototype's motors can hold (every holding torque below the 0.389 N·m
@@ -94,18 +117,7 @@ fn check_probe(q_deg: [f64; 4]) {
     let q = deg(&q_deg);
     let mut worst: f64 = 0.0;
     for k in 0..mech.control_points.len() {
-        let m = measure_probe_stiffness(
-            &ProbeRequest {
-                mechanism: mech,
-                drive: &scene.drive,
-                q: &q,
-                point: k,
-                direction: Point::y(),
-            },
-            &ProbeSettings::default(),
-            SimSettings::default(),
-        )
-        .unwrap();
+        let m = probe(&scene, &scene.drive, &q, k, Point::y());
         assert!(
             !m.torque_saturated && !m.beyond_resolution,
             "{q_deg:?} P{}",
@@ -147,40 +159,17 @@ fn probe_agrees_with_analytic_stiffness_on_the_plan_for_distribution_i() {
 fn near_stretched_loop_reads_as_very_stiff_or_as_motors_giving_way() {
     // Tips 0.2465 m apart, reach 0.25 m: along the stretch the loop is about 44 000 N/m.
     let scene = paper_scene();
-    let mech = &scene.mechanism;
     let q = deg(&[90.0, -0.5, 90.0, 0.5]);
     // With motors strong enough to hold it, the gauge reports "at least" its resolution.
     let mut strong = scene.drive;
     strong.motor_rated_power *= 40.0;
-    let m = measure_probe_stiffness(
-        &ProbeRequest {
-            mechanism: mech,
-            drive: &strong,
-            q: &q,
-            point: 2,
-            direction: Point::x(),
-        },
-        &ProbeSettings::default(),
-        SimSettings::default(),
-    )
-    .unwrap();
+    let m = probe(&scene, &strong, &q, 2, Point::x());
     assert!(m.beyond_resolution, "{m:?}");
     assert!(m.measured_stiffness >= 1e4 && m.measured_stiffness.is_finite());
     assert!(m.analytic_stiffness.unwrap() > m.measured_stiffness);
     assert!(m.relative_error().is_none());
     // The prototype's own motors (0.389 N·m) cannot hold 3.2 N·m: the run says so.
-    let weak = measure_probe_stiffness(
-        &ProbeRequest {
-            mechanism: mech,
-            drive: &scene.drive,
-            q: &q,
-            point: 2,
-            direction: Point::x(),
-        },
-        &ProbeSettings::default(),
-        SimSettings::default(),
-    )
-    .unwrap();
+    let weak = probe(&scene, &scene.drive, &q, 2, Point::x());
     assert!(weak.torque_saturated);
     assert!(weak.relative_error().is_none());
 }

@@ -4,7 +4,8 @@
 mod common;
 
 use flexloop::mechanism::Point;
-use flexloop::sim::Simulation;
+use flexloop::rig::WorldObserver;
+use flexloop::sim::{SimRig, Simulation};
 use flexloop::viz::frame::{BACKGROUND, CHAIN_COLOUR, SPRING_COLOUR};
 use flexloop::viz::{Disc, Frame, Polyline, Renderer, View};
 
@@ -51,9 +52,12 @@ fn a_rendered_robot_has_its_links_where_the_simulation_has_them() {
     let renderer = Renderer::new().unwrap();
     let scene = common::paper_scene();
     let sim = Simulation::from_scene(&scene).unwrap();
-    let frame = Frame::from_simulation(&sim);
+    let names: Vec<&str> = scene.robots.iter().map(|r| r.name.as_str()).collect();
+    let rig = SimRig::new(sim, &names, scene.simulation.timestep).unwrap();
+    let frame = Frame::from_snapshot(&rig.snapshot());
     let img = renderer.render(&frame, 800, 600).unwrap();
     let view = View::fit(&frame, 800, 600).unwrap();
+    let sim = rig.simulation();
     let r = &sim.robots[0];
     // A point a quarter along a link (the control points sit at the midpoints, drawn on top).
     let along = |h: rapier2d_f64::prelude::RigidBodyHandle, len: f64| {

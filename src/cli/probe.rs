@@ -4,9 +4,9 @@
 use super::args;
 use anyhow::{bail, Result};
 use clap::Args;
-use flexloop::mechanism::Point;
 use flexloop::experiment::probe::{ProbeMeasurement, ProbeSettings};
 use flexloop::experiment::{NoRecorder, Recorder};
+use flexloop::mechanism::Point;
 use flexloop::regress::simulate_probe;
 use serde::Serialize;
 

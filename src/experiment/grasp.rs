@@ -293,7 +293,10 @@ fn protocol(
     let held = touching[0] && touching[1] && hold_slip < spec.slip_distance;
     let squeeze_force = observer.contact_force(0);
     let penetration = observer.deepest_penetration();
-    let compression = match (observer.object_rest_extent(), observer.object_extent(Point::y())) {
+    let compression = match (
+        observer.object_rest_extent(),
+        observer.object_extent(Point::y()),
+    ) {
         (Some(rest), Some(now)) => rest - now,
         _ => 0.0,
     };

@@ -47,7 +47,9 @@ pub fn run_trial(
     rec: &mut dyn Recorder,
 ) -> Result<TrialRecord, ExperimentError> {
     let Some(first) = ctl.next_command()? else {
-        return Err(ExperimentError::Invalid("the trajectory has no point".into()));
+        return Err(ExperimentError::Invalid(
+            "the trajectory has no point".into(),
+        ));
     };
     let robots = rig.joints().len() / first.len().max(1);
     let names: Vec<String> = (0..robots).map(|i| format!("robot{i}")).collect();
@@ -61,7 +63,14 @@ pub fn run_trial(
         Some(main_point),
         d_targets(&first, robots, settings.robot, None),
     )?;
-    let result = protocol(&mut d, ctl, settings, robots, first);
+    let mut point = 0;
+    let result = protocol(&mut d, ctl, settings, robots, first, &mut point).map_err(|e| {
+        ExperimentError::AtPoint {
+            trial: ctl.trial(),
+            point,
+            source: Box::new(e),
+        }
+    });
     if result.is_err() {
         ctl.abort_trial();
     }
@@ -92,6 +101,7 @@ fn protocol(
     settings: &TrialSettings,
     robots: usize,
     first: Vec<f64>,
+    point: &mut usize,
 ) -> Result<TrialRecord, ExperimentError> {
     let every = ((settings.sample_period / d.rig.period()).round() as u64).max(1);
     let main = ctl.main_point();
@@ -147,6 +157,7 @@ fn protocol(
         if let Some(record) = ctl.record_measurement(r) {
             return Ok(record);
         }
+        *point += 1;
         q = ctl.next_command()?.ok_or_else(|| {
             ExperimentError::Invalid("the controller ended the trial early".into())
         })?;

@@ -137,6 +137,16 @@ pub enum ExperimentError {
     /// A request that cannot be carried out as given.
     #[error("{0}")]
     Invalid(String),
+    /// A learning trial stopped at a point of its trajectory.
+    #[error("at trial {trial}, trajectory point {point}: {source}")]
+    AtPoint {
+        /// Trial, from 0.
+        trial: usize,
+        /// Trajectory point, from 0.
+        point: usize,
+        /// Why.
+        source: Box<ExperimentError>,
+    },
 }
 
 /// Which experiment a run is.

@@ -135,7 +135,13 @@ pub fn run_probe(
         .direction
         .try_normalize(1e-12)
         .ok_or_else(|| ExperimentError::Invalid("the probe direction is zero".into()))?;
-    let eq = statics::solve(mechanism, req.q, Start::Scratch, &[], &SolveOptions::default())?;
+    let eq = statics::solve(
+        mechanism,
+        req.q,
+        Start::Scratch,
+        &[],
+        &SolveOptions::default(),
+    )?;
     let analytic = if eq.stable {
         statics::control_point_stiffness(mechanism, &eq, StiffnessMethod::Exact)?
             .get(req.point)
@@ -264,8 +270,8 @@ fn protocol(
     };
     // Holds the stage for `hold` seconds and averages the reading over the second half.
     let average = |d: &mut Driver<'_>,
-                       stage: f64,
-                       step: &mut dyn FnMut(&mut Driver<'_>, f64) -> Result<(), ExperimentError>|
+                   stage: f64,
+                   step: &mut dyn FnMut(&mut Driver<'_>, f64) -> Result<(), ExperimentError>|
      -> Result<(f64, f64), ExperimentError> {
         let ticks = (settings.hold / period).round().max(2.0) as u64;
         let (mut f, mut x, mut count) = (0.0, 0.0, 0.0);
@@ -339,7 +345,6 @@ fn protocol(
         samples.push((stage, f - f0));
         displacements.push(x - x0);
     }
-    drop(step);
     // The baseline sample is left out of the fit: it is taken before the tip bears load, while
     // the servos sit anywhere within one encoder count (a dead band of a few µm at the point).
     let slope = fit_slope(&displacements[1..], &samples[1..], settings.fit_degree);

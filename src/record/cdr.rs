@@ -137,7 +137,9 @@ impl<'a> Reader<'a> {
         }
         let b = self.take(len, field)?;
         match b.split_last() {
-            Some((0, text)) => String::from_utf8(text.to_vec()).map_err(|_| CdrError::BadString(field)),
+            Some((0, text)) => {
+                String::from_utf8(text.to_vec()).map_err(|_| CdrError::BadString(field))
+            }
             _ => Err(CdrError::BadString(field)),
         }
     }

@@ -65,4 +65,3 @@ pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), RecordErro
     })?;
     write_atomically(path, format!("{text}\n").as_bytes())
 }
-

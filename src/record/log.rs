@@ -262,7 +262,8 @@ impl Recorder for RunLogWriter {
             ("robots", text(&info.robots)),
             (
                 "main_point",
-                info.main_point.map_or(String::new(), |p| (p + 1).to_string()),
+                info.main_point
+                    .map_or(String::new(), |p| (p + 1).to_string()),
             ),
             ("scene_name", scene.name.clone()),
             ("scene_path", scene.path.display().to_string()),
@@ -287,7 +288,10 @@ impl Recorder for RunLogWriter {
             }
             for c in &JSON_CHANNELS {
                 let s = w.add_schema(c.schema_name, "jsonschema", c.json_schema.as_bytes())?;
-                ids.push((c.topic, w.add_channel(s, c.topic, "json", &BTreeMap::new())?));
+                ids.push((
+                    c.topic,
+                    w.add_channel(s, c.topic, "json", &BTreeMap::new())?,
+                ));
             }
             Ok(())
         });

@@ -127,8 +127,8 @@ pub fn read_log(path: &Path) -> Result<RunLog, LogReadError> {
         reason,
     };
     let options = mcap::read::Options::IgnoreEndMagic.into();
-    let records =
-        mcap::read::ChunkFlattener::new_with_options(&buf, options).map_err(|e| not_mcap(e.to_string()))?;
+    let records = mcap::read::ChunkFlattener::new_with_options(&buf, options)
+        .map_err(|e| not_mcap(e.to_string()))?;
     let mut log = RunLog {
         path: path.to_path_buf(),
         metadata: BTreeMap::new(),
@@ -177,7 +177,10 @@ pub fn read_log(path: &Path) -> Result<RunLog, LogReadError> {
                     index,
                     reason,
                 };
-                let times = (header.log_time as f64 * 1e-9, header.publish_time as f64 * 1e-9);
+                let times = (
+                    header.log_time as f64 * 1e-9,
+                    header.publish_time as f64 * 1e-9,
+                );
                 decode(&mut log, &topic, times, &data).map_err(bad)?;
             }
             _ => {}
@@ -219,12 +222,12 @@ fn decode(log: &mut RunLog, topic: &str, times: (f64, f64), data: &[u8]) -> Resu
         message,
     };
     match topic {
-        "/joint_states" => log
-            .states
-            .push(stamped(decode_joint_state(data).map_err(|e| e.to_string())?)),
-        "/joint_commands" => log
-            .commands
-            .push(stamped(decode_joint_state(data).map_err(|e| e.to_string())?)),
+        "/joint_states" => log.states.push(stamped(
+            decode_joint_state(data).map_err(|e| e.to_string())?,
+        )),
+        "/joint_commands" => log.commands.push(stamped(
+            decode_joint_state(data).map_err(|e| e.to_string())?,
+        )),
         "/rig_state" => log.rig_state.push(json(data)?),
         "/control_points" => log.control_points.push(json(data)?),
         "/snapshot" => log.snapshots.push(json(data)?),
@@ -311,9 +314,19 @@ pub struct ProbeRow {
 /// and `events.csv` (those with rows). Returns the files written.
 pub fn export_csv(log: &RunLog, dir: &Path) -> Result<Vec<PathBuf>, RecordError> {
     let mut written = Vec::new();
-    let ticks = log.states.len().min(log.commands.len()).min(log.rig_state.len());
+    let ticks = log
+        .states
+        .len()
+        .min(log.commands.len())
+        .min(log.rig_state.len());
     let mut joints = Vec::with_capacity(ticks * log.joints.len());
-    for ((s, c), f) in log.states.iter().zip(&log.commands).zip(&log.rig_state).take(ticks) {
+    for ((s, c), f) in log
+        .states
+        .iter()
+        .zip(&log.commands)
+        .zip(&log.rig_state)
+        .take(ticks)
+    {
         for (k, name) in log.joints.iter().enumerate() {
             let at = |v: &[f64]| v.get(k).copied();
             joints.push(JointRow {

@@ -54,4 +54,3 @@ impl Summary {
         self.scenes.iter().all(|s| s.pass)
     }
 }
-

@@ -8,8 +8,8 @@
 
 use crate::experiment::grasp::{run_grasp, GraspMetrics, GraspPlan};
 use crate::experiment::{Recorder, Recorders};
-pub use crate::record::{Check, SceneOutcome, Summary};
 use crate::record::{self, RecordError, RunLogWriter};
+pub use crate::record::{Check, SceneOutcome, Summary};
 use crate::scene;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -205,7 +205,13 @@ pub fn run_recorded(
     grasp: &scene::GraspSpec,
     out: Option<&Path>,
     rerun: Option<&crate::viz::RerunSinks>,
-) -> Result<(crate::experiment::grasp::GraspRun, Option<crate::viz::VizError>), RunError> {
+) -> Result<
+    (
+        crate::experiment::grasp::GraspRun,
+        Option<crate::viz::VizError>,
+    ),
+    RunError,
+> {
     let mut log = match out {
         Some(dir) => Some(RunLogWriter::create(
             &dir.join(format!("{}.mcap", scene.name)),

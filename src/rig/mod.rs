@@ -16,7 +16,9 @@ pub mod observe;
 
 pub use lifecycle::{Lifecycle, LifecycleState};
 pub use model::ModelRig;
-pub use observe::{ContactForce, ObjectSnapshot, PointContact, RobotSnapshot, Snapshot, WorldObserver};
+pub use observe::{
+    ContactForce, ObjectSnapshot, PointContact, RobotSnapshot, Snapshot, WorldObserver,
+};
 
 use crate::mechanism::{DriveModel, Mechanism, Point};
 use crate::statics::StaticsError;
@@ -286,6 +288,12 @@ pub enum RigError {
         /// The limit's value.
         bound: f64,
     },
+    /// A command that is not a finite angle; nothing was sent.
+    #[error("joint {joint}: the command is not a finite angle; nothing was sent")]
+    NotFinite {
+        /// The joint's name.
+        joint: String,
+    },
     /// A joint reports a fault.
     #[error("joint {joint} reports a fault: {kind}")]
     Fault {
@@ -331,7 +339,12 @@ pub fn check_command(joints: &[JointInfo], cmd: &JointCommand) -> Result<(), Rig
         });
     }
     for (j, &t) in joints.iter().zip(&cmd.targets) {
-        let broken = if !(t >= j.min) {
+        if !t.is_finite() {
+            return Err(RigError::NotFinite {
+                joint: j.name.clone(),
+            });
+        }
+        let broken = if t < j.min {
             Some((LimitKind::Min, j.min))
         } else if t > j.max {
             Some((LimitKind::Max, j.max))

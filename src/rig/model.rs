@@ -50,7 +50,12 @@ impl ModelRig {
             targets: q.to_vec(),
             held: None,
         };
-        check_command(&rig.joints, &JointCommand { targets: q.to_vec() })?;
+        check_command(
+            &rig.joints,
+            &JointCommand {
+                targets: q.to_vec(),
+            },
+        )?;
         rig.settle()?;
         Ok(rig)
     }
@@ -62,7 +67,11 @@ impl ModelRig {
 
     /// Solves the equilibrium at the quantised targets if they changed.
     fn settle(&mut self) -> Result<(), RigError> {
-        let q: Vec<f64> = self.targets.iter().map(|&v| self.drive.quantise(v)).collect();
+        let q: Vec<f64> = self
+            .targets
+            .iter()
+            .map(|&v| self.drive.quantise(v))
+            .collect();
         if self.held.as_ref().is_some_and(|h| h.0 == q) {
             return Ok(());
         }

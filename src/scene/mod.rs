@@ -9,16 +9,16 @@ use crate::control::{PlanRequest, PlannerLimits, StiffnessTarget};
 use crate::mechanism::{
     ActuatorChain, ControlPoint, DriveModel, Mechanism, Placement, Point, SpringPart,
 };
-pub use world::{
-    GraspObject, GraspProtocol, GraspSpec, ObjectShape, ServoGains, Setting, SimSettings,
-    SpongeSpec,
-};
 use nalgebra::{Matrix2, Vector2};
 use spec::{ChainSpec, SceneFile, SpringPartSpec};
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 use toml::Spanned;
+pub use world::{
+    GraspObject, GraspProtocol, GraspSpec, ObjectShape, ServoGains, Setting, SimSettings,
+    SpongeSpec,
+};
 
 /// A scene read from a file.
 #[derive(Debug, Clone)]

@@ -4,8 +4,8 @@
 //! force.
 
 use super::Simulation;
-pub use crate::rig::{ContactForce, PointContact};
 use crate::mechanism::Point;
+pub use crate::rig::{ContactForce, PointContact};
 use rapier2d_f64::prelude::*;
 
 /// Every contact point between a robot link and an object that carries force, with that force.

@@ -38,7 +38,7 @@ pub fn build_grasp_world(
         sim.world.gravity = Vector::new(0.0, -g);
     }
     for p in grasp_placements(spec) {
-        sim.add_robot(mech, &scene.drive, p, &q_start)?;
+        sim.add_robot(mech, &scene.drive, p, q_start)?;
     }
     let center = Point::new(0.0, 0.5 * spec.gap) + spec.object_offset;
     match spec.object {

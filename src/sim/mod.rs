@@ -28,8 +28,8 @@ pub use speed::{measure_speed, SpeedReport};
 pub use sponge::{Sponge, SpongeSpec, SPONGE_GROUP};
 
 pub use crate::mechanism::Placement;
-pub use crate::scene::SimSettings;
 use crate::mechanism::{DriveModel, Mechanism, MechanismError};
+pub use crate::scene::SimSettings;
 use crate::statics::{self, SolveOptions, Start, StaticsError};
 use rapier2d_f64::prelude::*;
 use thiserror::Error;

@@ -7,27 +7,27 @@ use rapier2d_f64::prelude::*;
 
 /// The rapier collider of an object's shape.
 pub fn collider(shape: &ObjectShape) -> Result<ColliderBuilder, SimError> {
-        match *shape {
-            ObjectShape::Box { width, height } => {
-                Ok(ColliderBuilder::cuboid(0.5 * width, 0.5 * height))
-            }
-            ObjectShape::RegularPolygon {
-                sides,
-                circumradius,
-            } => {
-                let points: Vec<Vector> = (0..sides)
-                    .map(|i| {
-                        let a = std::f64::consts::TAU * i as f64 / sides as f64;
-                        Vector::new(circumradius * a.cos(), circumradius * a.sin())
-                    })
-                    .collect();
-                ColliderBuilder::convex_hull(&points).ok_or_else(|| {
-                    SimError::Build(format!(
-                        "a {sides}-sided polygon of radius {circumradius} m has no convex hull"
-                    ))
-                })
-            }
+    match *shape {
+        ObjectShape::Box { width, height } => {
+            Ok(ColliderBuilder::cuboid(0.5 * width, 0.5 * height))
         }
+        ObjectShape::RegularPolygon {
+            sides,
+            circumradius,
+        } => {
+            let points: Vec<Vector> = (0..sides)
+                .map(|i| {
+                    let a = std::f64::consts::TAU * i as f64 / sides as f64;
+                    Vector::new(circumradius * a.cos(), circumradius * a.sin())
+                })
+                .collect();
+            ColliderBuilder::convex_hull(&points).ok_or_else(|| {
+                SimError::Build(format!(
+                    "a {sides}-sided polygon of radius {circumradius} m has no convex hull"
+                ))
+            })
+        }
+    }
 }
 
 /// Inserts a free object of uniform density with the given mass; returns its body.

@@ -48,9 +48,10 @@ impl SimRig {
     /// The rig of a simulation whose robots all share one mechanism, named `names`, ticking
     /// every `period` seconds (rounded to whole simulation steps, at least one).
     pub fn new(sim: Simulation, names: &[&str], period: f64) -> Result<Self, SimError> {
-        let first = sim.robots.first().ok_or_else(|| {
-            SimError::Build("the world has no robot to drive; add one".into())
-        })?;
+        let first = sim
+            .robots
+            .first()
+            .ok_or_else(|| SimError::Build("the world has no robot to drive; add one".into()))?;
         if names.len() != sim.robots.len() {
             return Err(SimError::Build(format!(
                 "{} robot names for {} robots",
@@ -216,9 +217,11 @@ impl RigPort for SimRig {
 
 impl PointTracker for SimRig {
     fn control_points(&mut self, robot: usize) -> Result<Vec<Point>, RigError> {
-        let r = self.sim.robots.get(robot).ok_or(RigError::NoSensor(
-            crate::rig::SensorKind::Tracker,
-        ))?;
+        let r = self
+            .sim
+            .robots
+            .get(robot)
+            .ok_or(RigError::NoSensor(crate::rig::SensorKind::Tracker))?;
         Ok((0..r.mechanism.control_points.len())
             .map(|k| r.control_point_world(&self.sim.world, k))
             .collect())
@@ -334,9 +337,7 @@ impl WorldObserver for SimRig {
     }
     fn object_extent(&self, direction: Point) -> Option<f64> {
         let sim = &self.sim;
-        sim.sponges
-            .first()
-            .map(|s| s.extent(&sim.world, direction))
+        sim.sponges.first().map(|s| s.extent(&sim.world, direction))
     }
     fn object_rest_extent(&self) -> Option<f64> {
         self.sim.sponges.first().map(|s| s.spec.side)

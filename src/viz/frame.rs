@@ -4,7 +4,9 @@
 
 use crate::mechanism::{Mechanism, Point};
 use crate::rig::{ContactForce, PointContact, RobotSnapshot, Snapshot};
-use crate::statics::{control_point_stiffness, solve, PointStiffness, SolveOptions, Start, StiffnessMethod};
+use crate::statics::{
+    control_point_stiffness, solve, PointStiffness, SolveOptions, Start, StiffnessMethod,
+};
 
 /// An RGBA colour, 0..=255 per channel.
 pub type Rgba = [u8; 4];
@@ -191,7 +193,11 @@ impl Frame {
     pub fn add_objects(&mut self, snapshot: &Snapshot) {
         for o in &snapshot.objects {
             // A sponge's cells are drawn thinner than a rigid object's outline.
-            let width_px = if o.name.starts_with("sponge") { 2.0 } else { 3.0 };
+            let width_px = if o.name.starts_with("sponge") {
+                2.0
+            } else {
+                3.0
+            };
             for points in &o.outlines {
                 self.lines.push(Polyline {
                     points: points.clone(),
@@ -238,7 +244,13 @@ pub fn model_at_targets(
     mechanism: &Mechanism,
     robot: &RobotSnapshot,
 ) -> Result<Vec<PointStiffness>, crate::statics::StaticsError> {
-    let eq = solve(mechanism, &robot.targets, Start::Scratch, &[], &SolveOptions::default())?;
+    let eq = solve(
+        mechanism,
+        &robot.targets,
+        Start::Scratch,
+        &[],
+        &SolveOptions::default(),
+    )?;
     control_point_stiffness(mechanism, &eq, StiffnessMethod::Exact)
 }
 

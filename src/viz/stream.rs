@@ -62,7 +62,6 @@ pub const FLUSH_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(30
 /// What to do when `connect` finds nothing listening.
 const CONNECT_REMEDY: &str = "start the viewer first (`rerun`), or use --rerun spawn";
 
-
 /// Where runs are streamed.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum RerunTarget {
@@ -400,7 +399,10 @@ impl RerunStream {
                         .with_colors([colour(ELLIPSE_COLOUR)])
                         .with_labels(ellipses.iter().map(|e| e.label())),
                 )?;
-                if let Some(k) = self.main_point.filter(|&k| k < model.len() && k < pts.len()) {
+                if let Some(k) = self
+                    .main_point
+                    .filter(|&k| k < model.len() && k < pts.len())
+                {
                     let target = r.placement.to_world(model[k].position);
                     self.scalar(
                         &format!("{base}/main_point_error"),
