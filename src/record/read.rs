@@ -147,6 +147,7 @@ pub fn read_log(path: &Path) -> Result<RunLog, LogReadError> {
     let mut topics: HashMap<u16, String> = HashMap::new();
     let mut counts: HashMap<u16, usize> = HashMap::new();
     let mut seen_any = false;
+    let mut ended = false;
     for record in records {
         let record = match record {
             Ok(r) => r,
@@ -162,6 +163,7 @@ pub fn read_log(path: &Path) -> Result<RunLog, LogReadError> {
         use mcap::records::Record;
         match record {
             Record::Metadata(m) if m.name == "flexloop" => log.metadata = m.metadata,
+            Record::DataEnd(_) | Record::Footer(_) => ended = true,
             Record::Channel(c) => {
                 topics.insert(c.id, c.topic);
             }
@@ -185,6 +187,12 @@ pub fn read_log(path: &Path) -> Result<RunLog, LogReadError> {
             }
             _ => {}
         }
+    }
+    if !seen_any {
+        return Err(not_mcap("the file holds no MCAP record".into()));
+    }
+    if !ended && log.truncated.is_none() {
+        log.truncated = Some("the file ends without MCAP's data end and footer".into());
     }
     let Some(version) = log.metadata.get("schema_version") else {
         return Err(LogReadError::NoMetadata {
