@@ -1,7 +1,7 @@
-//! The exact compliance (`mechanics.md`) against finite differences of the equilibrium under
+//! The exact compliance (`docs/model.md` §4) against finite differences of the equilibrium under
 //! small applied forces.
 //!
-//! Tolerance: 1e-5 relative (the contract). Central differences with a probe force of
+//! Tolerance: 1e-5 relative. Central differences with a probe force of
 //! h = 2e-3 N move a point by about C·h ≤ 3e-5 m; the truncation error is O((C h / s)²) ≈ 1e-6
 //! relative for 50 mm links at most, and the equilibria are solved to a reduced gradient of 1e-13
 //! rad, so roundoff adds about 1e-9. The error is measured relative to the largest entry of C.

@@ -2,7 +2,7 @@
 //! margin and the actuators' holding torques with respect to the actuator angles, against central
 //! finite differences.
 //!
-//! Tolerance 1e-5 relative (the contract), measured against the largest entry of each
+//! Tolerance 1e-5 relative, measured against the largest entry of each
 //! derivative. A step of 1e-5 rad gives a truncation error of order (1e-5)² relative to the
 //! second derivatives (≈ 1e-9 here) and a roundoff of 1e-15 / 1e-5 = 1e-10 with equilibria solved
 //! to 1e-14 rad.

@@ -1,4 +1,4 @@
-//! The rules a planned configuration must keep (`mechanics.md`, joint limits of the default
+//! The rules a planned configuration must keep (`docs/model.md` §6.3, joint limits of the default
 //! scene): joint limits, every joint on the robot's side of the ground line, the left tip left of
 //! the right tip, a closable loop, a stable equilibrium with a margin, and no two links crossing.
 //!

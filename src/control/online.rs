@@ -11,7 +11,7 @@
 //! with `e = ᵈr − r` the measured main-point error. The printed Eqs. 23-25 order the gains
 //! differently; flexloop reads C0 as the gain on the current trial's error at the previous point,
 //! C1 on the previous trial's error at the previous point, C2 on the previous trial's error at
-//! the same point (`paper-notes.md`), with `0 ≤ C0 ≤ 1`, `−1 ≤ C1 ≤ 0`, `0 ≤ C2 ≤ 1`.
+//! the same point (`docs/model.md` §6.5), with `0 ≤ C0 ≤ 1`, `−1 ≤ C1 ≤ 0`, `0 ≤ C2 ≤ 1`.
 //! `J⁺` is, as in Eq. 25, the pair of chain-tip Jacobian pseudo-inverses `(J_L⁺, J_R⁺)`: the
 //! error is applied as a displacement of both chain tips, which moves the spring part, and so
 //! the main point, by about the error.

@@ -1,7 +1,7 @@
 //! The flexibility planner: actuator angles that hold the main control point at its target
 //! (hard constraint) and bring the stiffness distribution as close to the targets as the
 //! redundancy allows (least squares in log-stiffness), within the joint limits, the geometric
-//! rules and a stability margin (`mechanics.md`, "Flexibility control"; paper Sec. 3.2).
+//! rules and a stability margin (`docs/model.md` §6; paper Sec. 3.2).
 //!
 //! Method, deterministic:
 //! 1. *Seeds*: a Halton sample of the joint-limit box, each solved from scratch; the feasible ones

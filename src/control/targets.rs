@@ -1,5 +1,5 @@
 //! Stiffness targets of the flexibility controller and their log-stiffness residuals
-//! (`mechanics.md`, "Flexibility control": least squares in log-stiffness, so 10 N/m and
+//! (`docs/model.md` §6.1: least squares in log-stiffness, so 10 N/m and
 //! 1000 N/m weigh alike).
 
 use crate::mechanism::Point;

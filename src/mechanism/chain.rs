@@ -4,7 +4,7 @@ use super::Point;
 use nalgebra::DMatrix;
 
 /// A serial actuator chain. The first joint angle is absolute (from +x), every later one is
-/// relative to the previous link (`mechanics.md`: `φ1 = qL1`, `φ2 = qL1 + qL2`, ...).
+/// relative to the previous link (`docs/model.md` §1: `φ1 = qL1`, `φ2 = qL1 + qL2`, ...).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ActuatorChain {
     /// Ground pivot (`O_L` or `O_R`), m.

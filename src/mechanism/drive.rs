@@ -1,5 +1,5 @@
 //! The actuator model of the prototype: DC motor, harmonic drive and encoder per actuated joint
-//! (`mechanics.md`, "Actuator and sensor model").
+//! (`docs/model.md`, §7).
 
 use std::f64::consts::TAU;
 

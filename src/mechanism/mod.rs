@@ -1,6 +1,6 @@
 //! Geometry and kinematics of the elastic closed loop: two actuator chains from two ground
 //! pivots and the spring part (a chain of elastic joints) that joins their tips
-//! (`shared/spec/mechanics.md`, "Geometry").
+//! (`docs/model.md`, §1).
 //!
 //! All quantities are SI (m, rad, kg). The mechanism's own frame has the ground link along +x and
 //! the robot on the +y side of it.
@@ -129,7 +129,7 @@ impl Mechanism {
         Ok(q.split_at(self.left.joint_count()))
     }
 
-    /// Refuses actuator angles outside the joint limits (`mechanics.md`: refused, not clipped).
+    /// Refuses actuator angles outside the joint limits (`docs/model.md` §1: refused, not clipped).
     pub fn check_joint_limits(&self, q: &[f64]) -> Result<(), MechanismError> {
         let (ql, qr) = self.split_q(q)?;
         let names = self.actuated_joint_names();

@@ -2,7 +2,7 @@
 //! links, from the left chain tip `A` to the right chain tip `B`.
 //!
 //! Coordinates: the first `Ne − 1` elastic angles `θ = (θE1..θE(Ne−1))` are free; the last,
-//! `θENe = wrap((ρ_Nr + π) − ψ_(Ne−1))`, follows from them (`mechanics.md`, "Closure"). The
+//! `θENe = wrap((ρ_Nr + π) − ψ_(Ne−1))`, follows from them (`docs/model.md` §2). The
 //! closure constraint `c(θ) = A + Σ s_k u(ψ_k) − B = 0` leaves `Ne − 3` degrees of freedom.
 
 use super::{wrap_angle, ControlPoint, Point, Tips};

@@ -2,7 +2,7 @@
 //!
 //! The robot is one multibody rooted at its fixed ground link: ground → left chain → spring links
 //! S_1..S_(Ne−1) is one branch, ground → right chain the other; every actuated and elastic joint
-//! is a revolute multibody joint whose coordinate is exactly the joint angle of `mechanics.md`
+//! is a revolute multibody joint whose coordinate is exactly the joint angle of `docs/model.md` §1
 //! (each link body has its origin at its first joint and its x axis along the link). A multibody
 //! is a tree and cannot hold the loop, so the loop is closed by one impulse joint at the last
 //! elastic joint `J_Ne`, between the last spring link and the right tip link, its second frame

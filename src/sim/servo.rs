@@ -1,6 +1,6 @@
 //! Position servos of the actuated joints, as on the prototype: a PI position loop on the
 //! encoder reading commands a joint velocity, which a velocity loop tracks with a torque limited
-//! to the motor's rating through the gear (`mechanics.md`, "Actuator and sensor model").
+//! to the motor's rating through the gear (`docs/model.md`, §7).
 
 use crate::mechanism::DriveModel;
 use crate::scene::ServoGains;

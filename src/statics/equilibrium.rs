@@ -1,5 +1,5 @@
 //! Equilibrium of the spring part with the actuators held: the constrained minimum of the
-//! spring energy (Eq. 1) under loop closure (`mechanics.md`, "Equilibrium").
+//! spring energy (Eq. 1) under loop closure (`docs/model.md` §3).
 //!
 //! The default solver is a feasible-point Newton method on the KKT system: every iterate closes
 //! the loop (restored by minimum-norm Gauss–Newton steps), the step solves the reduced Newton

@@ -1,4 +1,4 @@
-//! Output compliance and stiffness at the control points (`mechanics.md`, "Output stiffness").
+//! Output compliance and stiffness at the control points (`docs/model.md` §4).
 //!
 //! Exact: `C_k = J_k Z (Zᵀ H_L Z)⁻¹ Zᵀ J_kᵀ`, with `H_L` the Hessian of the Lagrangian including
 //! the internal-force term `λ·∇²c`; `K_k = C_k⁻¹` where `C_k` has full rank.
