@@ -278,3 +278,63 @@ fn contact_points_add_up_to_the_contact_forces_and_balance_on_the_held_octagon()
     let held_rows = balance.held_rows;
     assert!(held_rows > 10, "{held_rows} rows of hold with contact");
 }
+
+#[test]
+fn a_grasp_without_the_observer_runs_to_the_hold_and_says_what_it_skipped() {
+    // What a real rig measures: joints and control points, no contacts and no object pose. The
+    // protocol runs the same phases up to the hold, records every tick, and reports the pull as
+    // skipped for want of the observer.
+    use flexloop::experiment::grasp::{run_grasp, GraspPlan};
+    use flexloop::rig::{RigPort, SensorKind, WithoutObserver};
+    struct Events(Vec<Event>, usize);
+    impl Recorder for Events {
+        fn start(&mut self, _: &RunInfo<'_>) {}
+        fn tick(&mut self, _: &TickRecord<'_>) {
+            self.1 += 1;
+        }
+        fn sample(&mut self, s: &Sample<'_>) {
+            assert!(s.snapshot.is_none() && s.grasp.is_none());
+            assert_eq!(s.control_points.len(), 2);
+        }
+        fn event(&mut self, e: &Event) {
+            self.0.push(e.clone());
+        }
+        fn finish(&mut self, _: &Outcome<'_>) {}
+    }
+    let scene = flexloop::scene::load(crate_path("scenes/grasp-octagon-i.toml")).unwrap();
+    let grasp = scene.grasp.clone().unwrap();
+    let plan = GraspPlan::new(&scene, &grasp).unwrap();
+    let world = flexloop::sim::build_grasp_world(&scene, &grasp, &plan.q_start).unwrap();
+    let rig = flexloop::sim::SimRig::new(
+        world,
+        &flexloop::sim::GRASP_ROBOTS,
+        1.0 / scene.control_rate,
+    )
+    .unwrap();
+    let mut blind = WithoutObserver(rig);
+    let mut rec = Events(Vec::new(), 0);
+    let run = run_grasp(&scene, &grasp, &plan, &mut blind, &mut rec).unwrap();
+    assert!(run.metrics.is_none() && run.hold_snapshot.is_none());
+    let p = grasp.protocol;
+    let expected =
+        ((p.settle_time + grasp.close_time + grasp.hold_time) * scene.control_rate).round();
+    assert_eq!(run.ticks as f64, expected);
+    assert_eq!(rec.1 as u64, run.ticks);
+    assert!(rec.0.iter().any(|e| matches!(
+        e,
+        Event::Skipped {
+            phase: Phase::Pull,
+            missing: SensorKind::Observer,
+            ..
+        }
+    )));
+    assert!(rec.0.iter().any(|e| matches!(
+        e,
+        Event::Phase {
+            phase: Phase::Hold,
+            ..
+        }
+    )));
+    // The rig is left inactive.
+    assert_eq!(blind.lifecycle(), flexloop::rig::Lifecycle::Inactive);
+}

@@ -164,7 +164,16 @@ fn a_grasp_run_logs_every_joint_at_every_control_tick() {
     // Rerun's MCAP importer reads it: the joint states become plots by joint name.
     if let Some(rerun) = rerun_command() {
         let rrd = dir.join("run.rrd");
-        let (ok, stderr) = run(&rerun, &["mcap", "convert", path(&dir.join("grasp-sponge-i.mcap")), "-o", path(&rrd)]);
+        let (ok, stderr) = run(
+            &rerun,
+            &[
+                "mcap",
+                "convert",
+                path(&dir.join("grasp-sponge-i.mcap")),
+                "-o",
+                path(&rrd),
+            ],
+        );
         assert!(ok, "{stderr}");
         assert!(stderr.contains("/joint_states/position"), "{stderr}");
         assert!(std::fs::metadata(&rrd).unwrap().len() > 100_000);
@@ -174,7 +183,9 @@ fn a_grasp_run_logs_every_joint_at_every_control_tick() {
 
 /// The `rerun` command the tests were given (`tests/run` sets it), if any.
 fn rerun_command() -> Option<String> {
-    std::env::var("FLEXLOOP_RERUN").ok().filter(|s| !s.is_empty())
+    std::env::var("FLEXLOOP_RERUN")
+        .ok()
+        .filter(|s| !s.is_empty())
 }
 
 fn path(p: &Path) -> &str {
@@ -237,11 +248,30 @@ fn a_run_killed_halfway_leaves_a_log_readable_up_to_the_kill() {
     assert!(log.outcome.is_none(), "the run never finished");
     assert!(!log.events.is_empty() && log.grasp.len() > 10);
     // The CLI reads it with a warning, and exports it.
-    let (code, _, err) = flexloop(&["log", "export", path(&log_path), "--csv", path(&dir.join("csv"))]);
+    let (code, _, err) = flexloop(&[
+        "log",
+        "export",
+        path(&log_path),
+        "--csv",
+        path(&dir.join("csv")),
+    ]);
     assert_eq!(code, 0, "{err}");
-    assert!(err.contains("ends early") && err.contains("cut off"), "{err}");
+    assert!(
+        err.contains("ends early") && err.contains("cut off"),
+        "{err}"
+    );
     if let Some(rerun) = rerun_command() {
-        let (ok, stderr) = run(&rerun, &["mcap", "convert", "--recover", path(&log_path), "-o", path(&dir.join("cut.rrd"))]);
+        let (ok, stderr) = run(
+            &rerun,
+            &[
+                "mcap",
+                "convert",
+                "--recover",
+                path(&log_path),
+                "-o",
+                path(&dir.join("cut.rrd")),
+            ],
+        );
         assert!(ok, "{stderr}");
         assert!(stderr.contains("/joint_states/position"), "{stderr}");
     }
@@ -250,8 +280,10 @@ fn a_run_killed_halfway_leaves_a_log_readable_up_to_the_kill() {
 
 /// An MCAP file with a `flexloop` metadata record of the given entries.
 fn write_mcap(path: &Path, meta: &[(&str, &str)]) {
-    let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(path).unwrap()))
-        .unwrap();
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create(path).unwrap(),
+    ))
+    .unwrap();
     let metadata: BTreeMap<String, String> = meta
         .iter()
         .map(|(k, v)| (k.to_string(), v.to_string()))
@@ -275,7 +307,10 @@ fn bad_logs_are_refused_with_the_file_and_the_reason() {
 
     let empty = dir.join("empty.mcap");
     std::fs::write(&empty, "").unwrap();
-    assert!(matches!(read_log(&empty).unwrap_err(), LogReadError::NotMcap { .. }));
+    assert!(matches!(
+        read_log(&empty).unwrap_err(),
+        LogReadError::NotMcap { .. }
+    ));
 
     let missing = dir.join("absent.mcap");
     let e = read_log(&missing).unwrap_err();
@@ -283,13 +318,22 @@ fn bad_logs_are_refused_with_the_file_and_the_reason() {
 
     let other = dir.join("other.mcap");
     write_mcap(&other, &[]);
-    assert!(matches!(read_log(&other).unwrap_err(), LogReadError::NoMetadata { .. }));
+    assert!(matches!(
+        read_log(&other).unwrap_err(),
+        LogReadError::NoMetadata { .. }
+    ));
 
     let v2 = dir.join("v2.mcap");
-    write_mcap(&v2, &[("schema_version", "2"), ("units", flexloop::record::UNITS)]);
+    write_mcap(
+        &v2,
+        &[("schema_version", "2"), ("units", flexloop::record::UNITS)],
+    );
     let e = read_log(&v2).unwrap_err();
     assert!(matches!(e, LogReadError::Version { .. }), "{e}");
-    assert!(e.to_string().contains("version 2") && e.to_string().contains("v2.mcap"), "{e}");
+    assert!(
+        e.to_string().contains("version 2") && e.to_string().contains("v2.mcap"),
+        "{e}"
+    );
 
     let mm = dir.join("mm.mcap");
     write_mcap(&mm, &[("schema_version", "1"), ("units", "mm, deg")]);

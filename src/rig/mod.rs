@@ -434,3 +434,71 @@ pub trait PullActuator {
     /// The force the load cell reads, N.
     fn load(&mut self) -> Result<f64, RigError>;
 }
+
+/// A rig seen as hardware sees it: every call goes to the rig inside, but it offers no world
+/// observer. Running an experiment on a simulated rig through it shows what the experiment
+/// measures on a real rig.
+pub struct WithoutObserver<R>(pub R);
+
+impl<R: RigPort> Clock for WithoutObserver<R> {
+    fn now(&self) -> f64 {
+        self.0.now()
+    }
+    fn clock_kind(&self) -> ClockKind {
+        self.0.clock_kind()
+    }
+}
+
+impl<R: RigPort> RigPort for WithoutObserver<R> {
+    fn joints(&self) -> &[JointInfo] {
+        self.0.joints()
+    }
+    fn backend(&self) -> Backend {
+        self.0.backend()
+    }
+    fn lifecycle(&self) -> Lifecycle {
+        self.0.lifecycle()
+    }
+    fn configure(&mut self) -> Result<(), RigError> {
+        self.0.configure()
+    }
+    fn activate(&mut self) -> Result<(), RigError> {
+        self.0.activate()
+    }
+    fn deactivate(&mut self) -> Result<(), RigError> {
+        self.0.deactivate()
+    }
+    fn shutdown(&mut self) -> Result<(), RigError> {
+        self.0.shutdown()
+    }
+    fn emergency_stop(&mut self) {
+        self.0.emergency_stop()
+    }
+    fn rearm(&mut self) -> Result<(), RigError> {
+        self.0.rearm()
+    }
+    fn write(&mut self, cmd: &JointCommand) -> Result<(), RigError> {
+        self.0.write(cmd)
+    }
+    fn read(&mut self) -> Result<JointState, RigError> {
+        self.0.read()
+    }
+    fn tick(&mut self) -> Result<(), RigError> {
+        self.0.tick()
+    }
+    fn period(&self) -> f64 {
+        self.0.period()
+    }
+    fn tracker(&mut self) -> Option<&mut dyn PointTracker> {
+        self.0.tracker()
+    }
+    fn gauge(&mut self) -> Option<&mut dyn ForceGauge> {
+        self.0.gauge()
+    }
+    fn pull(&mut self) -> Option<&mut dyn PullActuator> {
+        self.0.pull()
+    }
+    fn observer(&self) -> Option<&dyn WorldObserver> {
+        None
+    }
+}
