@@ -230,17 +230,23 @@ fn protocol(
         .zip(d.rig.joints())
         .map(|((a, b), j)| ((a - b).abs() - 2.0 * j.resolution).max(0.0))
         .fold(0.0, f64::max);
+    // The targets move linearly from `a` to `b` over `ticks` ticks.
+    let ramp = |d: &mut Driver<'_>,
+                a: &[f64],
+                b: &[f64],
+                ticks: u64,
+                series: &mut Vec<SeriesRow>|
+     -> Result<(), ExperimentError> {
+        for i in 1..=ticks {
+            let s = i as f64 / ticks as f64;
+            d.command.targets = a.iter().zip(b).map(|(a, b)| a + s * (b - a)).collect();
+            d.tick()?;
+            record(d, 0.0, 0.0, series)?;
+        }
+        Ok(())
+    };
     let approach_ticks = d.ticks_for(far / speed);
-    for i in 1..=approach_ticks {
-        let s = i as f64 / approach_ticks as f64;
-        d.command.targets = from
-            .iter()
-            .zip(&q_start)
-            .map(|(a, b)| a + s * (b - a))
-            .collect();
-        d.tick()?;
-        record(d, 0.0, 0.0, &mut series)?;
-    }
+    ramp(d, &from, &q_start, approach_ticks, &mut series)?;
     d.command.targets.clone_from(&q_start);
 
     d.enter(Phase::Settle);
@@ -250,16 +256,7 @@ fn protocol(
     }
     d.enter(Phase::Close);
     let close_ticks = d.ticks_for(spec.close_time).max(1);
-    for i in 1..=close_ticks {
-        let s = i as f64 / close_ticks as f64;
-        d.command.targets = q_start
-            .iter()
-            .zip(&q_grasp)
-            .map(|(a, b)| a + s * (b - a))
-            .collect();
-        d.tick()?;
-        record(d, 0.0, 0.0, &mut series)?;
-    }
+    ramp(d, &q_start, &q_grasp, close_ticks, &mut series)?;
     let before_hold = relative(d)?;
     d.enter(Phase::Hold);
     for _ in 0..d.ticks_for(spec.hold_time) {

@@ -14,7 +14,7 @@
 
 use super::{Driver, ExperimentError, Outcome, Phase, ProbeReading, Recorder, RunKind};
 use crate::mechanism::{Mechanism, Point};
-use crate::rig::{RigPort, SensorKind};
+use crate::rig::{ForceGauge, RigPort, SensorKind};
 use crate::scene::Scene;
 use crate::statics::{self, probe_stiffness, SolveOptions, Start, StiffnessMethod};
 
@@ -217,13 +217,7 @@ fn protocol(
         Point::zeros()
     };
     let phase = d.phase;
-    let k_g = d
-        .rig
-        .gauge()
-        .ok_or(ExperimentError::NoSensor {
-            sensor: SensorKind::ForceGauge,
-            needed_for: "probe",
-        })?
+    let k_g = gauge(d)?
         .engage(robot, point, n)
         .map_err(|source| ExperimentError::Rig { phase, source })?;
     for _ in 0..d.ticks_for(settings.engage_time) {
@@ -233,13 +227,7 @@ fn protocol(
     // (gauge force, the point's displacement along n) at the stage position `stage`.
     let read = |d: &mut Driver<'_>, stage: f64| -> Result<(f64, f64, Point), ExperimentError> {
         let phase = d.phase;
-        let g = d
-            .rig
-            .gauge()
-            .ok_or(ExperimentError::NoSensor {
-                sensor: SensorKind::ForceGauge,
-                needed_for: "probe",
-            })?
+        let g = gauge(d)?
             .read()
             .map_err(|source| ExperimentError::Rig { phase, source })?;
         let moved = if tracked {
@@ -359,6 +347,14 @@ fn protocol(
         beyond_resolution: beyond,
         analytic_stiffness: analytic,
         torque_saturated: saturated,
+    })
+}
+
+/// The rig's force gauge, or the error that the probe needs one.
+fn gauge<'d>(d: &'d mut Driver<'_>) -> Result<&'d mut dyn ForceGauge, ExperimentError> {
+    d.rig.gauge().ok_or(ExperimentError::NoSensor {
+        sensor: SensorKind::ForceGauge,
+        needed_for: "probe",
     })
 }
 
