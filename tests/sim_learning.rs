@@ -108,9 +108,7 @@ fn the_simulated_rig_reports_a_shape_its_motors_cannot_hold() {
     rig.activate().unwrap();
     // Settles `q` for 0.5 s; per joint, the share of the last fifth spent at the torque limit.
     let mut settle = |q: &[f64]| -> Vec<f64> {
-        let cmd = JointCommand {
-            targets: q.to_vec(),
-        };
+        let cmd = JointCommand::positions(q.to_vec());
         let ticks = (0.5 * scene.control_rate) as usize;
         let mut at_limit = [0usize; 4];
         for i in 0..ticks {
@@ -159,13 +157,13 @@ fn a_command_beyond_the_joint_limits_is_refused() {
     let mut rig = simulated_rig(&scene, &scene.mechanism, &q);
     rig.configure().unwrap();
     // Refused unless active.
-    let cmd = JointCommand { targets: q.clone() };
+    let cmd = JointCommand::positions(q.clone());
     assert!(matches!(rig.write(&cmd), Err(RigError::WrongState { .. })));
     rig.activate().unwrap();
     let err = rig
-        .write(&JointCommand {
-            targets: common::deg(&[185.0, -30.0, 90.0, 30.0]),
-        })
+        .write(&JointCommand::positions(common::deg(&[
+            185.0, -30.0, 90.0, 30.0,
+        ])))
         .unwrap_err();
     assert!(err.to_string().contains("L1"), "{err}");
     assert!(matches!(err, RigError::Limit { .. }), "{err}");

@@ -112,3 +112,64 @@ pub fn exit_code(e: &anyhow::Error) -> i32 {
         _ => EXIT_INVALID_INPUT,
     }
 }
+
+/// What drives an experiment, as `run`, `probe` and `learn` take it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Backend {
+    /// The rapier simulation.
+    Sim,
+    /// The quasi-static model.
+    Model,
+    /// A real rig (or `flexloop rig emulate`) through the bridge.
+    Rig(flexloop::rig::RigAddress),
+}
+
+impl std::str::FromStr for Backend {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        match s {
+            "sim" => Ok(Backend::Sim),
+            "model" => Ok(Backend::Model),
+            _ => match s.strip_prefix("rig=") {
+                Some(a) => Ok(Backend::Rig(a.parse()?)),
+                None => Err(format!(
+                    "`{s}`: use sim, model, rig=tcp://HOST:PORT or rig=serial:///dev/ttyX?baud=N"
+                )),
+            },
+        }
+    }
+}
+
+/// The backend flag.
+#[derive(Debug, clap::Args)]
+pub struct BackendArg {
+    /// What drives the experiment: `sim`, `model`, `rig=tcp://HOST:PORT` or
+    /// `rig=serial:///dev/ttyX?baud=N` (a real rig, or `flexloop rig emulate`).
+    #[arg(long, default_value = "sim", value_name = "BACKEND")]
+    pub backend: Backend,
+}
+
+/// Connects the bridge to the rig at `address` for `robots` robots of the scene's mechanism;
+/// Ctrl-C then emergency-stops the rig (it latches until re-armed).
+pub fn connect_rig(
+    scene: &Scene,
+    address: &flexloop::rig::RigAddress,
+    robots: &[&str],
+) -> Result<flexloop::rig::RigBridge> {
+    let names: Vec<String> = robots.iter().map(|s| s.to_string()).collect();
+    let joints = flexloop::rig::joints_of(&scene.mechanism, &scene.drive, &names);
+    let bridge = flexloop::rig::RigBridge::connect(
+        address,
+        joints,
+        &scene.drive,
+        flexloop::rig::BridgeSettings::for_drive(&scene.drive),
+    )?;
+    let stop = bridge.stop_flag();
+    // One handler per process; a second connection keeps the first's.
+    let _ = ctrlc::set_handler(move || {
+        stop.store(true, std::sync::atomic::Ordering::SeqCst);
+        eprintln!("Ctrl-C: emergency stop sent; the rig stays stopped until re-armed");
+    });
+    Ok(bridge)
+}

@@ -7,6 +7,7 @@ mod plan;
 mod probe;
 mod regress;
 mod render;
+mod rig;
 mod run;
 mod speed;
 mod stiffness;
@@ -39,6 +40,8 @@ enum Command {
     Render(render::RenderArgs),
     /// Read run logs: `log info LOG`, `log export LOG --csv DIR`.
     Log(log::LogArgs),
+    /// The rig: `rig emulate --scene SCENE` serves a simulated rig behind the rig protocol.
+    Rig(rig::RigArgs),
 }
 
 /// Exit status for bad input (scene, flags, geometry).
@@ -68,6 +71,7 @@ pub fn run() -> i32 {
         Command::Run(a) => run::run(&a).map(|()| 0),
         Command::Render(a) => render::run(&a).map(|()| 0),
         Command::Log(a) => log::run(&a).map(|()| 0),
+        Command::Rig(a) => rig::run(&a).map(|()| 0),
         // A regression that ran but fell short exits 1.
         Command::Regress(a) => regress::run(&a).map(|pass| if pass { 0 } else { EXIT_FAILURE }),
     };

@@ -3,8 +3,11 @@
 use super::args;
 use anyhow::{Context, Result};
 use clap::Args;
+use flexloop::experiment::grasp::{run_grasp, GraspPlan};
 use flexloop::record;
-use flexloop::regress::run_recorded;
+use flexloop::regress::{run_recorded, with_recorders};
+use flexloop::rig::RigPort;
+use flexloop::sim::GRASP_ROBOTS;
 use std::path::PathBuf;
 
 #[derive(Debug, Args)]
@@ -20,6 +23,8 @@ pub struct RunArgs {
     json: bool,
     #[command(flatten)]
     rerun: args::Rerun,
+    #[command(flatten)]
+    backend: args::BackendArg,
 }
 
 pub fn run(a: &RunArgs) -> Result<()> {
@@ -31,8 +36,37 @@ pub fn run(a: &RunArgs) -> Result<()> {
         )
     })?;
     let sinks = a.rerun.open()?;
-    let (run, stream_failure) = run_recorded(&scene, grasp, a.out.as_deref(), sinks.as_ref())
-        .with_context(|| format!("running {}", a.scene.display()))?;
+    let running = || format!("running {}", a.scene.display());
+    let (run, stream_failure) = match &a.backend.backend {
+        args::Backend::Sim => run_recorded(&scene, grasp, a.out.as_deref(), sinks.as_ref())
+            .with_context(running)?,
+        args::Backend::Model => anyhow::bail!(
+            "--backend model has no object to grasp (the model rig is one robot's statics); use sim or rig=..."
+        ),
+        args::Backend::Rig(address) => {
+            let plan = GraspPlan::new(&scene, grasp).with_context(running)?;
+            let mut rig = args::connect_rig(&scene, address, &GRASP_ROBOTS)?;
+            let ran = with_recorders(
+                &scene.name,
+                &scene.mechanism,
+                a.out.as_deref(),
+                sinks.as_ref(),
+                |rec| Ok(run_grasp(&scene, grasp, &plan, &mut rig, rec)?),
+            );
+            let _ = rig.shutdown();
+            let stats = rig.stats();
+            eprintln!(
+                "rig {}: {} frames sent, {} received, {} corrupt dropped, {} commands unanswered in their period",
+                address, stats.sent, stats.received, stats.corrupt, stats.missed
+            );
+            ran.with_context(running)?
+        }
+    };
+    if run.metrics.is_none() {
+        eprintln!(
+            "warning: the pull was skipped: this rig measures neither the object's slip nor a pull (no observer, no load cell)"
+        );
+    }
     // A failed stream loses nothing of the run: its logs are written and its metrics printed,
     // then the failure is reported.
     report(a, &scene.name, &run)?;
@@ -48,10 +82,17 @@ fn report(a: &RunArgs, name: &str, run: &flexloop::experiment::grasp::GraspRun) 
     }
     let Some(m) = &run.metrics else {
         // A rig without an observer measures no contacts: say what ran.
-        println!(
-            "{name}: {} control ticks, {:.2} s; the rig observed no contacts, so no grasp metrics",
-            run.ticks, run.time_s
-        );
+        if a.json {
+            println!(
+                "{}",
+                serde_json::json!({"scene": name, "ticks": run.ticks, "time_s": run.time_s, "metrics": null})
+            );
+        } else {
+            println!(
+                "{name}: {} control ticks, {:.2} s on the rig; it observes no contacts, so no grasp metrics",
+                run.ticks, run.time_s
+            );
+        }
         return Ok(());
     };
     if a.json {

@@ -408,7 +408,7 @@ impl<'a> Driver<'a> {
             rec,
             phase: Phase::Approach,
             ticks: 0,
-            command: JointCommand { targets },
+            command: JointCommand::positions(targets),
             state,
             saturated: vec![false; n],
         })

@@ -20,6 +20,8 @@ pub struct DriveModel {
     pub encoder_quadrature: u32,
     /// Rotor inertia of the motor, kg·m² (at the motor shaft).
     pub motor_rotor_inertia: f64,
+    /// Motor torque constant, N·m/A.
+    pub motor_torque_constant: f64,
 }
 
 impl DriveModel {
@@ -31,6 +33,11 @@ impl DriveModel {
     /// Continuous joint torque limit: rated motor torque through the gear, N·m.
     pub fn joint_torque_limit(&self) -> f64 {
         self.motor_rated_torque() * self.gear_ratio * self.gear_efficiency
+    }
+
+    /// Joint torque per ampere of motor current: torque constant through the gear, N·m/A.
+    pub fn joint_torque_per_amp(&self) -> f64 {
+        self.motor_torque_constant * self.gear_ratio * self.gear_efficiency
     }
 
     /// Joint speed limit: rated motor speed through the gear, rad/s.

@@ -197,30 +197,24 @@ pub fn simulate_probe(
     )?)
 }
 
-/// A grasp scene's simulated run with its run log (`out/SCENE.mcap`, when `out` is given) and
-/// its Rerun recording (when `rerun` is given) as recorders. Returns the run and the stream's
-/// error, if any: a failed stream loses nothing of the run.
-pub fn run_recorded(
-    scene: &scene::Scene,
-    grasp: &scene::GraspSpec,
+/// Runs `run` with the run log `out/NAME.mcap` (when `out` is given) and a Rerun recording
+/// `NAME` (when `rerun` is given) as its recorders. Returns what `run` returned and the stream's
+/// error, if any: a failed stream loses nothing of the run, and the log is closed (readable)
+/// whatever happened.
+pub fn with_recorders<T>(
+    name: &str,
+    mechanism: &crate::mechanism::Mechanism,
     out: Option<&Path>,
     rerun: Option<&crate::viz::RerunSinks>,
-) -> Result<
-    (
-        crate::experiment::grasp::GraspRun,
-        Option<crate::viz::VizError>,
-    ),
-    RunError,
-> {
+    run: impl FnOnce(&mut dyn Recorder) -> Result<T, RunError>,
+) -> Result<(T, Option<crate::viz::VizError>), RunError> {
     let mut log = match out {
-        Some(dir) => Some(RunLogWriter::create(
-            &dir.join(format!("{}.mcap", scene.name)),
-        )?),
+        Some(dir) => Some(RunLogWriter::create(&dir.join(format!("{name}.mcap")))?),
         None => None,
     };
     let mut stream_error = None;
-    let mut stream = match rerun.map(|sinks| sinks.recording(&scene.name)) {
-        Some(Ok(s)) => Some(crate::viz::RerunRecorder::new(s, scene.mechanism.clone())),
+    let mut stream = match rerun.map(|sinks| sinks.recording(name)) {
+        Some(Ok(s)) => Some(crate::viz::RerunRecorder::new(s, mechanism.clone())),
         Some(Err(e)) => {
             stream_error = Some(e);
             None
@@ -234,19 +228,57 @@ pub fn run_recorded(
     if let Some(s) = stream.as_mut() {
         recorders.push(s);
     }
-    let ran = simulate_grasp(scene, grasp, &mut Recorders(recorders));
-    // The log is closed whatever happened: what was recorded stays readable.
+    let ran = run(&mut Recorders(recorders));
     let closed = log.map(RunLogWriter::close);
     if let Some(s) = stream {
         if let Err(e) = s.close() {
             stream_error.get_or_insert(e);
         }
     }
-    let run = ran?;
+    let value = ran?;
     if let Some(Err(e)) = closed {
         return Err(e.into());
     }
-    Ok((run, stream_error))
+    Ok((value, stream_error))
+}
+
+/// A grasp scene's simulated run with its run log (`out/SCENE.mcap`, when `out` is given) and
+/// its Rerun recording (when `rerun` is given) as recorders.
+pub fn run_recorded(
+    scene: &scene::Scene,
+    grasp: &scene::GraspSpec,
+    out: Option<&Path>,
+    rerun: Option<&crate::viz::RerunSinks>,
+) -> Result<
+    (
+        crate::experiment::grasp::GraspRun,
+        Option<crate::viz::VizError>,
+    ),
+    RunError,
+> {
+    with_recorders(&scene.name, &scene.mechanism, out, rerun, |rec| {
+        simulate_grasp(scene, grasp, rec)
+    })
+}
+
+/// The world of a scene for the rig emulator, as a rig at its home pose: a grasp scene's two
+/// robots at the start of its planned grasp, or the scene's `[[robots]]`.
+pub fn emulated_world(scene: &scene::Scene) -> Result<crate::sim::SimRig, RunError> {
+    match &scene.grasp {
+        Some(grasp) => {
+            let plan = GraspPlan::new(scene, grasp)?;
+            let world = crate::sim::build_grasp_world(scene, grasp, &plan.q_start)?;
+            Ok(crate::sim::emulator::emulated_rig(
+                world,
+                &crate::sim::GRASP_ROBOTS,
+            )?)
+        }
+        None => {
+            let world = crate::sim::Simulation::from_scene(scene)?;
+            let names: Vec<&str> = scene.robots.iter().map(|r| r.name.as_str()).collect();
+            Ok(crate::sim::emulator::emulated_rig(world, &names)?)
+        }
+    }
 }
 
 /// Runs one scene file and checks it against its expectations; writes its logs to `out` and

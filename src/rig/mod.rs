@@ -10,15 +10,20 @@
 //! Time is a [`Clock`] the experiment reads: simulation time for the simulated rig, a monotonic
 //! clock on hardware. [`RigPort::tick`] lets one control period pass.
 
+pub mod bridge;
 mod lifecycle;
 mod model;
 pub mod observe;
+pub mod protocol;
+pub mod transport;
 
+pub use bridge::{BridgeSettings, BridgeStats, RigBridge};
 pub use lifecycle::{Lifecycle, LifecycleState};
 pub use model::ModelRig;
 pub use observe::{
     ContactForce, ObjectSnapshot, PointContact, RobotSnapshot, Snapshot, WorldObserver,
 };
+pub use transport::RigAddress;
 
 use crate::mechanism::{DriveModel, Mechanism, Point};
 use crate::statics::StaticsError;
@@ -135,10 +140,25 @@ pub fn joints_of(mechanism: &Mechanism, drive: &DriveModel, robots: &[String]) -
 }
 
 /// A command to every joint, in the order of [`RigPort::joints`].
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
 pub struct JointCommand {
     /// Position targets, rad.
     pub targets: Vec<f64>,
+    /// Velocity feed-forward, rad/s (none: zero).
+    pub velocities: Option<Vec<f64>>,
+    /// Torque feed-forward, N·m (none: zero).
+    pub torques: Option<Vec<f64>>,
+}
+
+impl JointCommand {
+    /// Position targets alone.
+    pub fn positions(targets: Vec<f64>) -> Self {
+        JointCommand {
+            targets,
+            velocities: None,
+            torques: None,
+        }
+    }
 }
 
 /// A fault a joint reports.
@@ -288,8 +308,8 @@ pub enum RigError {
         /// The limit's value.
         bound: f64,
     },
-    /// A command that is not a finite angle; nothing was sent.
-    #[error("joint {joint}: the command is not a finite angle; nothing was sent")]
+    /// A command that is not a finite number; nothing was sent.
+    #[error("joint {joint}: the command is not a finite number; nothing was sent")]
     NotFinite {
         /// The joint's name.
         joint: String,
@@ -320,6 +340,32 @@ pub enum RigError {
     /// The model rig's loop cannot take the commanded shape.
     #[error("the rig's loop cannot take that configuration: {0}")]
     Statics(#[from] StaticsError),
+    /// The rig could not be reached.
+    #[error("cannot reach the rig at {address}: {reason}; is it (or `flexloop rig emulate`) running there?")]
+    Unreachable {
+        /// Where.
+        address: String,
+        /// What the operating system said.
+        reason: String,
+    },
+    /// The rig refused a request.
+    #[error("the rig refused to {action}: {reason:?}")]
+    Refused {
+        /// What was asked.
+        action: &'static str,
+        /// Why.
+        reason: protocol::Refusal,
+    },
+    /// The rig does not match the scene; it is not configured.
+    #[error("the rig's {what} is {rig} but the scene's is {scene}; it is not enabled (connect the rig the scene describes, or fix the scene)")]
+    Mismatch {
+        /// What differs.
+        what: &'static str,
+        /// The rig's value.
+        rig: String,
+        /// The scene's value.
+        scene: String,
+    },
     /// The simulated plant's state stopped being finite or exploded.
     #[error("the simulated rig blew up at t = {time_s:.4} s (largest speed {speed:.1} m/s or rad/s); try a smaller timestep")]
     Diverged {
@@ -330,34 +376,60 @@ pub enum RigError {
     },
 }
 
-/// Checks a command against the joints' count and position limits before anything is sent.
+/// Checks a command against the joints' count, position, speed and torque limits before
+/// anything is sent.
 pub fn check_command(joints: &[JointInfo], cmd: &JointCommand) -> Result<(), RigError> {
-    if cmd.targets.len() != joints.len() {
-        return Err(RigError::JointCount {
-            expected: joints.len(),
-            got: cmd.targets.len(),
-        });
-    }
+    let count = |n: usize| {
+        if n == joints.len() {
+            Ok(())
+        } else {
+            Err(RigError::JointCount {
+                expected: joints.len(),
+                got: n,
+            })
+        }
+    };
+    count(cmd.targets.len())?;
+    let limit = |j: &JointInfo, value: f64, limit: LimitKind, bound: f64| {
+        Err(RigError::Limit {
+            joint: j.name.clone(),
+            limit,
+            value,
+            bound,
+        })
+    };
     for (j, &t) in joints.iter().zip(&cmd.targets) {
         if !t.is_finite() {
             return Err(RigError::NotFinite {
                 joint: j.name.clone(),
             });
         }
-        let broken = if t < j.min {
-            Some((LimitKind::Min, j.min))
-        } else if t > j.max {
-            Some((LimitKind::Max, j.max))
-        } else {
-            None
-        };
-        if let Some((limit, bound)) = broken {
-            return Err(RigError::Limit {
-                joint: j.name.clone(),
-                limit,
-                value: t,
-                bound,
-            });
+        if t < j.min {
+            return limit(j, t, LimitKind::Min, j.min);
+        }
+        if t > j.max {
+            return limit(j, t, LimitKind::Max, j.max);
+        }
+    }
+    for (values, kind) in [
+        (&cmd.velocities, LimitKind::Speed),
+        (&cmd.torques, LimitKind::Torque),
+    ] {
+        let Some(values) = values else { continue };
+        count(values.len())?;
+        for (j, &v) in joints.iter().zip(values) {
+            let bound = match kind {
+                LimitKind::Speed => j.speed_limit,
+                _ => j.torque_limit,
+            };
+            if !v.is_finite() {
+                return Err(RigError::NotFinite {
+                    joint: j.name.clone(),
+                });
+            }
+            if v.abs() > bound {
+                return limit(j, v, kind, bound);
+            }
         }
     }
     Ok(())

@@ -50,12 +50,7 @@ impl ModelRig {
             targets: q.to_vec(),
             held: None,
         };
-        check_command(
-            &rig.joints,
-            &JointCommand {
-                targets: q.to_vec(),
-            },
-        )?;
+        check_command(&rig.joints, &JointCommand::positions(q.to_vec()))?;
         rig.settle()?;
         Ok(rig)
     }

@@ -182,6 +182,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
         encoder_pulses_per_rev: a.encoder_pulses_per_rev.0,
         encoder_quadrature: a.encoder_quadrature.0,
         motor_rotor_inertia: a.motor_rotor_inertia_kg_m2.0,
+        motor_torque_constant: a.motor_torque_constant_nm_per_a.0,
     };
     let c = &file.control;
     let tolerance = c.tolerance.0;

@@ -428,6 +428,9 @@ pub struct ActuatorSpec {
     pub encoder_quadrature: PositiveCount,
     /// Motor rotor inertia, kg·m².
     pub motor_rotor_inertia_kg_m2: NonNegative,
+    /// Motor torque constant, N·m/A (0.0122: a 5 W, 12 V motor of 8 600 rpm); the rig reports
+    /// motor currents, the host turns them into joint torques with it.
+    pub motor_torque_constant_nm_per_a: Positive,
 }
 
 impl Default for ActuatorSpec {
@@ -443,6 +446,7 @@ impl Default for ActuatorSpec {
             encoder_pulses_per_rev: PositiveCount(512),
             encoder_quadrature: PositiveCount(4),
             motor_rotor_inertia_kg_m2: NonNegative(4.1e-7),
+            motor_torque_constant_nm_per_a: Positive(0.0122),
         }
     }
 }

@@ -8,6 +8,7 @@
 //! 1e-7 relative error on 0.2 m lever arms and stiff servo loops would eat into the margin.
 
 mod contacts;
+pub mod emulator;
 pub mod grasp;
 mod object;
 mod probe;

@@ -131,7 +131,7 @@ impl RigPort for SimRig {
     fn activate(&mut self) -> Result<(), RigError> {
         self.lifecycle.activate()?;
         for r in &mut self.sim.robots {
-            r.locked = false;
+            r.motors_off = false;
         }
         Ok(())
     }
@@ -144,9 +144,9 @@ impl RigPort for SimRig {
     }
     fn emergency_stop(&mut self) {
         self.lifecycle.emergency_stop();
-        // The motors hold still: their joints lock where they are.
+        // Zero output: the motors let go and the loop relaxes.
         for r in &mut self.sim.robots {
-            r.locked = true;
+            r.motors_off = true;
         }
     }
     fn rearm(&mut self) -> Result<(), RigError> {

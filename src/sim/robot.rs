@@ -31,6 +31,11 @@ use rapier2d_f64::prelude::*;
 
 pub use crate::mechanism::LINK_RADIUS;
 
+/// The torque that holds a stuck joint (a seized gear), N·m.
+const STUCK_TORQUE: f64 = 1e3;
+/// The stiffness of a stuck joint's hold, N·m/rad.
+const STUCK_STIFFNESS: f64 = 1e3;
+
 /// A robot in the world: its bodies and joints.
 #[derive(Debug, Clone)]
 pub struct SimRobot {
@@ -54,6 +59,11 @@ pub struct SimRobot {
     pub servos: Vec<Servo>,
     /// Whether the actuated joints are locked rigidly (kinematic) instead of servoed.
     pub locked: bool,
+    /// Whether the motors are off: the actuated joints then carry no torque.
+    pub motors_off: bool,
+    /// Per actuated joint: stuck at this angle (rad), held there whatever its servo asks (an
+    /// injected fault: a seized gear).
+    pub stuck: Vec<Option<f64>>,
     /// Steps in which some servo asked for more than its torque limit.
     pub saturated_steps: u64,
     /// Each actuated joint's motor torque in the last step, N·m.
@@ -230,6 +240,8 @@ impl SimRobot {
             closing_joint,
             servos,
             locked: false,
+            motors_off: false,
+            stuck: vec![None; m.actuated_joint_count()],
             saturated_steps: 0,
             efforts: vec![0.0; m.actuated_joint_count()],
             saturated: vec![false; m.actuated_joint_count()],
@@ -499,54 +511,63 @@ impl SimRobot {
         }
     }
 
-    /// Runs the servos for one step: velocity commands from encoder readings.
+    /// Runs the servos for one step: velocity commands from encoder readings. A locked robot's
+    /// joints hold rigidly (kinematic; set it before the first step only); with its motors off
+    /// they carry no torque at all; a stuck joint holds still whatever its servo asks, its servo
+    /// pushing in vain. Each motor's torque limit is its servo's.
     pub fn update_servos(&mut self, world: &mut PhysicsWorld, dt: f64) {
         let readings = self.encoder_angles(world);
         let velocities = self.actuator_velocities(world);
-        let commands: Vec<f64> = if self.locked {
-            vec![0.0; readings.len()]
-        } else {
-            self.servos
-                .iter_mut()
-                .zip(&readings)
-                .map(|(s, &r)| s.velocity_command(r, dt))
-                .collect()
-        };
-        let locked = self.locked;
+        let (locked, off) = (self.locked, self.motors_off);
+        let driven: Vec<bool> = (0..readings.len()).map(|_| !locked && !off).collect();
+        let commands: Vec<f64> = self
+            .servos
+            .iter_mut()
+            .zip(&readings)
+            .zip(&driven)
+            .map(|((s, &r), &d)| if d { s.velocity_command(r, dt) } else { 0.0 })
+            .collect();
         let gain = self
             .servos
             .first()
             .map_or(0.0, |s| s.settings.velocity_gain);
-        let limit = self
-            .servos
-            .first()
-            .map_or(f64::INFINITY, |s| s.settings.torque_limit);
         for (i, (c, v)) in commands.iter().zip(&velocities).enumerate() {
+            let limit = self.servos[i].settings.torque_limit;
             let torque = gain * (c - v);
-            self.saturated[i] = !locked && torque.abs() >= limit;
-            self.efforts[i] = if locked {
-                0.0
-            } else {
+            self.saturated[i] = driven[i] && torque.abs() >= limit;
+            self.efforts[i] = if driven[i] {
                 torque.clamp(-limit, limit)
+            } else {
+                0.0
             };
         }
         if self.saturated.iter().any(|&s| s) {
             self.saturated_steps += 1;
         }
-        for (h, v) in self.actuated_links().into_iter().zip(commands) {
+        for (i, (h, v)) in self.actuated_links().into_iter().zip(commands).enumerate() {
+            // A stuck joint is a seized gear: a stiff position hold with any torque it needs.
+            // (Making one joint of a multibody kinematic mid-run is not supported by rapier.)
+            let kinematic = locked;
+            let stuck = self.stuck[i];
+            let limit = self.servos[i].settings.torque_limit;
             if let Some(link) = world.multibody_joints.rigid_body_link(h).copied() {
                 if let Some(mb) = world.multibody_joints.get_multibody_mut(link.multibody) {
                     let dof = mb.link(link.id).map(|l| l.assembly_id());
                     if let Some(l) = mb.link_mut(link.id) {
                         // A kinematic joint keeps its (zero) velocity; it must carry no motor.
-                        l.joint.kinematic = locked;
-                        if locked {
-                            l.joint.data.motor_axes.remove(JointAxesMask::ANG_X);
+                        l.joint.kinematic = kinematic;
+                        let data = &mut l.joint.data;
+                        if let (Some(angle), false) = (stuck, kinematic) {
+                            data.set_motor_max_force(JointAxis::AngX, STUCK_TORQUE);
+                            data.set_motor(JointAxis::AngX, angle, 0.0, STUCK_STIFFNESS, gain);
+                        } else if kinematic || off {
+                            data.motor_axes.remove(JointAxesMask::ANG_X);
                         } else {
-                            l.joint.data.set_motor_velocity(JointAxis::AngX, v, gain);
+                            data.set_motor_max_force(JointAxis::AngX, limit);
+                            data.set_motor_velocity(JointAxis::AngX, v, gain);
                         }
                     }
-                    if let (true, Some(dof)) = (locked, dof) {
+                    if let (true, Some(dof)) = (kinematic, dof) {
                         mb.generalized_velocity_mut()[dof] = 0.0;
                     }
                 }

@@ -1,0 +1,165 @@
+//! `flexloop rig emulate`: the rig emulator, serving the rig protocol over TCP or a
+//! pseudo-terminal, in real time.
+
+use super::args;
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use flexloop::rig::transport::{FdTransport, Transport};
+use flexloop::sim::emulator::{emulate, EmulatorReport, EmulatorSettings, FaultPlan};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+#[derive(Debug, Args)]
+pub struct RigArgs {
+    #[command(subcommand)]
+    command: RigCommand,
+}
+
+#[derive(Debug, Subcommand)]
+enum RigCommand {
+    /// Serve the simulated rig of a scene behind the rig protocol, in real time at 1 kHz.
+    Emulate(EmulateArgs),
+}
+
+#[derive(Debug, Args)]
+struct EmulateArgs {
+    /// Scene file (TOML): a grasp scene (both robots at the grasp's start) or one with [[robots]].
+    #[arg(long)]
+    scene: PathBuf,
+    /// Listen for the host on this TCP address.
+    #[arg(long, default_value = "127.0.0.1:5800", conflicts_with = "pty")]
+    listen: String,
+    /// Serve on a new pseudo-terminal instead (its path is printed), as a serial rig.
+    #[arg(long)]
+    pty: bool,
+    /// Serve one connection, then exit.
+    #[arg(long)]
+    once: bool,
+    /// Delay of every answer, µs.
+    #[arg(long, default_value_t = 100.0)]
+    latency_us: f64,
+    /// Standard deviation of the reported motor currents, mA.
+    #[arg(long, default_value_t = 2.0)]
+    current_noise_ma: f64,
+    /// Standard deviation of the tracked control points, µm.
+    #[arg(long, default_value_t = 0.0)]
+    tracker_noise_um: f64,
+    /// Seed of the noise and the faults.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Fault: probability that a received frame is lost.
+    #[arg(long, default_value_t = 0.0)]
+    drop: f64,
+    /// Fault: probability that a sent frame has a bit flipped.
+    #[arg(long, default_value_t = 0.0)]
+    corrupt: f64,
+    /// Fault: answer nothing from this time on (s after the first frame).
+    #[arg(long)]
+    stall_at: Option<f64>,
+    /// Fault: close the link at this time (s).
+    #[arg(long)]
+    disconnect_at: Option<f64>,
+    /// Fault: JOINT@T, the joint sticks from T s on.
+    #[arg(long)]
+    stick: Option<String>,
+    /// Fault: JOINT@T, the joint's motor gives a fifth of its torque from T s on.
+    #[arg(long)]
+    weak: Option<String>,
+}
+
+fn joint_at(flag: &str, v: &Option<String>) -> Result<Option<(String, f64)>> {
+    let Some(v) = v else { return Ok(None) };
+    let (joint, t) = v
+        .split_once('@')
+        .with_context(|| format!("{flag} {v}: write JOINT@SECONDS, e.g. lower/L1@1.5"))?;
+    let t: f64 = t
+        .parse()
+        .ok()
+        .filter(|t: &f64| t.is_finite() && *t >= 0.0)
+        .with_context(|| format!("{flag} {v}: `{t}` is not a time of at least 0 s"))?;
+    Ok(Some((joint.to_string(), t)))
+}
+
+fn print_report(r: &EmulatorReport) {
+    eprintln!(
+        "served {:.2} s: {} frames, {} commands, {} corrupt frames dropped, {} frames lost (injected), {} sent corrupted (injected), {} overruns, {} watchdog trips; ended: {:?}",
+        r.rig_time, r.frames, r.commands, r.corrupt_received, r.dropped, r.corrupted_sent, r.overruns, r.watchdog_trips, r.end
+    );
+}
+
+pub fn run(a: &RigArgs) -> Result<()> {
+    let RigCommand::Emulate(e) = &a.command;
+    let scene = args::load_scene(&e.scene)?;
+    for (flag, p) in [("--drop", e.drop), ("--corrupt", e.corrupt)] {
+        if !(0.0..=1.0).contains(&p) {
+            bail!("{flag} {p}: a probability is between 0 and 1");
+        }
+    }
+    if !(e.latency_us.is_finite() && e.latency_us >= 0.0 && e.latency_us < 1e6) {
+        bail!("--latency-us {}: give 0 to 1 000 000 µs", e.latency_us);
+    }
+    let mut settings = EmulatorSettings::new(scene.drive.joint_torque_per_amp());
+    settings.latency = e.latency_us * 1e-6;
+    settings.current_noise_ma = e.current_noise_ma.max(0.0);
+    settings.tracker_noise_m = e.tracker_noise_um.max(0.0) * 1e-6;
+    settings.seed = e.seed;
+    settings.faults = FaultPlan {
+        drop: e.drop,
+        corrupt: e.corrupt,
+        stall_at: e.stall_at,
+        disconnect_at: e.disconnect_at,
+        stick: joint_at("--stick", &e.stick)?,
+        weak: joint_at("--weak", &e.weak)?,
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    let _ = ctrlc::set_handler(move || s.store(true, Ordering::SeqCst));
+    let names = flexloop::regress::emulated_world(&scene)?;
+    let joints: Vec<String> = flexloop::rig::RigPort::joints(&names)
+        .iter()
+        .map(|j| j.name.clone())
+        .collect();
+    drop(names);
+    if e.pty {
+        let (master, slave) = serialport::TTYPort::pair().context("opening a pseudo-terminal")?;
+        let path = serialport::SerialPort::name(&slave).unwrap_or_default();
+        println!(
+            "serving {} ({}) on serial://{path}",
+            scene.name,
+            joints.join(", ")
+        );
+        let mut link = FdTransport::new(master);
+        let rig = flexloop::regress::emulated_world(&scene)?;
+        let report = emulate(rig, settings, &mut link as &mut dyn Transport, &stop)?;
+        print_report(&report);
+        drop(slave);
+        return Ok(());
+    }
+    let listener = std::net::TcpListener::bind(&e.listen)
+        .with_context(|| format!("--listen {}: cannot listen there", e.listen))?;
+    println!(
+        "serving {} ({}) on tcp://{}",
+        scene.name,
+        joints.join(", "),
+        listener.local_addr()?
+    );
+    loop {
+        let (stream, peer) = listener.accept()?;
+        stream.set_nodelay(true)?;
+        eprintln!("host {peer} connected");
+        let mut link = FdTransport::new(stream);
+        // Every connection finds the rig at its home pose.
+        let rig = flexloop::regress::emulated_world(&scene)?;
+        let report = emulate(
+            rig,
+            settings.clone(),
+            &mut link as &mut dyn Transport,
+            &stop,
+        )?;
+        print_report(&report);
+        if e.once || stop.load(Ordering::SeqCst) {
+            return Ok(());
+        }
+    }
+}

@@ -1,0 +1,640 @@
+//! The hardware bridge against the rig emulator over loopback (TCP and a pseudo-terminal pair):
+//! a grasp completes with its log; every injected fault is handled as the protocol states; limits
+//! are refused before anything is sent; a rig that does not match the scene is not enabled; the
+//! emergency stop latches. The tests of this file run one at a time (the emulator is real time).
+
+mod common;
+
+use common::crate_path;
+use flexloop::experiment::grasp::{run_grasp, GraspPlan};
+use flexloop::experiment::ExperimentError;
+use flexloop::record::{read_log, RunLogWriter};
+use flexloop::rig::protocol::{self, Message};
+use flexloop::rig::transport::{FdTransport, RigAddress, Transport};
+use flexloop::rig::{
+    joints_of, BridgeSettings, FaultKind, JointCommand, LimitKind, RigBridge, RigError, RigPort,
+};
+use flexloop::scene::Scene;
+use flexloop::sim::emulator::{emulate, EmulatorReport, EmulatorSettings, FaultPlan};
+use std::net::TcpListener;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// One emulator at a time: they run in real time on a 2-core machine.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+struct Emulator {
+    address: RigAddress,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<EmulatorReport>>,
+}
+
+impl Emulator {
+    /// Serves `scene`'s emulated world on a free loopback port.
+    fn start(scene: &Scene, faults: FaultPlan) -> Emulator {
+        let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+        let address = RigAddress::Tcp(listener.local_addr().unwrap().to_string());
+        let stop = Arc::new(AtomicBool::new(false));
+        let rig = flexloop::regress::emulated_world(scene).unwrap();
+        let mut settings = EmulatorSettings::new(scene.drive.joint_torque_per_amp());
+        settings.faults = faults;
+        let s = stop.clone();
+        let thread = std::thread::spawn(move || {
+            let (stream, _) = listener.accept().unwrap();
+            stream.set_nodelay(true).unwrap();
+            let mut link = FdTransport::new(stream);
+            emulate(rig, settings, &mut link as &mut dyn Transport, &s).unwrap()
+        });
+        Emulator {
+            address,
+            stop,
+            thread: Some(thread),
+        }
+    }
+
+    /// Stops it (if the link is still up) and returns what it counted.
+    fn report(mut self) -> EmulatorReport {
+        self.stop.store(true, Ordering::SeqCst);
+        self.thread.take().unwrap().join().unwrap()
+    }
+}
+
+fn scene(name: &str) -> Scene {
+    flexloop::scene::load(crate_path(&format!("scenes/{name}.toml"))).unwrap()
+}
+
+/// The bridge to `emulator` for `robots` robots of the scene.
+fn bridge(
+    scene: &Scene,
+    emulator: &Emulator,
+    robots: &[&str],
+    settings: BridgeSettings,
+) -> RigBridge {
+    let names: Vec<String> = robots.iter().map(|s| s.to_string()).collect();
+    RigBridge::connect(
+        &emulator.address,
+        joints_of(&scene.mechanism, &scene.drive, &names),
+        &scene.drive,
+        settings,
+    )
+    .unwrap()
+}
+
+/// Holds the present targets for `ticks` ticks; the first error, if any.
+fn hold(rig: &mut RigBridge, ticks: usize) -> Result<(), RigError> {
+    let start = rig.read()?;
+    let cmd = JointCommand::positions(start.joints.iter().map(|j| j.position).collect());
+    for _ in 0..ticks {
+        rig.write(&cmd)?;
+        rig.tick()?;
+    }
+    Ok(())
+}
+
+#[test]
+fn a_grasp_through_the_emulator_completes_with_its_log() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let scene = scene("grasp-octagon-i");
+    let grasp = scene.grasp.clone().unwrap();
+    let emulator = Emulator::start(&scene, FaultPlan::default());
+    let plan = GraspPlan::new(&scene, &grasp).unwrap();
+    let mut rig = bridge(
+        &scene,
+        &emulator,
+        &flexloop::sim::GRASP_ROBOTS,
+        BridgeSettings::for_drive(&scene.drive),
+    );
+    let dir = std::env::temp_dir().join(format!("flexloop-rig-grasp-{}", std::process::id()));
+    let path = dir.join("grasp.mcap");
+    let mut log = RunLogWriter::create(&path).unwrap();
+    let run = run_grasp(&scene, &grasp, &plan, &mut rig, &mut log).unwrap();
+    log.close().unwrap();
+    rig.shutdown().unwrap();
+    let stats = rig.stats().clone();
+    let report = emulator.report();
+    // At 1 kHz: settle, close and hold, one command and one answer per tick.
+    let p = grasp.protocol;
+    let ticks = ((p.settle_time + grasp.close_time + grasp.hold_time) * 1000.0).round() as u64;
+    assert_eq!(run.ticks, ticks);
+    assert!(run.metrics.is_none(), "a rig observes no contacts");
+    assert_eq!(report.commands, ticks);
+    assert_eq!(stats.corrupt, 0);
+    let log = read_log(&path).unwrap();
+    assert!(log.truncated.is_none());
+    assert_eq!(log.meta("backend"), Some("rig"));
+    assert_eq!(log.meta("clock"), Some("monotonic"));
+    assert_eq!(log.states.len() as u64, ticks);
+    assert_eq!(log.joints.len(), 8);
+    // The tracker's control points arrive with the states.
+    assert!(!log.control_points.is_empty());
+    assert_eq!(log.control_points[0].robots.len(), 2);
+    // The run closed on the object: the centre points came toward each other.
+    let gap = |i: usize| {
+        let r = &log.control_points[i].robots;
+        (r[1][grasp.main_point] - r[0][grasp.main_point]).norm()
+    };
+    assert!(gap(log.control_points.len() - 1) < gap(0) - 0.01);
+    let mut rt: Vec<f64> = stats.round_trips.clone();
+    rt.sort_by(f64::total_cmp);
+    println!(
+        "{} ticks, {} unanswered in their period; round trip p50 {:.0} µs, p99 {:.0} µs; emulator overruns {}",
+        run.ticks,
+        stats.missed,
+        1e6 * rt[rt.len() / 2],
+        1e6 * rt[rt.len() * 99 / 100],
+        report.overruns
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn corrupt_and_lost_frames_are_dropped_counted_and_survived() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let scene = scene("paper-10r");
+    let emulator = Emulator::start(
+        &scene,
+        FaultPlan {
+            corrupt: 0.03,
+            drop: 0.03,
+            ..FaultPlan::default()
+        },
+    );
+    // Three unanswered periods in a row would end the run; with 6 % of answers lost that
+    // happens every 5 000 periods, so this test allows ten.
+    let settings = BridgeSettings {
+        missed_replies: 10,
+        ..BridgeSettings::for_drive(&scene.drive)
+    };
+    let mut rig = bridge(&scene, &emulator, &["robot0"], settings);
+    rig.configure().unwrap();
+    rig.activate().unwrap();
+    hold(&mut rig, 600).unwrap();
+    let stats = rig.stats().clone();
+    rig.shutdown().unwrap();
+    let report = emulator.report();
+    println!(
+        "host: {} sent, {} received, {} corrupt dropped, {} unanswered (longest run {}); rig: {} sent corrupted, {} lost",
+        stats.sent, stats.received, stats.corrupt, stats.missed, stats.longest_gap, report.corrupted_sent, report.dropped
+    );
+    assert!(report.corrupted_sent > 0 && report.dropped > 0);
+    // Every corrupted frame was counted and dropped (a flipped bit that makes a zero byte splits
+    // one frame into two bad ones).
+    assert!(stats.corrupt >= report.corrupted_sent && stats.corrupt <= 2 * report.corrupted_sent);
+    // Each lost or corrupted answer is one unanswered period, and the run went on.
+    assert!(stats.missed >= report.dropped);
+}
+
+#[test]
+fn a_stalled_rig_trips_the_watchdogs_on_both_sides_in_time() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let scene = scene("paper-10r");
+    let emulator = Emulator::start(
+        &scene,
+        FaultPlan {
+            stall_at: Some(0.3),
+            ..FaultPlan::default()
+        },
+    );
+    let mut rig = bridge(
+        &scene,
+        &emulator,
+        &["robot0"],
+        BridgeSettings::for_drive(&scene.drive),
+    );
+    rig.configure().unwrap();
+    rig.activate().unwrap();
+    let err = hold(&mut rig, 5_000).unwrap_err();
+    let RigError::Timeout { waited_s } = err else {
+        panic!("{err}")
+    };
+    // Three missed replies at 1 kHz: the state goes stale at the end of the third period
+    // without an answer, 3 to 4 ms after the last answer (which came somewhere in its period);
+    // half a period more for the operating system's scheduling.
+    println!(
+        "host marked the state stale {:.2} ms after the last answer",
+        waited_s * 1e3
+    );
+    assert!((0.003..=0.0045).contains(&waited_s), "{waited_s}");
+    assert_eq!(rig.lifecycle(), flexloop::rig::Lifecycle::Inactive);
+    // The rig's own watchdog zeroes its outputs within 10 ms of the last valid frame.
+    std::thread::sleep(Duration::from_millis(30));
+    let report = emulator.report();
+    println!(
+        "rig zeroed its outputs {:?} s after the last valid frame",
+        report.watchdog_delays
+    );
+    assert_eq!(report.watchdog_trips, 1);
+    assert!(
+        report.watchdog_delays[0] <= 0.010,
+        "{:?}",
+        report.watchdog_delays
+    );
+}
+
+#[test]
+fn a_sticking_joint_is_detected_and_named() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let scene = scene("paper-10r");
+    let emulator = Emulator::start(
+        &scene,
+        FaultPlan {
+            stick: Some(("L1".into(), 0.1)),
+            ..FaultPlan::default()
+        },
+    );
+    let mut rig = bridge(
+        &scene,
+        &emulator,
+        &["robot0"],
+        BridgeSettings::for_drive(&scene.drive),
+    );
+    rig.configure().unwrap();
+    rig.activate().unwrap();
+    let start: Vec<f64> = rig
+        .read()
+        .unwrap()
+        .joints
+        .iter()
+        .map(|j| j.position)
+        .collect();
+    // Turn L1 slowly by 0.1 rad over 0.5 s; the stuck joint cannot follow.
+    let mut err = None;
+    for i in 0..1000 {
+        let mut q = start.clone();
+        q[0] += 0.1 * (i as f64 / 500.0).min(1.0);
+        if let Err(e) = rig
+            .write(&JointCommand::positions(q))
+            .and_then(|()| rig.tick())
+        {
+            err = Some(e);
+            break;
+        }
+    }
+    let err = err.expect("the stuck joint is reported");
+    assert_eq!(
+        err,
+        RigError::Fault {
+            joint: "L1".into(),
+            kind: FaultKind::Stuck
+        }
+    );
+    assert!(err.to_string().contains("L1"));
+    rig.shutdown().unwrap();
+    emulator.report();
+}
+
+#[test]
+fn a_motor_at_its_torque_limit_reports_saturation() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let scene = scene("paper-10r");
+    let emulator = Emulator::start(
+        &scene,
+        FaultPlan {
+            weak: Some(("L1".into(), 0.05)),
+            ..FaultPlan::default()
+        },
+    );
+    let mut rig = bridge(
+        &scene,
+        &emulator,
+        &["robot0"],
+        BridgeSettings::for_drive(&scene.drive),
+    );
+    rig.configure().unwrap();
+    rig.activate().unwrap();
+    hold(&mut rig, 400).unwrap();
+    let s = rig.read().unwrap();
+    // L1 holds 0.11 N·m of the loop's load; a fifth of 0.389 N·m does not.
+    assert!(s.joints[0].saturated, "{:?}", s.joints[0]);
+    assert!(!s.joints[2].saturated);
+    rig.shutdown().unwrap();
+    emulator.report();
+}
+
+#[test]
+fn limits_are_refused_before_anything_is_sent() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let scene = scene("paper-10r");
+    let emulator = Emulator::start(&scene, FaultPlan::default());
+    let mut rig = bridge(
+        &scene,
+        &emulator,
+        &["robot0"],
+        BridgeSettings::for_drive(&scene.drive),
+    );
+    rig.configure().unwrap();
+    rig.activate().unwrap();
+    let q: Vec<f64> = rig
+        .read()
+        .unwrap()
+        .joints
+        .iter()
+        .map(|j| j.position)
+        .collect();
+    let sent = rig.stats().sent;
+    let mut beyond = q.clone();
+    beyond[1] = 3.2;
+    let e = rig.write(&JointCommand::positions(beyond)).unwrap_err();
+    assert!(
+        matches!(&e, RigError::Limit { joint, limit: LimitKind::Max, .. } if joint == "L2"),
+        "{e}"
+    );
+    let fast = JointCommand {
+        targets: q.clone(),
+        velocities: Some(vec![0.0, 0.0, 20.0, 0.0]),
+        torques: None,
+    };
+    let e = rig.write(&fast).unwrap_err();
+    assert!(
+        matches!(&e, RigError::Limit { joint, limit: LimitKind::Speed, .. } if joint == "R1"),
+        "{e}"
+    );
+    let strong = JointCommand {
+        targets: q.clone(),
+        velocities: None,
+        torques: Some(vec![0.0, 0.0, 0.0, -0.5]),
+    };
+    let e = rig.write(&strong).unwrap_err();
+    assert!(
+        matches!(&e, RigError::Limit { joint, limit: LimitKind::Torque, .. } if joint == "R2"),
+        "{e}"
+    );
+    let mut nan = q.clone();
+    nan[0] = f64::NAN;
+    assert!(matches!(
+        rig.write(&JointCommand::positions(nan)),
+        Err(RigError::NotFinite { .. })
+    ));
+    // Nothing of that reached the rig.
+    assert_eq!(rig.stats().sent, sent);
+    rig.shutdown().unwrap();
+    let report = emulator.report();
+    assert_eq!(report.commands, 0);
+}
+
+#[test]
+fn a_rig_that_does_not_match_the_scene_is_not_enabled() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // The emulator serves one robot; a host expecting the grasp's two is refused.
+    let scene = scene("paper-10r");
+    let emulator = Emulator::start(&scene, FaultPlan::default());
+    let mut rig = bridge(
+        &scene,
+        &emulator,
+        &["lower", "upper"],
+        BridgeSettings::for_drive(&scene.drive),
+    );
+    let e = rig.configure().unwrap_err();
+    assert!(
+        matches!(
+            &e,
+            RigError::Mismatch {
+                what: "joint count",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(matches!(rig.activate(), Err(RigError::WrongState { .. })));
+    drop(rig);
+    emulator.report();
+
+    // Another encoder resolution.
+    let emulator = Emulator::start(&scene, FaultPlan::default());
+    let mut other = scene.clone();
+    other.drive.encoder_pulses_per_rev = 1024;
+    let mut rig = bridge(
+        &other,
+        &emulator,
+        &["robot0"],
+        BridgeSettings::for_drive(&other.drive),
+    );
+    let e = rig.configure().unwrap_err();
+    assert!(
+        matches!(
+            &e,
+            RigError::Mismatch {
+                what: "encoder counts per joint turn",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(
+        e.to_string().contains("204800") && e.to_string().contains("409600"),
+        "{e}"
+    );
+    drop(rig);
+    emulator.report();
+
+    // Another protocol version, from a rig that is only a handshake.
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let address = RigAddress::Tcp(listener.local_addr().unwrap().to_string());
+    let fake = std::thread::spawn(move || {
+        let (stream, _) = listener.accept().unwrap();
+        let mut link = FdTransport::new(stream);
+        let mut buf = [0u8; 256];
+        while link.recv(&mut buf, Duration::from_millis(500)).unwrap_or(0) == 0 {}
+        let mut frame = Vec::new();
+        protocol::encode(
+            1,
+            &Message::HelloReply {
+                version: 2,
+                counts_per_rev: 204_800,
+                period_us: 1000,
+                capabilities: 0,
+                joints: ["L1", "L2", "R1", "R2"].map(String::from).to_vec(),
+            },
+            &mut frame,
+        );
+        link.send(&frame).unwrap();
+        std::thread::sleep(Duration::from_millis(200));
+    });
+    let mut rig = RigBridge::connect(
+        &address,
+        joints_of(&scene.mechanism, &scene.drive, &["robot0".to_string()]),
+        &scene.drive,
+        BridgeSettings::for_drive(&scene.drive),
+    )
+    .unwrap();
+    let e = rig.configure().unwrap_err();
+    assert!(
+        matches!(
+            &e,
+            RigError::Mismatch {
+                what: "protocol version",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    fake.join().unwrap();
+}
+
+#[test]
+fn an_emergency_stop_latches_until_rearmed() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let scene = scene("paper-10r");
+    let emulator = Emulator::start(&scene, FaultPlan::default());
+    let mut rig = bridge(
+        &scene,
+        &emulator,
+        &["robot0"],
+        BridgeSettings::for_drive(&scene.drive),
+    );
+    rig.configure().unwrap();
+    rig.activate().unwrap();
+    hold(&mut rig, 100).unwrap();
+    // What Ctrl-C does: the flag, then the next tick or command stops the rig.
+    rig.stop_flag().store(true, Ordering::SeqCst);
+    assert_eq!(hold(&mut rig, 10), Err(RigError::EmergencyStopped));
+    assert_eq!(rig.lifecycle(), flexloop::rig::Lifecycle::EmergencyStopped);
+    // Latched: no command, no activation until re-armed.
+    assert!(matches!(rig.activate(), Err(RigError::EmergencyStopped)));
+    assert_eq!(hold(&mut rig, 1), Err(RigError::EmergencyStopped));
+    rig.rearm().unwrap();
+    rig.activate().unwrap();
+    hold(&mut rig, 50).unwrap();
+    rig.emergency_stop();
+    std::thread::sleep(Duration::from_millis(20));
+    rig.rearm().unwrap();
+    rig.shutdown().unwrap();
+    let report = emulator.report();
+    println!("e-stop to zero output: {:?} s", report.estop_delays);
+    assert_eq!(report.estop_delays.len(), 2);
+    assert!(
+        report.estop_delays.iter().all(|&d| d <= 0.002),
+        "{:?}",
+        report.estop_delays
+    );
+}
+
+#[test]
+fn a_disconnected_rig_ends_the_run_with_a_lost_link() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let scene = scene("paper-10r");
+    let emulator = Emulator::start(
+        &scene,
+        FaultPlan {
+            disconnect_at: Some(0.2),
+            ..FaultPlan::default()
+        },
+    );
+    let mut rig = bridge(
+        &scene,
+        &emulator,
+        &["robot0"],
+        BridgeSettings::for_drive(&scene.drive),
+    );
+    rig.configure().unwrap();
+    rig.activate().unwrap();
+    let e = hold(&mut rig, 5_000).unwrap_err();
+    assert!(
+        matches!(e, RigError::LinkLost | RigError::Timeout { .. }),
+        "{e}"
+    );
+    emulator.report();
+}
+
+#[test]
+fn the_serial_transport_works_through_a_pseudo_terminal_pair() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let scene = scene("paper-10r");
+    let (master, slave) = serialport::TTYPort::pair().unwrap();
+    let path = serialport::SerialPort::name(&slave).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    let rig_world = flexloop::regress::emulated_world(&scene).unwrap();
+    let settings = EmulatorSettings::new(scene.drive.joint_torque_per_amp());
+    let thread = std::thread::spawn(move || {
+        let mut link = FdTransport::new(master);
+        emulate(rig_world, settings, &mut link as &mut dyn Transport, &s).unwrap()
+    });
+    let address: RigAddress = format!("serial://{path}?baud=1000000").parse().unwrap();
+    let mut rig = RigBridge::connect(
+        &address,
+        joints_of(&scene.mechanism, &scene.drive, &["robot0".to_string()]),
+        &scene.drive,
+        BridgeSettings::for_drive(&scene.drive),
+    )
+    .unwrap();
+    rig.configure().unwrap();
+    rig.activate().unwrap();
+    let t0 = Instant::now();
+    hold(&mut rig, 300).unwrap();
+    let s = rig.read().unwrap();
+    assert_eq!(s.joints.len(), 4);
+    let q = scene.robots[0].q.clone();
+    assert!(
+        (s.joints[0].position - q[0]).abs() < 2e-3,
+        "{:?}",
+        s.joints[0]
+    );
+    assert!(t0.elapsed() >= Duration::from_millis(290));
+    rig.shutdown().unwrap();
+    stop.store(true, Ordering::SeqCst);
+    let report = thread.join().unwrap();
+    assert_eq!(report.commands, 300);
+    drop(slave);
+}
+
+#[test]
+fn learning_trials_run_on_the_emulated_rig() {
+    // The same experiment code as on the model and the simulation: the tracker's main point
+    // comes through the protocol; one trial of four points.
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    use flexloop::control::{LearningGains, OnlineController, StiffnessStep};
+    use flexloop::experiment::learning::{run_trial, TrialSettings};
+    let scene = scene("paper-10r");
+    let emulator = Emulator::start(&scene, FaultPlan::default());
+    let q0 = scene.robots[0].q.clone();
+    let eq = flexloop::statics::solve(
+        &scene.mechanism,
+        &q0,
+        flexloop::statics::Start::Scratch,
+        &[],
+        &Default::default(),
+    )
+    .unwrap();
+    let p3 = flexloop::mechanism::LoopGeometry::new(&scene.mechanism.spring, eq.tips, &eq.theta)
+        .point_position(scene.mechanism.control_points[2]);
+    let trajectory = (0..3)
+        .map(|i| p3 + flexloop::mechanism::Point::new(0.002, 0.001) * (i as f64 / 2.0))
+        .collect();
+    let mut ctl = OnlineController::new(
+        &scene.mechanism,
+        2,
+        Vec::new(),
+        trajectory,
+        &q0,
+        LearningGains::default(),
+        StiffnessStep::default(),
+    )
+    .unwrap();
+    let mut rig = bridge(
+        &scene,
+        &emulator,
+        &["robot0"],
+        BridgeSettings::for_drive(&scene.drive),
+    );
+    let settings = TrialSettings {
+        settle_time: 0.3,
+        ..TrialSettings::default()
+    };
+    let t = run_trial(
+        &scene,
+        &mut ctl,
+        &settings,
+        &mut rig,
+        &mut flexloop::experiment::NoRecorder,
+    )
+    .map_err(|e: ExperimentError| e.to_string())
+    .unwrap();
+    // The emulated rig is the scene's own robot: the model is right to the servos' precision.
+    println!("trial errors on the emulated rig: {:?}", t.errors);
+    assert!(t.max_error < 2e-4, "{}", t.max_error);
+    rig.shutdown().unwrap();
+    emulator.report();
+}
