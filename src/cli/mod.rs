@@ -2,6 +2,7 @@
 //! prints their results; errors get `anyhow` context here.
 
 mod args;
+mod learn;
 mod log;
 mod plan;
 mod probe;
@@ -42,6 +43,8 @@ enum Command {
     Log(log::LogArgs),
     /// The rig: `rig emulate --scene SCENE` serves a simulated rig behind the rig protocol.
     Rig(rig::RigArgs),
+    /// On-line flexibility control with the learning correction, trial after trial.
+    Learn(learn::LearnArgs),
 }
 
 /// Exit status for bad input (scene, flags, geometry).
@@ -72,6 +75,7 @@ pub fn run() -> i32 {
         Command::Render(a) => render::run(&a).map(|()| 0),
         Command::Log(a) => log::run(&a).map(|()| 0),
         Command::Rig(a) => rig::run(&a).map(|()| 0),
+        Command::Learn(a) => learn::run(&a).map(|()| 0),
         // A regression that ran but fell short exits 1.
         Command::Regress(a) => regress::run(&a).map(|pass| if pass { 0 } else { EXIT_FAILURE }),
     };

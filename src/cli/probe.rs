@@ -4,10 +4,11 @@
 use super::args;
 use anyhow::{bail, Result};
 use clap::Args;
-use flexloop::experiment::probe::{ProbeMeasurement, ProbeSettings};
+use flexloop::experiment::probe::{run_probe, ProbeMeasurement, ProbeRequest, ProbeSettings};
 use flexloop::experiment::{NoRecorder, Recorder};
 use flexloop::mechanism::Point;
 use flexloop::regress::simulate_probe;
+use flexloop::rig::{ModelRig, RigPort};
 use serde::Serialize;
 
 #[derive(Debug, Args)]
@@ -25,6 +26,8 @@ pub struct ProbeArgs {
     json: bool,
     #[command(flatten)]
     rerun: args::Rerun,
+    #[command(flatten)]
+    backend: args::BackendArg,
 }
 
 #[derive(Serialize)]
@@ -64,15 +67,39 @@ pub fn run(a: &ProbeArgs) -> Result<()> {
         Some(s) => s,
         None => &mut NoRecorder,
     };
-    let m = simulate_probe(
-        &scene,
-        &scene.drive,
-        &q,
-        a.point - 1,
-        Point::new(d[0], d[1]),
-        &ProbeSettings::default(),
-        rec,
-    )?;
+    let direction = Point::new(d[0], d[1]);
+    let m = match &a.backend.backend {
+        args::Backend::Sim => simulate_probe(
+            &scene,
+            &scene.drive,
+            &q,
+            a.point - 1,
+            direction,
+            &ProbeSettings::default(),
+            rec,
+        )?,
+        args::Backend::Model => probe_on(
+            &mut ModelRig::new(
+                scene.mechanism.clone(),
+                scene.drive,
+                &q,
+                1.0 / scene.control_rate,
+            )?,
+            &scene,
+            &q,
+            a.point - 1,
+            direction,
+            rec,
+        )?,
+        args::Backend::Rig(address) => probe_on(
+            &mut args::connect_rig(&scene, address, &["robot0"])?,
+            &scene,
+            &q,
+            a.point - 1,
+            direction,
+            rec,
+        )?,
+    };
     let stream_error = stream.and_then(|s| s.close().err());
     let out = ProbeJson {
         point: a.point,
@@ -94,6 +121,27 @@ pub fn run(a: &ProbeArgs) -> Result<()> {
         Some(e) => Err(anyhow::Error::new(e).context("streaming to --rerun")),
         None => Ok(()),
     }
+}
+
+/// The probe on a rig other than the simulation's: it needs the rig's force gauge.
+fn probe_on(
+    rig: &mut dyn RigPort,
+    scene: &flexloop::scene::Scene,
+    q: &[f64],
+    point: usize,
+    direction: Point,
+    rec: &mut dyn Recorder,
+) -> Result<ProbeMeasurement> {
+    let req = ProbeRequest {
+        mechanism: &scene.mechanism,
+        q,
+        robot: 0,
+        point,
+        direction,
+    };
+    let m = run_probe(scene, &req, &ProbeSettings::default(), rig, rec);
+    let _ = rig.shutdown();
+    Ok(m?)
 }
 
 fn print_text(a: &ProbeArgs, m: &ProbeMeasurement) {

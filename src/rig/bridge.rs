@@ -468,12 +468,12 @@ impl RigPort for RigBridge {
     fn tick(&mut self) -> Result<(), RigError> {
         self.check_stop()?;
         let now = Instant::now();
+        let period = Duration::from_secs_f64(self.period);
+        // A fixed-rate schedule: a late tick is caught up by the next ones, so the average rate
+        // holds; only a stall of ten periods starts the schedule again from now.
         let deadline = match self.deadline {
-            // Late by more than a period: start the schedule again from now.
-            Some(d) if d + Duration::from_secs_f64(self.period) > now => {
-                d + Duration::from_secs_f64(self.period)
-            }
-            _ => now + Duration::from_secs_f64(self.period),
+            Some(d) if d + 10 * period > now => d + period,
+            _ => now + period,
         };
         self.deadline = Some(deadline);
         let mut answered = self.pending.is_none();
@@ -519,14 +519,16 @@ impl RigPort for RigBridge {
                 return Err(RigError::Timeout { waited_s });
             }
         }
-        // Sleep to the deadline: coarse, then a short spin for the last 60 µs.
+        // Sleep to the deadline: coarse, then a spin for the last 200 µs (a sleeping thread
+        // wakes up to 100 µs late on a virtual machine).
+        let spin = Duration::from_micros(200);
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
                 break;
             }
-            if left > Duration::from_micros(60) {
-                std::thread::sleep(left - Duration::from_micros(60));
+            if left > spin {
+                std::thread::sleep(left - spin);
             } else {
                 std::hint::spin_loop();
             }

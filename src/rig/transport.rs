@@ -24,6 +24,9 @@ pub fn precise_timers() {
     }
 }
 
+/// How long a read polls before it sleeps.
+const SPIN: Duration = Duration::from_micros(150);
+
 /// Waits until `fd` is readable or `timeout` has passed; true if readable.
 fn wait_readable(fd: RawFd, timeout: Duration) -> io::Result<bool> {
     let mut pfd = libc::pollfd {
@@ -71,7 +74,21 @@ impl<T: Read + Write + AsRawFd + Send> Transport for FdTransport<T> {
     }
 
     fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> io::Result<usize> {
-        if !wait_readable(self.inner.as_raw_fd(), timeout)? {
+        // Poll without sleeping for the first SPIN of the wait: an answer due within tens of
+        // microseconds is then taken without the scheduler's wake-up latency (tens of µs on a
+        // virtual machine); a longer wait sleeps in the kernel.
+        let fd = self.inner.as_raw_fd();
+        let start = std::time::Instant::now();
+        let spin = timeout.min(SPIN);
+        let mut ready = wait_readable(fd, Duration::ZERO)?;
+        while !ready && start.elapsed() < spin {
+            std::hint::spin_loop();
+            ready = wait_readable(fd, Duration::ZERO)?;
+        }
+        if !ready {
+            ready = wait_readable(fd, timeout.saturating_sub(start.elapsed()))?;
+        }
+        if !ready {
             return Ok(0);
         }
         match self.inner.read(buf) {
