@@ -272,6 +272,45 @@ fn soak() {
     );
 }
 
+/// The machine's own timing: one thread keeping a 1 ms schedule (sleep, then spin for the last
+/// 200 µs, as the bridge does) with nothing else to do, for `seconds`.
+fn machine_jitter(seconds: f64) {
+    precise_timers();
+    let period = Duration::from_millis(1);
+    let n = (seconds * 1000.0) as usize;
+    let mut deadline = Instant::now() + period;
+    let mut last = Instant::now();
+    let mut periods = Vec::with_capacity(n);
+    for _ in 0..n {
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                break;
+            }
+            if left > Duration::from_micros(200) {
+                std::thread::sleep(left - Duration::from_micros(200));
+            } else {
+                std::hint::spin_loop();
+            }
+        }
+        let now = Instant::now();
+        periods.push(now.duration_since(last).as_secs_f64());
+        last = now;
+        deadline += period;
+    }
+    periods.remove(0);
+    let mean = periods.iter().sum::<f64>() / periods.len() as f64;
+    let sd =
+        (periods.iter().map(|p| (p - mean).powi(2)).sum::<f64>() / periods.len() as f64).sqrt();
+    let max = periods.iter().copied().fold(0.0, f64::max);
+    let over_2ms = periods.iter().filter(|&&p| p > 2e-3).count();
+    println!(
+        "machine alone, {seconds:.0} s of a 1 ms schedule in one thread: period sd {:.1} µs, longest {:.0} µs, {over_2ms} over 2 ms",
+        1e6 * sd,
+        1e6 * max
+    );
+}
+
 fn main() {
     let args: Vec<String> = std::env::args()
         .skip(1)
@@ -285,6 +324,7 @@ fn main() {
         fuzz();
     }
     if want("soak") {
+        machine_jitter(20.0);
         soak();
     }
 }
