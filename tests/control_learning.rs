@@ -121,8 +121,8 @@ fn a_shape_the_plants_motors_cannot_hold_ends_the_trial_with_a_clear_error() {
     assert!(
         matches!(
             err,
-            ExperimentError::AtPoint { trial: 0, ref source, .. }
-                if matches!(**source, ExperimentError::TorqueLimit { .. })
+            ExperimentError::AtPoint { trial: 0, ref error, .. }
+                if matches!(**error, ExperimentError::TorqueLimit { .. })
         ),
         "{err}"
     );

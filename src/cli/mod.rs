@@ -2,6 +2,7 @@
 //! prints their results; errors get `anyhow` context here.
 
 mod args;
+mod compare;
 mod learn;
 mod log;
 mod plan;
@@ -45,6 +46,10 @@ enum Command {
     Rig(rig::RigArgs),
     /// On-line flexibility control with the learning correction, trial after trial.
     Learn(learn::LearnArgs),
+    /// Play a run log's commands back in simulation.
+    Replay(compare::ReplayArgs),
+    /// Compare two runs (run logs or a ROS 2 bag): lag, RMS and largest difference per signal.
+    Compare(compare::CompareArgs),
 }
 
 /// Exit status for bad input (scene, flags, geometry).
@@ -76,6 +81,11 @@ pub fn run() -> i32 {
         Command::Log(a) => log::run(&a).map(|()| 0),
         Command::Rig(a) => rig::run(&a).map(|()| 0),
         Command::Learn(a) => learn::run(&a).map(|()| 0),
+        Command::Replay(a) => compare::replay(&a).map(|()| 0),
+        // A difference beyond a --max exits 1.
+        Command::Compare(a) => {
+            compare::compare_logs(&a).map(|ok| if ok { 0 } else { EXIT_FAILURE })
+        }
         // A regression that ran but fell short exits 1.
         Command::Regress(a) => regress::run(&a).map(|pass| if pass { 0 } else { EXIT_FAILURE }),
     };

@@ -324,6 +324,7 @@ fn protocol(
                         .set_pull(f)
                         .map_err(|source| ExperimentError::Rig { phase, source })?;
                 }
+                d.pull = Some(f);
                 d.tick()?;
                 slip = relative(d)?.map_or(f64::INFINITY, |r| (r - rel0).norm());
                 record(d, pull, slip, &mut series)?;
@@ -345,6 +346,7 @@ fn protocol(
                     .set_pull(Point::zeros())
                     .map_err(|source| ExperimentError::Rig { phase, source })?;
             }
+            d.pull = None;
         }
     }
     let steps = d.rig.observer().map_or(d.ticks, |o| o.steps());

@@ -68,7 +68,7 @@ pub fn run_trial(
         ExperimentError::AtPoint {
             trial: ctl.trial(),
             point,
-            source: Box::new(e),
+            error: Box::new(e),
         }
     });
     if result.is_err() {

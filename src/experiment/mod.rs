@@ -13,6 +13,7 @@
 pub mod grasp;
 pub mod learning;
 pub mod probe;
+pub mod replay;
 
 use crate::control::{ControlError, PlanError};
 use crate::mechanism::Point;
@@ -138,14 +139,14 @@ pub enum ExperimentError {
     #[error("{0}")]
     Invalid(String),
     /// A learning trial stopped at a point of its trajectory.
-    #[error("at trial {trial}, trajectory point {point}: {source}")]
+    #[error("at trial {trial}, trajectory point {point}: {error}")]
     AtPoint {
         /// Trial, from 0.
         trial: usize,
         /// Trajectory point, from 0.
         point: usize,
         /// Why.
-        source: Box<ExperimentError>,
+        error: Box<ExperimentError>,
     },
 }
 
@@ -159,6 +160,8 @@ pub enum RunKind {
     Probe,
     /// Learning trials.
     Learning,
+    /// A recorded run played back.
+    Replay,
 }
 
 /// What a recorder learns when a run starts.
@@ -191,6 +194,8 @@ pub struct TickRecord<'a> {
     pub phase: Phase,
     /// The command written before the tick.
     pub command: &'a JointCommand,
+    /// The pull set on the object for the tick, world frame, N (where the experiment pulls).
+    pub pull: Option<Point>,
     /// The state read after it.
     pub state: &'a JointState,
 }
@@ -366,6 +371,8 @@ pub(crate) struct Driver<'a> {
     pub ticks: u64,
     pub command: JointCommand,
     pub state: JointState,
+    /// The pull on the object, when the experiment sets one.
+    pub pull: Option<Point>,
     saturated: Vec<bool>,
 }
 
@@ -410,6 +417,7 @@ impl<'a> Driver<'a> {
             ticks: 0,
             command: JointCommand::positions(targets),
             state,
+            pull: None,
             saturated: vec![false; n],
         })
     }
@@ -435,6 +443,7 @@ impl<'a> Driver<'a> {
             tick: self.ticks,
             phase: self.phase,
             command: &self.command,
+            pull: self.pull,
             state: &self.state,
         });
         let time = self.rig.now();

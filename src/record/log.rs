@@ -58,6 +58,9 @@ pub struct RigStateMsg {
     pub saturated: Vec<bool>,
     /// Per joint: a fault, or `null`.
     pub fault: Vec<Option<crate::rig::FaultKind>>,
+    /// The pull set on the object for the tick, `[x, y]` N, world frame (absent when none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pull: Option<Point>,
 }
 
 /// `/control_points`: every robot's control points, world frame.
@@ -339,6 +342,7 @@ impl Recorder for RunLogWriter {
             phase: t.phase,
             saturated: s.joints.iter().map(|j| j.saturated).collect(),
             fault: s.joints.iter().map(|j| j.fault).collect(),
+            pull: t.pull,
         };
         match serde_json::to_vec(&flags) {
             Ok(bytes) => self.write("/rig_state", s.host_time, s.rig_time, &bytes),

@@ -2,6 +2,7 @@
 //! reader and CSV export, the summaries of runs and suites, and files written whole.
 
 pub mod cdr;
+pub mod compare;
 mod files;
 pub mod log;
 pub mod read;

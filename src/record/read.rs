@@ -110,6 +110,25 @@ pub struct RunLog {
 }
 
 impl RunLog {
+    /// A log of `path` with nothing in it yet.
+    pub fn empty(path: &Path) -> Self {
+        RunLog {
+            path: path.to_path_buf(),
+            metadata: BTreeMap::new(),
+            joints: Vec::new(),
+            states: Vec::new(),
+            commands: Vec::new(),
+            rig_state: Vec::new(),
+            control_points: Vec::new(),
+            snapshots: Vec::new(),
+            grasp: Vec::new(),
+            probe: Vec::new(),
+            events: Vec::new(),
+            outcome: None,
+            truncated: None,
+        }
+    }
+
     /// A metadata value.
     pub fn meta(&self, key: &str) -> Option<&str> {
         self.metadata.get(key).map(String::as_str)
@@ -129,21 +148,7 @@ pub fn read_log(path: &Path) -> Result<RunLog, LogReadError> {
     let options = mcap::read::Options::IgnoreEndMagic.into();
     let records = mcap::read::ChunkFlattener::new_with_options(&buf, options)
         .map_err(|e| not_mcap(e.to_string()))?;
-    let mut log = RunLog {
-        path: path.to_path_buf(),
-        metadata: BTreeMap::new(),
-        joints: Vec::new(),
-        states: Vec::new(),
-        commands: Vec::new(),
-        rig_state: Vec::new(),
-        control_points: Vec::new(),
-        snapshots: Vec::new(),
-        grasp: Vec::new(),
-        probe: Vec::new(),
-        events: Vec::new(),
-        outcome: None,
-        truncated: None,
-    };
+    let mut log = RunLog::empty(path);
     let mut topics: HashMap<u16, String> = HashMap::new();
     let mut counts: HashMap<u16, usize> = HashMap::new();
     let mut seen_any = false;

@@ -281,6 +281,97 @@ pub fn emulated_world(scene: &scene::Scene) -> Result<crate::sim::SimRig, RunErr
     }
 }
 
+/// Why a log cannot be played back.
+#[derive(Debug, Error)]
+pub enum ReplayError {
+    /// The log's joints are not the scene's.
+    #[error("{log}: its joints ({log_joints}) are not the scene's ({scene_joints}); replay it with the scene it was run with")]
+    Joints {
+        /// The log.
+        log: PathBuf,
+        /// Its joints.
+        log_joints: String,
+        /// The scene's.
+        scene_joints: String,
+    },
+    /// The log has no control period.
+    #[error("{0}: the log's metadata has no control_period_s")]
+    NoPeriod(PathBuf),
+    /// Building or running the replay.
+    #[error(transparent)]
+    Run(#[from] RunError),
+}
+
+/// Plays a run log's commands (and pulls) back in the scene's simulation, at the log's control
+/// period, from the log's first command; writes the replay's own log to `out/NAME.mcap`.
+pub fn replay_log(
+    log: &record::RunLog,
+    scene: &scene::Scene,
+    out: Option<&Path>,
+    name: &str,
+) -> Result<crate::experiment::replay::ReplayRun, ReplayError> {
+    use crate::experiment::replay::{replay, RecordedTick};
+    let period: f64 = log
+        .meta("control_period_s")
+        .and_then(|p| p.parse().ok())
+        .ok_or_else(|| ReplayError::NoPeriod(log.path.clone()))?;
+    let names: Vec<String> = match &scene.grasp {
+        Some(_) => crate::sim::GRASP_ROBOTS.map(String::from).to_vec(),
+        None => scene.robots.iter().map(|r| r.name.clone()).collect(),
+    };
+    let joints = crate::rig::joints_of(&scene.mechanism, &scene.drive, &names);
+    let scene_joints: Vec<String> = joints.iter().map(|j| j.name.clone()).collect();
+    if log.joints != scene_joints {
+        return Err(ReplayError::Joints {
+            log: log.path.clone(),
+            log_joints: log.joints.join(", "),
+            scene_joints: scene_joints.join(", "),
+        });
+    }
+    let ticks: Vec<RecordedTick> = log
+        .commands
+        .iter()
+        .zip(&log.rig_state)
+        .map(|(c, f)| RecordedTick {
+            command: crate::rig::JointCommand::positions(c.message.position.clone()),
+            pull: f.pull,
+            phase: f.phase,
+        })
+        .collect();
+    let first = ticks
+        .first()
+        .map(|t| t.command.targets.clone())
+        .unwrap_or_default();
+    let per_robot = scene.mechanism.actuated_joint_count();
+    let world = match &scene.grasp {
+        Some(grasp) => {
+            crate::sim::build_grasp_world(scene, grasp, &first[..per_robot.min(first.len())])
+                .map_err(RunError::from)?
+        }
+        None => {
+            let mut sim = crate::sim::Simulation::new(scene.simulation);
+            for (r, robot) in scene.robots.iter().enumerate() {
+                let q = first
+                    .get(r * per_robot..(r + 1) * per_robot)
+                    .unwrap_or(&robot.q);
+                sim.add_robot(&scene.mechanism, &scene.drive, robot.placement, q)
+                    .map_err(RunError::from)?;
+            }
+            sim
+        }
+    };
+    let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+    let mut rig = crate::sim::SimRig::new(world, &refs, period).map_err(RunError::from)?;
+    let sample = scene
+        .grasp
+        .as_ref()
+        .map_or(0.01, |g| g.protocol.sample_period);
+    let (run, _) = with_recorders(name, &scene.mechanism, out, None, |rec| {
+        Ok(replay(scene, &names, &ticks, sample, &mut rig, rec)?)
+    })?;
+    Ok(run)
+}
+
 /// Runs one scene file and checks it against its expectations; writes its logs to `out` and
 /// streams it, as a recording named after the scene, to `rerun`.
 pub fn run_scene(

@@ -241,7 +241,7 @@ fn layout(robots: &[String], kind: RunKind) -> Blueprint {
                     .into(),
             );
         }
-        RunKind::Learning => {}
+        RunKind::Learning | RunKind::Replay => {}
         RunKind::Probe => {
             plots.push(
                 TimeSeriesView::new("gauge force [N]")

@@ -1,0 +1,375 @@
+//! Replay and comparison of runs: a simulated run's replay is the run again to the bit; a log
+//! compared with itself gives zero difference and zero lag; shifted copies give their shifts
+//! back; a hand-made ROS 2 JointState bag is read and compared; an emulated rig whose springs are
+//! 10 % stiffer than the scene's, replayed in the scene's simulation, differs where stiffer
+//! springs act (efforts, the spring part's shape) and not where they do not (commands); bad
+//! inputs are named.
+
+mod common;
+
+use common::{crate_path, flexloop};
+use flexloop::record::compare::{compare, read_bag, signals, CompareError, Trace};
+use flexloop::record::{read_log, RunLogWriter};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+fn scratch(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("flexloop-cmp-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn path(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn a_simulated_runs_replay_is_the_run_again_to_the_bit() {
+    let dir = scratch("replay");
+    let scene = crate_path("scenes/grasp-octagon-i.toml");
+    let (code, _, err) = flexloop(&["run", path(&scene), "--out", path(&dir)]);
+    assert_eq!(code, 0, "{err}");
+    let (code, out, err) = flexloop(&[
+        "replay",
+        path(&dir.join("grasp-octagon-i.mcap")),
+        "--scene",
+        path(&scene),
+        "--out",
+        path(&dir),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("replayed 11925 ticks"), "{out}");
+    let a = read_log(&dir.join("grasp-octagon-i.mcap")).unwrap();
+    let b = read_log(&dir.join("grasp-octagon-i-replay.mcap")).unwrap();
+    assert_eq!(a.states.len(), b.states.len());
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for (x, y) in a.states.iter().zip(&b.states) {
+        // The grasp's pull comes back too: it is logged with every tick.
+        assert_eq!(bits(&x.message.position), bits(&y.message.position));
+        assert_eq!(bits(&x.message.velocity), bits(&y.message.velocity));
+        assert_eq!(bits(&x.message.effort), bits(&y.message.effort));
+        assert_eq!(x.log_time.to_bits(), y.log_time.to_bits());
+    }
+    assert_eq!(a.control_points, b.control_points);
+    assert_eq!(a.meta("backend"), Some("sim"));
+    assert_eq!(b.meta("kind"), Some("replay"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A model-rig learning trial's log of the prototype (four joints, commands that move), from
+/// distribution (i), whose plan leaves the motors a wide torque margin.
+fn learning_log(dir: &Path) -> PathBuf {
+    let (code, _, err) = flexloop(&[
+        "learn",
+        "--scene",
+        path(&crate_path("scenes/paper-10r.toml")),
+        "--distribution",
+        "i",
+        "--trials",
+        "1",
+        "--points",
+        "4",
+        "--span",
+        "0.002,0.001",
+        "--settle",
+        "0.05",
+        "--backend",
+        "model",
+        "--out",
+        path(dir),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    dir.join("paper-10r-trial-0.mcap")
+}
+
+#[test]
+fn a_log_compared_with_itself_differs_nowhere_and_shifted_copies_give_their_shifts() {
+    let dir = scratch("self");
+    let log = read_log(&learning_log(&dir)).unwrap();
+    let a = signals(&log);
+    let same = compare("a", &a, "a", &a, 2.0).unwrap();
+    assert_eq!(same.lag_s, 0.0);
+    assert!(same.signals.iter().all(|s| s.rms == 0.0 && s.max == 0.0));
+    assert!(same.signals.len() >= 16);
+    // The CLI says the same, and passes the tightest gate.
+    let file = dir.join("paper-10r-trial-0.mcap");
+    let (code, out, err) = flexloop(&["compare", path(&file), path(&file), "--max", "position=0"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("lag 0.0000 s"), "{out}");
+    for shift in [0.0123, -0.25, 0.9] {
+        let shifted: BTreeMap<String, Trace> = a
+            .iter()
+            .map(|(k, t)| {
+                (
+                    k.clone(),
+                    Trace {
+                        times: t.times.iter().map(|x| x + shift).collect(),
+                        values: t.values.clone(),
+                    },
+                )
+            })
+            .collect();
+        let c = compare("a", &a, "b", &shifted, 2.0).unwrap();
+        println!("shifted by {shift} s: lag {:.6} s", c.lag_s);
+        // Within a hundredth of the model rig's 0.25 ms tick.
+        assert!((c.lag_s - shift).abs() < 2.5e-6, "{shift}: {}", c.lag_s);
+        // The lag is found to 2.5e-8 s (a ten-thousandth of a tick); the model rig's positions
+        // jump by up to ~1e-3 rad per tick, so what is left is below 1e-7 rad.
+        let pos = c
+            .signals
+            .iter()
+            .find(|s| s.signal == "position/L1")
+            .unwrap();
+        assert!(pos.rms < 1e-7, "{}", pos.rms);
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_ros2_joint_state_bag_is_read_and_compared() {
+    let dir = scratch("bag");
+    let log_path = learning_log(&dir);
+    let log = read_log(&log_path).unwrap();
+    // The bag a ROS 2 rig would record: its own joint names, its own clock (0.5 s later).
+    let names = ["joint_a", "joint_b", "joint_c", "joint_d"];
+    let bag = dir.join("rig.mcap");
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create(&bag).unwrap(),
+    ))
+    .unwrap();
+    let schema = w
+        .add_schema(
+            "sensor_msgs/msg/JointState",
+            "ros2msg",
+            flexloop::record::cdr::joint_state_schema().as_bytes(),
+        )
+        .unwrap();
+    let ch = w
+        .add_channel(schema, "/joint_states", "cdr", &BTreeMap::new())
+        .unwrap();
+    for (i, s) in log.states.iter().enumerate() {
+        let mut m = s.message.clone();
+        m.name = names.map(String::from).to_vec();
+        // A ROS 2 driver lists its joints in its own order.
+        m.position.swap(0, 3);
+        m.name.swap(0, 3);
+        let t = ((s.log_time + 0.5) * 1e9) as u64;
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: i as u32,
+                log_time: t,
+                publish_time: t,
+            },
+            &flexloop::record::cdr::encode_joint_state(&m),
+        )
+        .unwrap();
+    }
+    w.finish().unwrap();
+    drop(w);
+    let scene = crate_path("scenes/paper-10r.toml");
+    let map = "joint_a=L1,joint_b=L2,joint_c=R1,joint_d=R2";
+    let (code, out, err) = flexloop(&[
+        "compare",
+        path(&log_path),
+        path(&bag),
+        "--scene",
+        path(&scene),
+        "--map",
+        map,
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let lag = v["comparison"]["lag_s"].as_f64().unwrap();
+    assert!((lag - 0.5).abs() < 2.5e-6, "{lag}");
+    assert_eq!(v["comparison"]["aligned_on"], "joint positions");
+    for s in v["comparison"]["signals"].as_array().unwrap() {
+        if s["signal"].as_str().unwrap().starts_with("position/") {
+            assert!(s["rms"].as_f64().unwrap() < 1e-9, "{s}");
+        }
+    }
+    // A joint that maps to nothing is named.
+    let joints: Vec<String> = ["L1", "L2", "R1", "R2"].map(String::from).to_vec();
+    let mut partial = BTreeMap::new();
+    partial.insert("joint_a".to_string(), "L1".to_string());
+    let e = read_bag(&bag, &partial, &joints).unwrap_err();
+    assert!(
+        e.to_string().contains("`L2`") && e.to_string().contains("joint_b"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bad_inputs_are_named() {
+    let mut a = BTreeMap::new();
+    a.insert(
+        "command/L1".to_string(),
+        Trace {
+            times: vec![0.0, 0.1, 0.05, 0.2],
+            values: vec![0.0; 4],
+        },
+    );
+    let e = compare("a.mcap", &a, "b.mcap", &a, 1.0).unwrap_err();
+    assert!(
+        matches!(&e, CompareError::NonMonotonic { signal, index: 2, .. } if signal == "command/L1"),
+        "{e}"
+    );
+    assert!(e.to_string().contains("a.mcap"));
+    let mut b = BTreeMap::new();
+    b.insert(
+        "effort/X".to_string(),
+        Trace {
+            times: vec![0.0, 1.0],
+            values: vec![0.0, 1.0],
+        },
+    );
+    let mut c = BTreeMap::new();
+    c.insert(
+        "effort/Y".to_string(),
+        Trace {
+            times: vec![0.0, 1.0],
+            values: vec![0.0, 1.0],
+        },
+    );
+    assert!(matches!(
+        compare("b", &b, "c", &c, 1.0),
+        Err(CompareError::NothingInCommon { .. })
+    ));
+    // A cut-off log is compared over the common span, with a warning.
+    let dir = scratch("cut");
+    let full = learning_log(&dir);
+    let bytes = std::fs::read(&full).unwrap();
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let (code, _, err) = flexloop(&["compare", path(&full), path(&cut)]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        err.contains("cut off") && err.contains("common span"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn an_emulated_rig_with_stiffer_springs_differs_where_springs_act() {
+    use flexloop::rig::transport::{FdTransport, RigAddress, Transport};
+    use flexloop::rig::{joints_of, BridgeSettings, RigBridge, RigPort};
+    use std::sync::atomic::AtomicBool;
+    // The rig as built: every spring 10 % stiffer than the scene says.
+    let scene = flexloop::scene::load(crate_path("scenes/paper-10r.toml")).unwrap();
+    let mut built = scene.clone();
+    built
+        .mechanism
+        .spring
+        .spring_rates
+        .iter_mut()
+        .for_each(|k| *k *= 1.1);
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let address = RigAddress::Tcp(listener.local_addr().unwrap().to_string());
+    let world = flexloop::regress::emulated_world(&built).unwrap();
+    let settings =
+        flexloop::sim::emulator::EmulatorSettings::new(scene.drive.joint_torque_per_amp());
+    let emulator = std::thread::spawn(move || {
+        let (stream, _) = listener.accept().unwrap();
+        stream.set_nodelay(true).unwrap();
+        let mut link = FdTransport::new(stream);
+        let stop = AtomicBool::new(false);
+        flexloop::sim::emulator::emulate(world, settings, &mut link as &mut dyn Transport, &stop)
+            .unwrap()
+    });
+    let mut rig = RigBridge::connect(
+        &address,
+        joints_of(&scene.mechanism, &scene.drive, &["robot0".to_string()]),
+        &scene.drive,
+        BridgeSettings {
+            missed_replies: 50,
+            ..BridgeSettings::for_drive(&scene.drive)
+        },
+    )
+    .unwrap();
+    // A learning trial of the controller (the scene's model) on the rig, logged.
+    let dist = scene.distributions.iter().find(|d| d.name == "ii").unwrap();
+    let q0 = scene.robots[0].q.clone();
+    let eq = flexloop::statics::solve(
+        &scene.mechanism,
+        &q0,
+        flexloop::statics::Start::Scratch,
+        &[],
+        &Default::default(),
+    )
+    .unwrap();
+    let p3 = flexloop::mechanism::LoopGeometry::new(&scene.mechanism.spring, eq.tips, &eq.theta)
+        .point_position(scene.mechanism.control_points[2]);
+    let trajectory = (0..4)
+        .map(|i| p3 + flexloop::mechanism::Point::new(0.004, 0.002) * (i as f64 / 3.0))
+        .collect();
+    let mut ctl = flexloop::control::OnlineController::new(
+        &scene.mechanism,
+        2,
+        dist.request.targets.clone(),
+        trajectory,
+        &q0,
+        Default::default(),
+        Default::default(),
+    )
+    .unwrap();
+    let dir = scratch("mismatch");
+    let rig_log = dir.join("rig.mcap");
+    let mut log = RunLogWriter::create(&rig_log).unwrap();
+    let settings = flexloop::experiment::learning::TrialSettings {
+        settle_time: 0.3,
+        ..Default::default()
+    };
+    flexloop::experiment::learning::run_trial(&scene, &mut ctl, &settings, &mut rig, &mut log)
+        .unwrap();
+    log.close().unwrap();
+    rig.shutdown().unwrap();
+    drop(rig);
+    emulator.join().unwrap();
+    // Replayed in the scene's simulation (springs as drawn), then compared.
+    let (code, _, err) = flexloop(&[
+        "replay",
+        path(&rig_log),
+        "--scene",
+        path(&crate_path("scenes/paper-10r.toml")),
+        "--out",
+        path(&dir),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let a = signals(&read_log(&rig_log).unwrap());
+    let b = signals(&read_log(&dir.join("paper-10r-replay.mcap")).unwrap());
+    let c = compare("rig", &a, "sim", &b, 1.0).unwrap();
+    let worst = |prefix: &str| {
+        c.signals
+            .iter()
+            .filter(|s| s.signal.starts_with(prefix))
+            .map(|s| s.rms)
+            .fold(0.0, f64::max)
+    };
+    let (cmd, pos, eff, pts) = (
+        worst("command/"),
+        worst("position/"),
+        worst("effort/"),
+        worst("point/"),
+    );
+    println!(
+        "lag {:.2e} s; worst RMS: commands {cmd:.2e} rad, positions {pos:.2e} rad, efforts {eff:.3e} N·m, control points {pts:.2e} m",
+        c.lag_s
+    );
+    // Both follow the same commands (the replay's are the rig's), to the tick: the lag is the
+    // offset of the two clocks (the rig's from the bridge's start, the replay's from zero).
+    let offset = b["command/L1"].times[0] - a["command/L1"].times[0];
+    println!("clock offset {offset:.6} s, lag found {:.6} s", c.lag_s);
+    // To half a tick: the two clocks tick 1 ms apart each, at phases of their own.
+    assert!((c.lag_s - offset).abs() < 5e-4, "{} vs {offset}", c.lag_s);
+    // The commands are the same; what differs is their interpolation across a step between
+    // ticks of two clocks a fraction of a tick apart.
+    assert!(cmd < 1e-4, "{cmd}");
+    // Stiffer springs need more holding torque and bend the spring part differently.
+    assert!(eff > 5e-3, "{eff}");
+    assert!(pts > 2e-5, "{pts}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
