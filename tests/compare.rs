@@ -94,9 +94,33 @@ fn a_log_compared_with_itself_differs_nowhere_and_shifted_copies_give_their_shif
     assert!(same.signals.len() >= 16);
     // The CLI says the same, and passes the tightest gate.
     let file = dir.join("paper-10r-trial-0.mcap");
-    let (code, out, err) = flexloop(&["compare", path(&file), path(&file), "--max", "position=0"]);
+    let plots = dir.join("plots");
+    let rrd = dir.join("cmp.rrd");
+    let (code, out, err) = flexloop(&[
+        "compare",
+        path(&file),
+        path(&file),
+        "--max",
+        "position=0",
+        "--out",
+        path(&plots),
+        "--rerun",
+        &format!("save={}", path(&rrd)),
+    ]);
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("lag 0.0000 s"), "{out}");
+    let html = std::fs::read_to_string(plots.join("compare.html")).unwrap();
+    assert!(html.contains("position_L1.svg") && plots.join("effort_R2.svg").exists());
+    assert!(std::fs::metadata(&rrd).unwrap().len() > 10_000);
+    // A difference beyond a gate exits 1.
+    let (code, out, _) = flexloop(&[
+        "compare",
+        path(&file),
+        path(&dir.join("paper-10r-trial-0.mcap")),
+        "--max",
+        "position=-1",
+    ]);
+    assert_eq!(code, 2, "a negative gate is refused: {out}");
     for shift in [0.0123, -0.25, 0.9] {
         let shifted: BTreeMap<String, Trace> = a
             .iter()
@@ -371,5 +395,10 @@ fn an_emulated_rig_with_stiffer_springs_differs_where_springs_act() {
     // Stiffer springs need more holding torque and bend the spring part differently.
     assert!(eff > 5e-3, "{eff}");
     assert!(pts > 2e-5, "{pts}");
+    // As a regression gate: the commands pass a tight bound, the efforts fail one (exit 1).
+    let replayed = dir.join("paper-10r-replay.mcap");
+    let gate = |max: &str| flexloop(&["compare", path(&rig_log), path(&replayed), "--max", max]).0;
+    assert_eq!(gate("command=1e-4"), 0);
+    assert_eq!(gate("effort=1e-3"), 1);
     std::fs::remove_dir_all(&dir).unwrap();
 }

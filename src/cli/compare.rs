@@ -69,6 +69,13 @@ pub struct CompareArgs {
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
+    /// Directory for plots of both runs and their difference (SVG, per joint signal) and an
+    /// HTML page of them.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Show both runs in one Rerun recording, B overlaid on A.
+    #[command(flatten)]
+    rerun: args::Rerun,
 }
 
 /// Reads a flexloop run log, or a ROS 2 bag when it is not one.
@@ -138,13 +145,23 @@ pub fn compare_logs(a: &CompareArgs) -> Result<bool> {
             );
         }
     }
+    let (sa, sb) = (signals(&la), signals(&lb));
     let cmp: Comparison = compare(
         &a.a.display().to_string(),
-        &signals(&la),
+        &sa,
         &a.b.display().to_string(),
-        &signals(&lb),
+        &sb,
         a.max_lag,
     )?;
+    if let Some(dir) = &a.out {
+        write_plots(dir, &a.a, &a.b, &sa, &sb, &cmp)?;
+    }
+    if let Some(sinks) = a.rerun.open()? {
+        sinks
+            .recording("comparison")?
+            .log_comparison(&sa, &sb, cmp.lag_s)
+            .context("streaming to --rerun")?;
+    }
     let exceeded: Vec<String> = cmp
         .signals
         .iter()
@@ -184,4 +201,79 @@ pub fn compare_logs(a: &CompareArgs) -> Result<bool> {
         }
     }
     Ok(exceeded.is_empty())
+}
+
+/// Plots of both runs and their difference for every joint signal (SVG), with an HTML page.
+fn write_plots(
+    dir: &Path,
+    a_path: &Path,
+    b_path: &Path,
+    a: &BTreeMap<String, flexloop::record::compare::Trace>,
+    b: &BTreeMap<String, flexloop::record::compare::Trace>,
+    cmp: &Comparison,
+) -> Result<()> {
+    use flexloop::record::compare::value_at;
+    use flexloop::viz::report::line_plot_svg;
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut html = format!(
+        "<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>flexloop compare</title></head><body><h1>{} vs {}</h1><p>lag {:.4} s (B later than A, aligned on {}); common span {:.3}..{:.3} s of A</p><table><tr><th>signal</th><th>RMS</th><th>max</th></tr>",
+        a_path.display(),
+        b_path.display(),
+        cmp.lag_s,
+        cmp.aligned_on,
+        cmp.span_s[0],
+        cmp.span_s[1]
+    );
+    for s in &cmp.signals {
+        html.push_str(&format!(
+            "<tr><td>{}</td><td>{:.4e}</td><td>{:.4e}</td></tr>",
+            s.signal, s.rms, s.max
+        ));
+    }
+    html.push_str("</table>");
+    for s in cmp
+        .signals
+        .iter()
+        .filter(|s| s.signal.starts_with("position/") || s.signal.starts_with("effort/"))
+    {
+        let (x, y) = (&a[&s.signal], &b[&s.signal]);
+        let in_span = |t: f64| t >= cmp.span_s[0] && t <= cmp.span_s[1];
+        let pa: Vec<(f64, f64)> = x
+            .times
+            .iter()
+            .zip(&x.values)
+            .filter(|(t, _)| in_span(**t))
+            .map(|(&t, &v)| (t, v))
+            .collect();
+        let pb: Vec<(f64, f64)> = pa
+            .iter()
+            .filter_map(|&(t, _)| value_at(y, t + cmp.lag_s).map(|w| (t, w)))
+            .collect();
+        let diff: Vec<(f64, f64)> = pa
+            .iter()
+            .zip(&pb)
+            .map(|(&(t, v), &(_, w))| (t, v - w))
+            .collect();
+        let unit = if s.signal.starts_with("effort/") {
+            "N·m"
+        } else {
+            "rad"
+        };
+        let file = format!("{}.svg", s.signal.replace('/', "_"));
+        let svg = line_plot_svg(
+            &s.signal,
+            "time of A [s]",
+            unit,
+            &[
+                ("A", "#2850a0", pa),
+                ("B", "#c83c28", pb),
+                ("A − B", "#3c963c", diff),
+            ],
+        );
+        std::fs::write(dir.join(&file), svg).with_context(|| format!("writing {file}"))?;
+        html.push_str(&format!("<section><img src=\"{file}\"></section>"));
+    }
+    html.push_str("</body></html>\n");
+    std::fs::write(dir.join("compare.html"), html).context("writing compare.html")?;
+    Ok(())
 }

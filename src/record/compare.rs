@@ -129,6 +129,11 @@ pub struct Comparison {
     pub only_in_b: Vec<String>,
 }
 
+/// Linear interpolation of a trace at `t`; `None` outside its span.
+pub fn value_at(trace: &Trace, t: f64) -> Option<f64> {
+    at(trace, t)
+}
+
 /// Linear interpolation of a trace at `t` (inside its span).
 fn at(trace: &Trace, t: f64) -> Option<f64> {
     let ts = &trace.times;

@@ -462,6 +462,31 @@ impl RerunStream {
         Ok(())
     }
 
+    /// Logs two runs' signals in one recording, the second shifted by `lag` onto the first's
+    /// time: `compare/a/SIGNAL`, `compare/b/SIGNAL` and `compare/difference/SIGNAL` on the
+    /// `sim_time` timeline (the first run's seconds), so the two overlay in one plot.
+    pub fn log_comparison(
+        &self,
+        a: &std::collections::BTreeMap<String, crate::record::compare::Trace>,
+        b: &std::collections::BTreeMap<String, crate::record::compare::Trace>,
+        lag: f64,
+    ) -> Result<(), VizError> {
+        for (name, x) in a {
+            for (&t, &v) in x.times.iter().zip(&x.values) {
+                self.rec.set_duration_secs("sim_time", t);
+                self.scalar(&format!("compare/a/{name}"), v)?;
+                if let Some(w) = b
+                    .get(name)
+                    .and_then(|y| crate::record::compare::value_at(y, t + lag))
+                {
+                    self.scalar(&format!("compare/b/{name}"), w)?;
+                    self.scalar(&format!("compare/difference/{name}"), v - w)?;
+                }
+            }
+        }
+        self.flush()
+    }
+
     /// Logs a grasp's series row (at the time last set).
     pub fn log_grasp_row(&self, row: &SeriesRow) -> Result<(), VizError> {
         self.scalar("grasp/pull_force", row.pull_n)?;
