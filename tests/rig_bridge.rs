@@ -93,6 +93,14 @@ fn tolerant(scene: &Scene) -> BridgeSettings {
     }
 }
 
+/// The bridge to `emulator` for the scene's one robot, configured and active.
+fn active(scene: &Scene, emulator: &Emulator, settings: BridgeSettings) -> RigBridge {
+    let mut rig = bridge(scene, emulator, &["robot0"], settings);
+    rig.configure().unwrap();
+    rig.activate().unwrap();
+    rig
+}
+
 /// Holds the present targets for `ticks` ticks; the first error, if any.
 fn hold(rig: &mut RigBridge, ticks: usize) -> Result<(), RigError> {
     let start = rig.read()?;
@@ -174,9 +182,7 @@ fn corrupt_and_lost_frames_are_dropped_counted_and_survived() {
     );
     // Three unanswered periods in a row would end the run; with 6 % of answers lost that
     // happens every 5 000 periods: the tolerant settings.
-    let mut rig = bridge(&scene, &emulator, &["robot0"], tolerant(&scene));
-    rig.configure().unwrap();
-    rig.activate().unwrap();
+    let mut rig = active(&scene, &emulator, tolerant(&scene));
     hold(&mut rig, 600).unwrap();
     let stats = rig.stats().clone();
     rig.shutdown().unwrap();
@@ -209,14 +215,7 @@ fn a_stalled_rig_trips_the_watchdogs_on_both_sides_in_time() {
                 ..FaultPlan::default()
             },
         );
-        let mut rig = bridge(
-            &scene,
-            &emulator,
-            &["robot0"],
-            BridgeSettings::for_drive(&scene.drive),
-        );
-        rig.configure().unwrap();
-        rig.activate().unwrap();
+        let mut rig = active(&scene, &emulator, BridgeSettings::for_drive(&scene.drive));
         let t0 = Instant::now();
         let err = hold(&mut rig, 5_000).unwrap_err();
         let ran = t0.elapsed().as_secs_f64();
@@ -271,9 +270,7 @@ fn a_sticking_joint_is_detected_and_named() {
             ..FaultPlan::default()
         },
     );
-    let mut rig = bridge(&scene, &emulator, &["robot0"], tolerant(&scene));
-    rig.configure().unwrap();
-    rig.activate().unwrap();
+    let mut rig = active(&scene, &emulator, tolerant(&scene));
     let start: Vec<f64> = rig
         .read()
         .unwrap()
@@ -318,9 +315,7 @@ fn a_motor_at_its_torque_limit_reports_saturation() {
             ..FaultPlan::default()
         },
     );
-    let mut rig = bridge(&scene, &emulator, &["robot0"], tolerant(&scene));
-    rig.configure().unwrap();
-    rig.activate().unwrap();
+    let mut rig = active(&scene, &emulator, tolerant(&scene));
     hold(&mut rig, 400).unwrap();
     let s = rig.read().unwrap();
     // L1 holds 0.11 N·m of the loop's load; a fifth of 0.389 N·m does not.
@@ -335,9 +330,7 @@ fn limits_are_refused_before_anything_is_sent() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let scene = scene("paper-10r");
     let emulator = Emulator::start(&scene, FaultPlan::default());
-    let mut rig = bridge(&scene, &emulator, &["robot0"], tolerant(&scene));
-    rig.configure().unwrap();
-    rig.activate().unwrap();
+    let mut rig = active(&scene, &emulator, tolerant(&scene));
     let q: Vec<f64> = rig
         .read()
         .unwrap()
@@ -480,9 +473,7 @@ fn an_emergency_stop_latches_until_rearmed() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let scene = scene("paper-10r");
     let emulator = Emulator::start(&scene, FaultPlan::default());
-    let mut rig = bridge(&scene, &emulator, &["robot0"], tolerant(&scene));
-    rig.configure().unwrap();
-    rig.activate().unwrap();
+    let mut rig = active(&scene, &emulator, tolerant(&scene));
     hold(&mut rig, 100).unwrap();
     // What Ctrl-C does: the flag, then the next tick or command stops the rig.
     rig.stop_flag().store(true, Ordering::SeqCst);
@@ -521,9 +512,7 @@ fn a_disconnected_rig_ends_the_run_with_a_lost_link() {
             ..FaultPlan::default()
         },
     );
-    let mut rig = bridge(&scene, &emulator, &["robot0"], tolerant(&scene));
-    rig.configure().unwrap();
-    rig.activate().unwrap();
+    let mut rig = active(&scene, &emulator, tolerant(&scene));
     let e = hold(&mut rig, 5_000).unwrap_err();
     assert!(
         matches!(e, RigError::LinkLost | RigError::Timeout { .. }),
