@@ -402,3 +402,38 @@ fn an_emulated_rig_with_stiffer_springs_differs_where_springs_act() {
     assert_eq!(gate("effort=1e-3"), 1);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_probe_runs_log_carries_the_stiffness_it_measured() {
+    let dir = scratch("probe");
+    let (code, out, err) = flexloop(&[
+        "probe",
+        "--scene",
+        path(&crate_path("scenes/paper-10r.toml")),
+        "--q",
+        "90,-30,90,30",
+        "--deg",
+        "--point",
+        "3",
+        "--json",
+        "--out",
+        path(&dir),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let measured: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let log = dir.join("paper-10r-probe-P3.mcap");
+    let l = read_log(&log).unwrap();
+    assert_eq!(l.meta("kind"), Some("probe"));
+    assert!(!l.probe.is_empty());
+    assert_eq!(
+        l.outcome.as_ref().unwrap()["measured_stiffness"],
+        measured["measured_stiffness"]
+    );
+    let (code, out, err) = flexloop(&["compare", path(&log), path(&log)]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.contains("probe stiffness: A") && out.contains("(+0.000 %)"),
+        "{out}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -196,6 +196,19 @@ pub fn compare_logs(a: &CompareArgs) -> Result<bool> {
                 println!("only in {which}: {}", only.join(", "));
             }
         }
+        // Probe runs: the stiffness each log measured.
+        let stiffness = |l: &RunLog| {
+            l.outcome
+                .as_ref()
+                .filter(|o| o["kind"] == "probe")
+                .and_then(|o| o["measured_stiffness"].as_f64())
+        };
+        if let (Some(ka), Some(kb)) = (stiffness(&la), stiffness(&lb)) {
+            println!(
+                "probe stiffness: A {ka:.2} N/m, B {kb:.2} N/m ({:+.3} %)",
+                100.0 * (kb - ka) / ka
+            );
+        }
         for e in &exceeded {
             println!("exceeds --max: {e}");
         }

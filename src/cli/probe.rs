@@ -5,9 +5,9 @@ use super::args;
 use anyhow::{bail, Result};
 use clap::Args;
 use flexloop::experiment::probe::{run_probe, ProbeMeasurement, ProbeRequest, ProbeSettings};
-use flexloop::experiment::{NoRecorder, Recorder};
+
 use flexloop::mechanism::Point;
-use flexloop::regress::simulate_probe;
+use flexloop::regress::{simulate_probe, with_recorders};
 use flexloop::rig::{ModelRig, RigPort};
 use serde::Serialize;
 
@@ -28,6 +28,9 @@ pub struct ProbeArgs {
     rerun: args::Rerun,
     #[command(flatten)]
     backend: args::BackendArg,
+    /// Directory for the run log (SCENE-probe-PK.mcap).
+    #[arg(long)]
+    out: Option<std::path::PathBuf>,
 }
 
 #[derive(Serialize)]
@@ -56,51 +59,53 @@ pub fn run(a: &ProbeArgs) -> Result<()> {
         bail!("--dir takes a non-zero direction NX,NY");
     }
     let sinks = a.rerun.open()?;
-    let mut stream = match &sinks {
-        Some(s) => Some(flexloop::viz::RerunRecorder::new(
-            s.recording(&format!("{}-probe-P{}", scene.name, a.point))?,
-            scene.mechanism.clone(),
-        )),
-        None => None,
-    };
-    let rec: &mut dyn Recorder = match stream.as_mut() {
-        Some(s) => s,
-        None => &mut NoRecorder,
-    };
     let direction = Point::new(d[0], d[1]);
-    let m = match &a.backend.backend {
-        args::Backend::Sim => simulate_probe(
-            &scene,
-            &scene.drive,
+    let mut rig: Option<Box<dyn RigPort>> = match &a.backend.backend {
+        args::Backend::Sim => None,
+        args::Backend::Model => Some(Box::new(ModelRig::new(
+            scene.mechanism.clone(),
+            scene.drive,
             &q,
-            a.point - 1,
-            direction,
-            &ProbeSettings::default(),
-            rec,
-        )?,
-        args::Backend::Model => probe_on(
-            &mut ModelRig::new(
-                scene.mechanism.clone(),
-                scene.drive,
-                &q,
-                1.0 / scene.control_rate,
-            )?,
-            &scene,
-            &q,
-            a.point - 1,
-            direction,
-            rec,
-        )?,
-        args::Backend::Rig(address) => probe_on(
-            &mut args::connect_rig(&scene, address, &["robot0"])?,
-            &scene,
-            &q,
-            a.point - 1,
-            direction,
-            rec,
-        )?,
+            1.0 / scene.control_rate,
+        )?)),
+        args::Backend::Rig(address) => {
+            Some(Box::new(args::connect_rig(&scene, address, &["robot0"])?))
+        }
     };
-    let stream_error = stream.and_then(|s| s.close().err());
+    let name = format!("{}-probe-P{}", scene.name, a.point);
+    let settings = ProbeSettings::default();
+    let ran = with_recorders(
+        &name,
+        &scene.mechanism,
+        a.out.as_deref(),
+        sinks.as_ref(),
+        |rec| match rig.as_mut() {
+            None => simulate_probe(
+                &scene,
+                &scene.drive,
+                &q,
+                a.point - 1,
+                direction,
+                &settings,
+                rec,
+            ),
+            // The same probe on another rig: it needs the rig's force gauge.
+            Some(r) => {
+                let req = ProbeRequest {
+                    mechanism: &scene.mechanism,
+                    q: &q,
+                    robot: 0,
+                    point: a.point - 1,
+                    direction,
+                };
+                Ok(run_probe(&scene, &req, &settings, r.as_mut(), rec)?)
+            }
+        },
+    );
+    if let Some(r) = rig.as_mut() {
+        let _ = r.shutdown();
+    }
+    let (m, stream_error) = ran?;
     let out = ProbeJson {
         point: a.point,
         direction: [m.direction.x, m.direction.y],
@@ -121,27 +126,6 @@ pub fn run(a: &ProbeArgs) -> Result<()> {
         Some(e) => Err(anyhow::Error::new(e).context("streaming to --rerun")),
         None => Ok(()),
     }
-}
-
-/// The probe on a rig other than the simulation's: it needs the rig's force gauge.
-fn probe_on(
-    rig: &mut dyn RigPort,
-    scene: &flexloop::scene::Scene,
-    q: &[f64],
-    point: usize,
-    direction: Point,
-    rec: &mut dyn Recorder,
-) -> Result<ProbeMeasurement> {
-    let req = ProbeRequest {
-        mechanism: &scene.mechanism,
-        q,
-        robot: 0,
-        point,
-        direction,
-    };
-    let m = run_probe(scene, &req, &ProbeSettings::default(), rig, rec);
-    let _ = rig.shutdown();
-    Ok(m?)
 }
 
 fn print_text(a: &ProbeArgs, m: &ProbeMeasurement) {
