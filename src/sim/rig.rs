@@ -29,21 +29,6 @@ pub struct SimRig {
     pull: Point,
 }
 
-impl From<SimError> for RigError {
-    fn from(e: SimError) -> Self {
-        match e {
-            SimError::Diverged { time, speed, spin } => RigError::Diverged {
-                time_s: time,
-                speed: speed.max(spin),
-            },
-            SimError::Statics(s) => RigError::Statics(s),
-            SimError::Mechanism(m) => RigError::Statics(m.into()),
-            // Building happens before a rig exists; a settle is the experiment's.
-            SimError::Build(_) | SimError::NotSettled { .. } => RigError::LinkLost,
-        }
-    }
-}
-
 impl SimRig {
     /// The rig of a simulation whose robots all share one mechanism, named `names`, ticking
     /// every `period` seconds (rounded to whole simulation steps, at least one).
@@ -190,7 +175,17 @@ impl RigPort for SimRig {
     }
     fn tick(&mut self) -> Result<(), RigError> {
         for _ in 0..self.steps_per_tick {
-            self.sim.step()?;
+            // A step fails only when the world blows up.
+            self.sim.step().map_err(|e| match e {
+                SimError::Diverged { time, speed, spin } => RigError::Diverged {
+                    time_s: time,
+                    speed: speed.max(spin),
+                },
+                _ => RigError::Diverged {
+                    time_s: self.sim.time,
+                    speed: f64::INFINITY,
+                },
+            })?;
         }
         Ok(())
     }
