@@ -317,19 +317,13 @@ fn an_emulated_rig_with_stiffer_springs_differs_where_springs_act() {
     // A learning trial of the controller (the scene's model) on the rig, logged.
     let dist = scene.distributions.iter().find(|d| d.name == "ii").unwrap();
     let q0 = scene.robots[0].q.clone();
-    let eq = flexloop::statics::solve(
+    let trajectory = common::trajectory_from(
         &scene.mechanism,
         &q0,
-        flexloop::statics::Start::Scratch,
-        &[],
-        &Default::default(),
-    )
-    .unwrap();
-    let p3 = flexloop::mechanism::LoopGeometry::new(&scene.mechanism.spring, eq.tips, &eq.theta)
-        .point_position(scene.mechanism.control_points[2]);
-    let trajectory = (0..4)
-        .map(|i| p3 + flexloop::mechanism::Point::new(0.004, 0.002) * (i as f64 / 3.0))
-        .collect();
+        2,
+        flexloop::mechanism::Point::new(0.004, 0.002),
+        4,
+    );
     let mut ctl = flexloop::control::OnlineController::new(
         &scene.mechanism,
         2,

@@ -573,19 +573,13 @@ fn learning_trials_run_on_the_emulated_rig() {
     let scene = scene("paper-10r");
     let emulator = Emulator::start(&scene, FaultPlan::default());
     let q0 = scene.robots[0].q.clone();
-    let eq = flexloop::statics::solve(
+    let trajectory = common::trajectory_from(
         &scene.mechanism,
         &q0,
-        flexloop::statics::Start::Scratch,
-        &[],
-        &Default::default(),
-    )
-    .unwrap();
-    let p3 = flexloop::mechanism::LoopGeometry::new(&scene.mechanism.spring, eq.tips, &eq.theta)
-        .point_position(scene.mechanism.control_points[2]);
-    let trajectory = (0..3)
-        .map(|i| p3 + flexloop::mechanism::Point::new(0.002, 0.001) * (i as f64 / 2.0))
-        .collect();
+        2,
+        flexloop::mechanism::Point::new(0.002, 0.001),
+        3,
+    );
     let mut ctl = OnlineController::new(
         &scene.mechanism,
         2,

@@ -94,3 +94,28 @@ pub fn read_png(path: &std::path::Path) -> (u32, u32, Vec<[u8; 4]>) {
         .collect();
     (info.width, info.height, pixels)
 }
+
+/// `n` main-point targets, from where control point `point` (0-based) rests at actuator angles
+/// `q` (the model's equilibrium) to `span` further, evenly.
+#[allow(dead_code)]
+pub fn trajectory_from(
+    m: &Mechanism,
+    q: &[f64],
+    point: usize,
+    span: flexloop::mechanism::Point,
+    n: usize,
+) -> Vec<flexloop::mechanism::Point> {
+    let eq = flexloop::statics::solve(
+        m,
+        q,
+        flexloop::statics::Start::Scratch,
+        &[],
+        &Default::default(),
+    )
+    .unwrap();
+    let start = flexloop::mechanism::LoopGeometry::new(&m.spring, eq.tips, &eq.theta)
+        .point_position(m.control_points[point]);
+    (0..n)
+        .map(|i| start + span * (i as f64 / (n.max(2) - 1) as f64))
+        .collect()
+}
