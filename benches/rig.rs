@@ -237,9 +237,20 @@ fn soak() {
     let mut periods = Vec::with_capacity(ticks);
     let t0 = Instant::now();
     let mut last = t0;
+    // A stall of the machine longer than the rig's watchdog (10 ms) makes the rig zero its
+    // outputs, as the firmware must; the soak counts it, enables the motors again and goes on.
+    let mut rig_watchdog_trips = 0;
     for _ in 0..ticks {
         rig.write(&cmd).unwrap();
-        rig.tick().unwrap();
+        match rig.tick() {
+            Ok(()) => {}
+            Err(flexloop::rig::RigError::Refused { .. }) => {
+                rig_watchdog_trips += 1;
+                rig.deactivate().unwrap();
+                rig.activate().unwrap();
+            }
+            Err(e) => panic!("{e}"),
+        }
         let now = Instant::now();
         periods.push(now.duration_since(last).as_secs_f64());
         last = now;
@@ -259,7 +270,7 @@ fn soak() {
     let mut rt = stats.round_trips.clone();
     rt.sort_by(f64::total_cmp);
     println!(
-        "soak {seconds:.0} s at 1 kHz: achieved {:.2} Hz ({:+.3} %), period sd {:.1} µs, longest cycle {:.0} µs, {over_1_1ms} cycles over 1.1 ms, {over_2ms} over 2 ms, {} unanswered periods (longest run {}), round trip p50 {:.0} µs p99 {:.0} µs, emulator overruns {}",
+        "soak {seconds:.0} s at 1 kHz: achieved {:.2} Hz ({:+.3} %), period sd {:.1} µs, longest cycle {:.0} µs, {over_1_1ms} cycles over 1.1 ms, {over_2ms} over 2 ms, {} unanswered periods (longest run {}), round trip p50 {:.0} µs p99 {:.0} µs, emulator overruns {}, rig watchdog trips {rig_watchdog_trips}",
         ticks as f64 / elapsed,
         100.0 * (ticks as f64 / elapsed - 1000.0) / 1000.0,
         1e6 * sd,
