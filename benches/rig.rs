@@ -11,7 +11,7 @@
 //! `cargo bench --bench rig` runs all three; `cargo bench --bench rig -- exchange` one of them.
 
 use flexloop::rig::protocol::{decode, encode, FrameSplitter, Message, Mode, WireJoint};
-use flexloop::rig::transport::{precise_timers, FdTransport, RigAddress, Transport};
+use flexloop::rig::transport::{precise_timers, sleep_until, FdTransport, RigAddress, Transport};
 use flexloop::rig::{joints_of, BridgeSettings, JointCommand, RigBridge, RigPort};
 use std::net::{TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -260,13 +260,7 @@ fn soak() {
     rig.shutdown().unwrap();
     stop.store(true, Ordering::SeqCst);
     let report = emulator.join().unwrap();
-    periods.remove(0);
-    let mean = periods.iter().sum::<f64>() / periods.len() as f64;
-    let sd =
-        (periods.iter().map(|p| (p - mean).powi(2)).sum::<f64>() / periods.len() as f64).sqrt();
-    let max = periods.iter().copied().fold(0.0, f64::max);
-    let over_2ms = periods.iter().filter(|&&p| p > 2e-3).count();
-    let over_1_1ms = periods.iter().filter(|&&p| p > 1.1e-3).count();
+    let (sd, max, over_2ms, over_1_1ms) = period_stats(&periods);
     let mut rt = stats.round_trips.clone();
     rt.sort_by(f64::total_cmp);
     println!(
@@ -283,6 +277,17 @@ fn soak() {
     );
 }
 
+/// Of a schedule's periods (the first, from before the schedule, left out): standard
+/// deviation, longest (s), and how many exceed 2 ms and 1.1 ms.
+fn period_stats(periods: &[f64]) -> (f64, f64, usize, usize) {
+    let p = &periods[1.min(periods.len())..];
+    let mean = p.iter().sum::<f64>() / p.len() as f64;
+    let sd = (p.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / p.len() as f64).sqrt();
+    let max = p.iter().copied().fold(0.0, f64::max);
+    let over = |limit: f64| p.iter().filter(|&&x| x > limit).count();
+    (sd, max, over(2e-3), over(1.1e-3))
+}
+
 /// The machine's own timing: one thread keeping a 1 ms schedule (sleep, then spin for the last
 /// 200 µs, as the bridge does) with nothing else to do, for `seconds`.
 fn machine_jitter(seconds: f64) {
@@ -293,28 +298,13 @@ fn machine_jitter(seconds: f64) {
     let mut last = Instant::now();
     let mut periods = Vec::with_capacity(n);
     for _ in 0..n {
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() {
-                break;
-            }
-            if left > Duration::from_micros(200) {
-                std::thread::sleep(left - Duration::from_micros(200));
-            } else {
-                std::hint::spin_loop();
-            }
-        }
+        sleep_until(deadline);
         let now = Instant::now();
         periods.push(now.duration_since(last).as_secs_f64());
         last = now;
         deadline += period;
     }
-    periods.remove(0);
-    let mean = periods.iter().sum::<f64>() / periods.len() as f64;
-    let sd =
-        (periods.iter().map(|p| (p - mean).powi(2)).sum::<f64>() / periods.len() as f64).sqrt();
-    let max = periods.iter().copied().fold(0.0, f64::max);
-    let over_2ms = periods.iter().filter(|&&p| p > 2e-3).count();
+    let (sd, max, over_2ms, _) = period_stats(&periods);
     println!(
         "machine alone, {seconds:.0} s of a 1 ms schedule in one thread: period sd {:.1} µs, longest {:.0} µs, {over_2ms} over 2 ms",
         1e6 * sd,

@@ -519,20 +519,7 @@ impl RigPort for RigBridge {
                 return Err(RigError::Timeout { waited_s });
             }
         }
-        // Sleep to the deadline: coarse, then a spin for the last 200 µs (a sleeping thread
-        // wakes up to 100 µs late on a virtual machine).
-        let spin = Duration::from_micros(200);
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() {
-                break;
-            }
-            if left > spin {
-                std::thread::sleep(left - spin);
-            } else {
-                std::hint::spin_loop();
-            }
-        }
+        super::transport::sleep_until(deadline);
         Ok(())
     }
 

@@ -24,6 +24,23 @@ pub fn precise_timers() {
     }
 }
 
+/// Waits until `deadline`: asleep until its last 200 µs, then spinning (a sleeping thread wakes
+/// up to 100 µs late on a virtual machine), as a 1 kHz control loop keeps its schedule.
+pub fn sleep_until(deadline: std::time::Instant) {
+    let spin = Duration::from_micros(200);
+    loop {
+        let left = deadline.saturating_duration_since(std::time::Instant::now());
+        if left.is_zero() {
+            return;
+        }
+        if left > spin {
+            std::thread::sleep(left - spin);
+        } else {
+            std::hint::spin_loop();
+        }
+    }
+}
+
 /// How long a read polls before it sleeps.
 const SPIN: Duration = Duration::from_micros(150);
 
