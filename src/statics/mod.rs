@@ -4,6 +4,7 @@
 mod equilibrium;
 mod gradient_projection;
 mod linalg;
+mod modes;
 mod report;
 mod sensitivity;
 mod stiffness;
@@ -12,6 +13,7 @@ pub use equilibrium::{
     actuator_torques, arch_guess, solve, Equilibrium, SolveOptions, SolverKind, Start, Target,
 };
 pub use linalg::{null_space_basis, sym2_eigenvalues};
+pub use modes::{spring_part_mass_matrix, spring_part_modes, SpringPartMode};
 pub use report::{ControlPointReport, StiffnessReport};
 pub use sensitivity::{sensitivity, sensitivity_for, Sensitivity};
 pub use stiffness::{control_point_stiffness, probe_stiffness, PointStiffness, StiffnessMethod};

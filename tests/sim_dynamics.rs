@@ -1,0 +1,201 @@
+//! The simulated spring part's dynamics against the analytic model: small-oscillation
+//! frequencies of the actuator-locked loop against the generalised eigenproblem of the reduced
+//! stiffness and mass matrices, and the oscillation energy of the undamped loop against the
+//! step size.
+
+mod common;
+
+use common::{deg, paper_scene};
+use flexloop::mechanism::{LoopGeometry, Mechanism, Point};
+use flexloop::sim::{Placement, SimSettings, Simulation};
+use flexloop::statics::{
+    solve, spring_part_mass_matrix, spring_part_modes, Equilibrium, PointLoad, SolveOptions, Start,
+};
+use nalgebra::DVector;
+
+/// Configurations the prototype's motors hold: a symmetric arch and two asymmetric ones.
+const CONFIGURATIONS_DEG: [[f64; 4]; 3] = [
+    [90.0, -30.0, 90.0, 30.0],
+    [110.0, -60.0, 85.0, 45.0],
+    [105.0, -35.0, 80.0, 60.0],
+];
+
+/// `eq` with its free elastic angles moved by `delta` and put back on the closure by
+/// minimum-norm Gauss–Newton steps.
+fn displaced(mech: &Mechanism, eq: &Equilibrium, delta: &DVector<f64>) -> Equilibrium {
+    let mut theta: Vec<f64> = eq
+        .theta
+        .iter()
+        .zip(delta.iter())
+        .map(|(a, d)| a + d)
+        .collect();
+    for _ in 0..20 {
+        let geo = LoopGeometry::new(&mech.spring, eq.tips, &theta);
+        let g = geo.closure_jacobian();
+        let c = geo.closure_residual();
+        let ggt = (&g * g.transpose()).try_inverse().expect("a closable loop");
+        let step = g.transpose() * ggt * DVector::from_vec(vec![c.x, c.y]);
+        theta.iter_mut().zip(step.iter()).for_each(|(t, s)| *t -= s);
+    }
+    let geo = LoopGeometry::new(&mech.spring, eq.tips, &theta);
+    let mut out = eq.clone();
+    out.theta_e = geo.theta_e();
+    out.theta = theta;
+    out
+}
+
+/// The frequency of mode `shape` in the simulated free response started along it, Hz: the
+/// modal coordinate `s = shapeᵀ M δθ / shapeᵀ M shape` is tracked for `duration` seconds and
+/// its upward zero crossings (linearly interpolated) counted.
+fn simulated_frequency(
+    mech: &Mechanism,
+    eq: &Equilibrium,
+    shape: &DVector<f64>,
+    timestep: f64,
+    duration: f64,
+) -> f64 {
+    let scene = paper_scene();
+    // 2 mrad at the largest joint: small enough for the linearisation (the frequency shifts
+    // with the square of the amplitude), large against the 1e-12 rad closure noise.
+    let start = displaced(mech, eq, &(shape * (2e-3 / shape.amax())));
+    let mut sim = Simulation::new(SimSettings {
+        timestep,
+        ..SimSettings::default()
+    });
+    let r = sim
+        .add_robot_at(mech, &scene.drive, Placement::default(), &start)
+        .unwrap();
+    sim.robots[r].locked = true;
+    let y = spring_part_mass_matrix(mech, eq) * shape;
+    let norm = shape.dot(&y);
+    let mut previous: Option<(f64, f64)> = None;
+    let mut crossings = Vec::new();
+    while sim.time < duration {
+        sim.step().unwrap();
+        let theta = sim.robots[r].elastic_angles(&sim.world);
+        let s: f64 = theta
+            .iter()
+            .zip(&eq.theta)
+            .zip(y.iter())
+            .map(|((a, b), w)| (a - b) * w)
+            .sum::<f64>()
+            / norm;
+        if let Some((t0, s0)) = previous {
+            if s0 < 0.0 && s >= 0.0 {
+                crossings.push(t0 + (sim.time - t0) * (-s0) / (s - s0));
+            }
+        }
+        previous = Some((sim.time, s));
+    }
+    assert!(crossings.len() >= 10, "the mode must oscillate");
+    (crossings.len() - 1) as f64 / (crossings[crossings.len() - 1] - crossings[0])
+}
+
+#[test]
+fn locked_spring_part_oscillates_at_the_analytic_modal_frequencies() {
+    // Every mode of the actuator-locked, undamped spring part, started alone, at three
+    // configurations and two steps: within 1 % of the analytic frequency (the contract). The
+    // semi-implicit step shortens a period by about (ω dt)²/24, 0.2 % for the 34 Hz mode at
+    // 1 ms; the zero-crossing count over 3 s resolves 1e-4 of a period.
+    let scene = paper_scene();
+    let mut mech = scene.mechanism.clone();
+    mech.spring.joint_damping = 0.0;
+    for q in CONFIGURATIONS_DEG {
+        let eq = solve(
+            &mech,
+            &deg(&q),
+            Start::Scratch,
+            &[],
+            &SolveOptions::default(),
+        )
+        .unwrap();
+        let modes = spring_part_modes(&mech, &eq).unwrap();
+        assert_eq!(modes.len(), mech.spring.free_count() - 2);
+        for timestep in [2.5e-4, 1e-3] {
+            for (j, mode) in modes.iter().enumerate() {
+                let f = simulated_frequency(&mech, &eq, &mode.shape, timestep, 3.0);
+                let error = f / mode.frequency_hz - 1.0;
+                println!(
+                    "q {q:?} dt {timestep:.2e} s mode {j}: analytic {:.4} Hz, simulated {f:.4} Hz ({:+.3} %)",
+                    mode.frequency_hz,
+                    100.0 * error
+                );
+                assert!(
+                    error.abs() < 0.01,
+                    "mode {j} at {q:?}, dt {timestep}: {f} Hz against {} Hz",
+                    mode.frequency_hz
+                );
+            }
+        }
+    }
+}
+
+/// Relative change of the undamped spring part's oscillation energy (kinetic + spring energy
+/// above the rest shape's) between the first and the last second of 10 s, released from the
+/// shape a 0.58 N load on P3 gives.
+fn oscillation_energy_change(mech: &Mechanism, q: &[f64], timestep: f64) -> f64 {
+    let scene = paper_scene();
+    let load = PointLoad {
+        point: 2,
+        force: Point::new(0.3, -0.5),
+    };
+    let shape = solve(mech, q, Start::Scratch, &[load], &SolveOptions::default()).unwrap();
+    let rest = solve(mech, q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
+    let mut sim = Simulation::new(SimSettings {
+        timestep,
+        ..SimSettings::default()
+    });
+    let r = sim
+        .add_robot_at(mech, &scene.drive, Placement::default(), &shape)
+        .unwrap();
+    sim.robots[r].locked = true;
+    let (mut first, mut last, mut nf, mut nl) = (0.0, 0.0, 0, 0);
+    while sim.time < 10.0 {
+        sim.step().unwrap();
+        let robot = &sim.robots[r];
+        let e = robot.kinetic_energy(&sim.world) + robot.spring_energy(&sim.world) - rest.energy;
+        if sim.time <= 1.0 {
+            first += e;
+            nf += 1;
+        } else if sim.time > 9.0 {
+            last += e;
+            nl += 1;
+        }
+    }
+    (last / nl as f64) / (first / nf as f64) - 1.0
+}
+
+#[test]
+fn oscillation_energy_drift_comes_from_the_internal_force() {
+    // The energy table of the README. The undamped loop's oscillation energy grows at a rate
+    // proportional to the step; with rest angles equal to the rest shape's (no spring torque and
+    // no internal force at rest, the same masses, frequencies within a few per cent) the drift
+    // all but vanishes. The growth is the closing joint's internal force doing work in rapier's
+    // step, not the springs' explicit torques (which alone would be symplectic).
+    let scene = paper_scene();
+    let mut mech = scene.mechanism.clone();
+    mech.spring.joint_damping = 0.0;
+    let q = deg(&CONFIGURATIONS_DEG[0]);
+    let rest = solve(&mech, &q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
+    let mut relaxed = mech.clone();
+    relaxed.spring.rest_angles = rest.theta_e.clone();
+    let relaxed_rest = solve(&relaxed, &q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
+    assert!(relaxed_rest.internal_force.norm() < 1e-9);
+    println!(
+        "internal force at rest: {:.3} N (prototype), {:.1e} N (relaxed springs)",
+        rest.internal_force.norm(),
+        relaxed_rest.internal_force.norm()
+    );
+    println!("| step | prototype | relaxed springs |");
+    for timestep in [2.5e-4, 5e-4, 1e-3] {
+        let loaded = oscillation_energy_change(&mech, &q, timestep);
+        let free = oscillation_energy_change(&relaxed, &q, timestep);
+        println!(
+            "| {:.2} ms | {:+.1} % | {:+.2} % |",
+            timestep * 1e3,
+            100.0 * loaded,
+            100.0 * free
+        );
+        assert!(loaded > 0.0 && free.abs() < 0.1 * loaded);
+    }
+}
