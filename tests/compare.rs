@@ -39,9 +39,13 @@ fn a_simulated_runs_replay_is_the_run_again_to_the_bit() {
         path(&dir),
     ]);
     assert_eq!(code, 0, "{err}");
-    assert!(out.contains("replayed 11925 ticks"), "{out}");
     let a = read_log(&dir.join("grasp-octagon-i.mcap")).unwrap();
     let b = read_log(&dir.join("grasp-octagon-i-replay.mcap")).unwrap();
+    // Every tick of the run is replayed (the pull grows until the object slips).
+    assert!(
+        out.contains(&format!("replayed {} ticks", a.states.len())),
+        "{out}"
+    );
     assert_eq!(a.states.len(), b.states.len());
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     for (x, y) in a.states.iter().zip(&b.states) {

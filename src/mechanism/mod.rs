@@ -59,6 +59,12 @@ pub enum MechanismError {
         /// Upper limit, degrees.
         max_deg: f64,
     },
+    /// A spring part needs at least four elastic joints to move (Ne − 3 degrees of freedom).
+    #[error("a loop with {requested} elastic joints cannot move; ask for at least 4")]
+    TooFewElasticJoints {
+        /// The number asked for.
+        requested: usize,
+    },
     /// An actuator angle is NaN or infinite.
     #[error("actuated joint {joint} is not a finite number ({value})")]
     NotFinite {
@@ -185,6 +191,65 @@ impl Mechanism {
     /// Total length of the spring part (its reach when straight), m.
     pub fn spring_reach(&self) -> f64 {
         self.spring.link_lengths.iter().sum()
+    }
+
+    /// The same loop with `elastic_joints` elastic joints: the spring part cut into
+    /// `elastic_joints − 1` equal links of the same total length, mass and bending stiffness,
+    /// for studies of hyper-redundant loops. Per link: mass `m/n`, slender-rod inertia
+    /// `(m/n)(L/n)²/12`. Per joint: the rate and damping scaled by the ratio of link counts (a
+    /// chain of coil springs bends like a beam of stiffness `k·s`, so `k·s` is kept), and the
+    /// rest angles spread evenly (their sum, the rest turning, is kept). Control points keep
+    /// their arc-length positions along the spring part. At least 4 joints (one degree of
+    /// freedom).
+    pub fn with_elastic_joints(&self, elastic_joints: usize) -> Result<Mechanism, MechanismError> {
+        if elastic_joints < 4 {
+            return Err(MechanismError::TooFewElasticJoints {
+                requested: elastic_joints,
+            });
+        }
+        let s = &self.spring;
+        let (n0, n) = (s.link_lengths.len() as f64, (elastic_joints - 1) as f64);
+        let length = self.spring_reach();
+        let mass: f64 = s.link_masses.iter().sum();
+        let rate_mean = s.spring_rates.iter().sum::<f64>() / s.spring_rates.len() as f64;
+        let rest_total: f64 = s.rest_angles.iter().sum();
+        let link = length / n;
+        let link_mass = mass / n;
+        // Arc length from J_1 to each control point, mapped onto the new links.
+        let starts: Vec<f64> = s
+            .link_lengths
+            .iter()
+            .scan(0.0, |acc, l| {
+                let start = *acc;
+                *acc += l;
+                Some(start)
+            })
+            .collect();
+        let control_points = self
+            .control_points
+            .iter()
+            .map(|cp| {
+                let arc = starts[cp.link] + cp.fraction * s.link_lengths[cp.link];
+                let k = ((arc / link).floor() as usize).min(elastic_joints - 2);
+                ControlPoint {
+                    link: k,
+                    fraction: (arc - k as f64 * link) / link,
+                }
+            })
+            .collect();
+        Ok(Mechanism {
+            left: self.left.clone(),
+            right: self.right.clone(),
+            spring: SpringPart {
+                link_lengths: vec![link; elastic_joints - 1],
+                spring_rates: vec![rate_mean * n / n0; elastic_joints],
+                rest_angles: vec![rest_total / elastic_joints as f64; elastic_joints],
+                link_masses: vec![link_mass; elastic_joints - 1],
+                link_inertias: vec![link_mass * link * link / 12.0; elastic_joints - 1],
+                joint_damping: s.joint_damping * n / n0,
+            },
+            control_points,
+        })
     }
 }
 

@@ -40,6 +40,21 @@ pub fn build_grasp_world(
     for p in grasp_placements(spec) {
         sim.add_robot(mech, &scene.drive, p, q_start)?;
     }
+    // A link-object contact takes the smaller coefficient (Min rule): the links must not be
+    // the slipperier side, or the material's value would not be the one simulated.
+    let object_friction = match &spec.object {
+        GraspObject::Sponge(s) => s.friction,
+        GraspObject::Octagon { friction, .. } => *friction,
+    };
+    if scene.simulation.link_friction < object_friction {
+        return Err(SimError::Build(format!(
+            "{}: link_friction = {} is below the object's friction on links ({}); contacts would take the links' value. Set [simulation] link_friction to at least {}",
+            scene.path.display(),
+            scene.simulation.link_friction,
+            object_friction,
+            object_friction
+        )));
+    }
     let center = Point::new(0.0, 0.5 * spec.gap) + spec.object_offset;
     match spec.object {
         GraspObject::Sponge(mut s) => {

@@ -30,7 +30,10 @@ pub fn collider(shape: &ObjectShape) -> Result<ColliderBuilder, SimError> {
     }
 }
 
-/// Inserts a free object of uniform density with the given mass; returns its body.
+/// Inserts a free object of uniform density with the given mass; returns its body. `friction`
+/// is the object's coefficient against the links: its collider combines by rapier's `Min`
+/// rule (which outranks the links' default `Average`), so a contact with a link takes the
+/// smaller of the two coefficients, the object's whenever the links' is at least as large.
 pub fn insert_object(
     world: &mut PhysicsWorld,
     shape: &ObjectShape,
@@ -45,6 +48,7 @@ pub fn insert_object(
         .can_sleep(false);
     let collider = collider(shape)?
         .density(mass / shape.area())
-        .friction(friction);
+        .friction(friction)
+        .friction_combine_rule(CoefficientCombineRule::Min);
     Ok(world.insert(body, collider).0)
 }

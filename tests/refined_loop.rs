@@ -1,0 +1,76 @@
+//! Hyper-redundant loops from the prototype (`Mechanism::with_elastic_joints`): the same spring
+//! part cut into more links keeps its length, mass and bending stiffness, so its shapes converge
+//! to those of a bent beam as the joints multiply.
+
+mod common;
+
+use common::{deg, paper_scene};
+use flexloop::mechanism::{LoopGeometry, MechanismError};
+use flexloop::statics::{control_point_stiffness, solve, SolveOptions, Start, StiffnessMethod};
+
+#[test]
+fn six_joints_give_back_the_prototype() {
+    let m = paper_scene().mechanism;
+    let same = m.with_elastic_joints(6).unwrap();
+    assert_eq!(same.spring.link_lengths, m.spring.link_lengths);
+    assert_eq!(same.control_points.len(), m.control_points.len());
+    for (a, b) in same.control_points.iter().zip(&m.control_points) {
+        assert_eq!(a.link, b.link);
+        assert!((a.fraction - b.fraction).abs() < 1e-12);
+    }
+    for (a, b) in same.spring.spring_rates.iter().zip(&m.spring.spring_rates) {
+        assert!((a - b).abs() < 1e-15 * b);
+    }
+}
+
+#[test]
+fn refined_loops_converge_to_one_shape() {
+    // The main point P3 for 6..96 joints: each doubling moves it less (the chain of springs
+    // approaches an elastica), to below 0.2 mm from 48 to 96; totals are kept. Its stiffness
+    // stays finite and positive (it converges more slowly: the end joints, each standing for
+    // half a segment of the beam, keep a 1/n error).
+    let m = paper_scene().mechanism;
+    let q = deg(&[90.0, -30.0, 90.0, 30.0]);
+    let mut previous: Option<f64> = None;
+    let mut last_change = f64::INFINITY;
+    for ne in [6, 12, 24, 48, 96] {
+        let r = m.with_elastic_joints(ne).unwrap();
+        assert!((r.spring_reach() - m.spring_reach()).abs() < 1e-12);
+        let mass: f64 = r.spring.link_masses.iter().sum();
+        assert!((mass - m.spring.link_masses.iter().sum::<f64>()).abs() < 1e-12);
+        let eq = solve(&r, &q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
+        let geo = LoopGeometry::new(&r.spring, eq.tips, &eq.theta);
+        let p3 = geo.point_position(r.control_points[2]);
+        let k = control_point_stiffness(&r, &eq, StiffnessMethod::Exact).unwrap();
+        let k3 = k[2]
+            .probe(nalgebra::Vector2::new(0.0, 1.0))
+            .expect("a finite probe stiffness");
+        println!(
+            "Ne {ne:3}: P3 = ({:.6}, {:.6}) m, K3 along y {k3:.1} N/m",
+            p3.x, p3.y
+        );
+        assert!(k3.is_finite() && k3 > 0.0);
+        if let Some(y) = previous {
+            let change = (p3.y - y).abs();
+            assert!(
+                change < last_change,
+                "refining to {ne} joints moved P3 by {change:.3e} m, more than the previous doubling ({last_change:.3e} m)"
+            );
+            last_change = change;
+        }
+        previous = Some(p3.y);
+    }
+    assert!(
+        last_change < 2e-4,
+        "P3 moved {last_change:.3e} m from 48 to 96 joints"
+    );
+}
+
+#[test]
+fn a_loop_that_cannot_move_is_refused() {
+    let m = paper_scene().mechanism;
+    assert_eq!(
+        m.with_elastic_joints(3),
+        Err(MechanismError::TooFewElasticJoints { requested: 3 })
+    );
+}
