@@ -13,6 +13,15 @@ use flexloop::record::{read_log, RunLogWriter};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+/// The emulated rig runs in real time on a 1 ms schedule: on a 2-core machine the other tests
+/// of this file, run alongside, would starve it (missed periods shift its log's clock). Every
+/// test here takes this lock, so they run one at a time.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn scratch(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("flexloop-cmp-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -26,6 +35,7 @@ fn path(p: &Path) -> &str {
 
 #[test]
 fn a_simulated_runs_replay_is_the_run_again_to_the_bit() {
+    let _serial = one_at_a_time();
     let dir = scratch("replay");
     let scene = crate_path("scenes/grasp-octagon-i.toml");
     let (code, _, err) = flexloop(&["run", path(&scene), "--out", path(&dir)]);
@@ -89,6 +99,7 @@ fn learning_log(dir: &Path) -> PathBuf {
 
 #[test]
 fn a_log_compared_with_itself_differs_nowhere_and_shifted_copies_give_their_shifts() {
+    let _serial = one_at_a_time();
     let dir = scratch("self");
     let log = read_log(&learning_log(&dir)).unwrap();
     let a = signals(&log);
@@ -156,6 +167,7 @@ fn a_log_compared_with_itself_differs_nowhere_and_shifted_copies_give_their_shif
 
 #[test]
 fn a_ros2_joint_state_bag_is_read_and_compared() {
+    let _serial = one_at_a_time();
     let dir = scratch("bag");
     let log_path = learning_log(&dir);
     let log = read_log(&log_path).unwrap();
@@ -232,6 +244,7 @@ fn a_ros2_joint_state_bag_is_read_and_compared() {
 
 #[test]
 fn bad_inputs_are_named() {
+    let _serial = one_at_a_time();
     let mut a = BTreeMap::new();
     a.insert(
         "command/L1".to_string(),
@@ -283,6 +296,7 @@ fn bad_inputs_are_named() {
 
 #[test]
 fn an_emulated_rig_with_stiffer_springs_differs_where_springs_act() {
+    let _serial = one_at_a_time();
     use flexloop::rig::transport::{FdTransport, RigAddress, Transport};
     use flexloop::rig::{joints_of, BridgeSettings, RigBridge, RigPort};
     use std::sync::atomic::AtomicBool;
@@ -403,6 +417,7 @@ fn an_emulated_rig_with_stiffer_springs_differs_where_springs_act() {
 
 #[test]
 fn a_probe_runs_log_carries_the_stiffness_it_measured() {
+    let _serial = one_at_a_time();
     let dir = scratch("probe");
     let (code, out, err) = flexloop(&[
         "probe",
