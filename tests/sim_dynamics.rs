@@ -130,10 +130,27 @@ fn locked_spring_part_oscillates_at_the_analytic_modal_frequencies() {
     }
 }
 
-/// Relative change of the undamped spring part's oscillation energy (kinetic + spring energy
-/// above the rest shape's) between the first and the last second of 10 s, released from the
-/// shape a 0.58 N load on P3 gives.
-fn oscillation_energy_change(mech: &Mechanism, q: &[f64], timestep: f64) -> f64 {
+/// The undamped spring part's energies over 10 s, released from the shape a 0.58 N load on P3
+/// gives, with the actuators locked.
+struct EnergyRecord {
+    /// Mean total energy (kinetic + spring) over the first second, J.
+    first: f64,
+    /// The same over the last second, J.
+    last: f64,
+    /// Spring energy of the rest shape, J: the total less this is the oscillation energy.
+    rest: f64,
+    /// Largest kinetic energy, J.
+    kinetic_max: f64,
+}
+
+impl EnergyRecord {
+    /// Relative change of the oscillation energy from the first second to the last.
+    fn oscillation_change(&self) -> f64 {
+        (self.last - self.rest) / (self.first - self.rest) - 1.0
+    }
+}
+
+fn released_energy(mech: &Mechanism, q: &[f64], timestep: f64) -> EnergyRecord {
     let scene = paper_scene();
     let load = PointLoad {
         point: 2,
@@ -150,10 +167,13 @@ fn oscillation_energy_change(mech: &Mechanism, q: &[f64], timestep: f64) -> f64 
         .unwrap();
     sim.robots[r].locked = true;
     let (mut first, mut last, mut nf, mut nl) = (0.0, 0.0, 0, 0);
+    let mut kinetic_max: f64 = 0.0;
     while sim.time < 10.0 {
         sim.step().unwrap();
         let robot = &sim.robots[r];
-        let e = robot.kinetic_energy(&sim.world) + robot.spring_energy(&sim.world) - rest.energy;
+        let kinetic = robot.kinetic_energy(&sim.world);
+        kinetic_max = kinetic_max.max(kinetic);
+        let e = kinetic + robot.spring_energy(&sim.world);
         if sim.time <= 1.0 {
             first += e;
             nf += 1;
@@ -162,7 +182,39 @@ fn oscillation_energy_change(mech: &Mechanism, q: &[f64], timestep: f64) -> f64 
             nl += 1;
         }
     }
-    (last / nl as f64) / (first / nf as f64) - 1.0
+    EnergyRecord {
+        first: first / nf as f64,
+        last: last / nl as f64,
+        rest: rest.energy,
+        kinetic_max,
+    }
+}
+
+#[test]
+fn undamped_spring_part_keeps_its_total_energy() {
+    // At the default 0.25 ms the total energy (kinetic + spring, dominated by the spring energy
+    // the loop stores at rest) of the last second of 10 s is within 1 % of the first's, and the
+    // spring part really moves.
+    let scene = paper_scene();
+    let mut mech = scene.mechanism.clone();
+    mech.spring.joint_damping = 0.0;
+    let e = released_energy(&mech, &deg(&CONFIGURATIONS_DEG[0]), 2.5e-4);
+    let drift = (e.last - e.first).abs() / e.first;
+    println!(
+        "energy {:.6e} J -> {:.6e} J: drift {:.3} % of the total",
+        e.first,
+        e.last,
+        100.0 * drift
+    );
+    assert!(
+        drift < 0.01,
+        "total energy drifted by {:.2} %",
+        100.0 * drift
+    );
+    assert!(
+        e.kinetic_max > 0.1 * (e.first - e.rest),
+        "the spring part must actually move"
+    );
 }
 
 #[test]
@@ -188,8 +240,8 @@ fn oscillation_energy_drift_comes_from_the_internal_force() {
     );
     println!("| step | prototype | relaxed springs |");
     for timestep in [2.5e-4, 5e-4, 1e-3] {
-        let loaded = oscillation_energy_change(&mech, &q, timestep);
-        let free = oscillation_energy_change(&relaxed, &q, timestep);
+        let loaded = released_energy(&mech, &q, timestep).oscillation_change();
+        let free = released_energy(&relaxed, &q, timestep).oscillation_change();
         println!(
             "| {:.2} ms | {:+.1} % | {:+.2} % |",
             timestep * 1e3,

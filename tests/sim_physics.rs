@@ -1,5 +1,5 @@
 //! The rapier2d simulation against the analytic model: settled shapes, force-gauge probe
-//! stiffness, energy of the undamped spring part, bitwise determinism.
+//! stiffness, bitwise determinism (the undamped spring part's energy: `sim_dynamics.rs`).
 
 mod common;
 
@@ -172,57 +172,6 @@ fn near_stretched_loop_reads_as_very_stiff_or_as_motors_giving_way() {
     let weak = probe(&scene, &scene.drive, &q, 2, Point::x());
     assert!(weak.torque_saturated);
     assert!(weak.relative_error().is_none());
-}
-
-#[test]
-fn undamped_spring_part_keeps_its_energy() {
-    // Released from the shape it takes under a 0.58 N load on P3, with the actuators locked and
-    // no damping, the spring part oscillates; the mean total energy (kinetic + spring) of the
-    // last second of 10 s is within 1 % of that of the first.
-    let scene = paper_scene();
-    let mut mech = scene.mechanism.clone();
-    mech.spring.joint_damping = 0.0;
-    let q = deg(&HELD_DEG[0]);
-    let load = PointLoad {
-        point: 2,
-        force: Point::new(0.3, -0.5),
-    };
-    let shape = solve(&mech, &q, Start::Scratch, &[load], &SolveOptions::default()).unwrap();
-    let rest = solve(&mech, &q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
-    let mut sim = Simulation::new(SimSettings::default());
-    let r = sim
-        .add_robot_at(&mech, &scene.drive, Placement::default(), &shape)
-        .unwrap();
-    sim.robots[r].locked = true;
-    let energy = |sim: &Simulation| {
-        sim.robots[r].kinetic_energy(&sim.world) + sim.robots[r].spring_energy(&sim.world)
-    };
-    let (mut first, mut last, mut nf, mut nl) = (0.0, 0.0, 0, 0);
-    let mut kinetic_max: f64 = 0.0;
-    while sim.time < 10.0 {
-        sim.step().unwrap();
-        let e = energy(&sim);
-        kinetic_max = kinetic_max.max(sim.robots[r].kinetic_energy(&sim.world));
-        if sim.time <= 1.0 {
-            first += e;
-            nf += 1;
-        } else if sim.time > 9.0 {
-            last += e;
-            nl += 1;
-        }
-    }
-    let (first, last) = (first / nf as f64, last / nl as f64);
-    let drift = (last - first).abs() / first;
-    println!("energy {first:.6e} J -> {last:.6e} J: drift {:.3} % of the total, {:.1} % of the oscillation energy {:.3e} J", 100.0 * drift, 100.0 * (last - first) / (first - rest.energy), first - rest.energy);
-    assert!(
-        drift < 0.01,
-        "total energy drifted by {:.2} %",
-        100.0 * drift
-    );
-    assert!(
-        kinetic_max > 0.1 * (first - rest.energy),
-        "the spring part must actually move"
-    );
 }
 
 #[test]
