@@ -9,7 +9,8 @@ use common::{deg, paper_scene};
 use flexloop::mechanism::{LoopGeometry, Mechanism, Point};
 use flexloop::sim::{Placement, SimSettings, Simulation};
 use flexloop::statics::{
-    solve, spring_part_mass_matrix, spring_part_modes, Equilibrium, PointLoad, SolveOptions, Start,
+    restore_closure, solve, spring_part_mass_matrix, spring_part_modes, Equilibrium, PointLoad,
+    SolveOptions, Start,
 };
 use nalgebra::DVector;
 
@@ -20,28 +21,34 @@ const CONFIGURATIONS_DEG: [[f64; 4]; 3] = [
     [105.0, -35.0, 80.0, 60.0],
 ];
 
-/// `eq` with its free elastic angles moved by `delta` and put back on the closure by
-/// minimum-norm Gauss–Newton steps.
+/// `eq` with its free elastic angles moved by `delta` and put back on the closure.
 fn displaced(mech: &Mechanism, eq: &Equilibrium, delta: &DVector<f64>) -> Equilibrium {
-    let mut theta: Vec<f64> = eq
+    let moved = eq
         .theta
         .iter()
         .zip(delta.iter())
         .map(|(a, d)| a + d)
         .collect();
-    for _ in 0..20 {
-        let geo = LoopGeometry::new(&mech.spring, eq.tips, &theta);
-        let g = geo.closure_jacobian();
-        let c = geo.closure_residual();
-        let ggt = (&g * g.transpose()).try_inverse().expect("a closable loop");
-        let step = g.transpose() * ggt * DVector::from_vec(vec![c.x, c.y]);
-        theta.iter_mut().zip(step.iter()).for_each(|(t, s)| *t -= s);
-    }
-    let geo = LoopGeometry::new(&mech.spring, eq.tips, &theta);
+    let theta = restore_closure(mech, &eq.tips, moved).expect("a closable loop");
     let mut out = eq.clone();
-    out.theta_e = geo.theta_e();
+    out.theta_e = LoopGeometry::new(&mech.spring, eq.tips, &theta).theta_e();
     out.theta = theta;
     out
+}
+
+/// A world with one undamped prototype-drive robot released at rest in `shape`, its actuators
+/// locked; returns the world and the robot's index.
+fn locked_loop(mech: &Mechanism, shape: &Equilibrium, timestep: f64) -> (Simulation, usize) {
+    let scene = paper_scene();
+    let mut sim = Simulation::new(SimSettings {
+        timestep,
+        ..SimSettings::default()
+    });
+    let r = sim
+        .add_robot_at(mech, &scene.drive, Placement::default(), shape)
+        .unwrap();
+    sim.robots[r].locked = true;
+    (sim, r)
 }
 
 /// The frequency of mode `shape` in the simulated free response started along it, Hz: the
@@ -54,18 +61,10 @@ fn simulated_frequency(
     timestep: f64,
     duration: f64,
 ) -> f64 {
-    let scene = paper_scene();
     // 2 mrad at the largest joint: small enough for the linearisation (the frequency shifts
     // with the square of the amplitude), large against the 1e-12 rad closure noise.
     let start = displaced(mech, eq, &(shape * (2e-3 / shape.amax())));
-    let mut sim = Simulation::new(SimSettings {
-        timestep,
-        ..SimSettings::default()
-    });
-    let r = sim
-        .add_robot_at(mech, &scene.drive, Placement::default(), &start)
-        .unwrap();
-    sim.robots[r].locked = true;
+    let (mut sim, r) = locked_loop(mech, &start, timestep);
     let y = spring_part_mass_matrix(mech, eq) * shape;
     let norm = shape.dot(&y);
     let mut previous: Option<(f64, f64)> = None;
@@ -151,21 +150,13 @@ impl EnergyRecord {
 }
 
 fn released_energy(mech: &Mechanism, q: &[f64], timestep: f64) -> EnergyRecord {
-    let scene = paper_scene();
     let load = PointLoad {
         point: 2,
         force: Point::new(0.3, -0.5),
     };
     let shape = solve(mech, q, Start::Scratch, &[load], &SolveOptions::default()).unwrap();
     let rest = solve(mech, q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
-    let mut sim = Simulation::new(SimSettings {
-        timestep,
-        ..SimSettings::default()
-    });
-    let r = sim
-        .add_robot_at(mech, &scene.drive, Placement::default(), &shape)
-        .unwrap();
-    sim.robots[r].locked = true;
+    let (mut sim, r) = locked_loop(mech, &shape, timestep);
     let (mut first, mut last, mut nf, mut nl) = (0.0, 0.0, 0, 0);
     let mut kinetic_max: f64 = 0.0;
     while sim.time < 10.0 {

@@ -219,6 +219,16 @@ impl Default for GraspProtocol {
     }
 }
 
+impl GraspObject {
+    /// The object's friction coefficient against the links.
+    pub fn friction(&self) -> f64 {
+        match self {
+            GraspObject::Sponge(s) => s.friction,
+            GraspObject::Octagon { friction, .. } => *friction,
+        }
+    }
+}
+
 impl GraspSpec {
     /// Half the object's extent toward the robots, m.
     pub fn half_height(&self) -> f64 {

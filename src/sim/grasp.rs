@@ -42,10 +42,7 @@ pub fn build_grasp_world(
     }
     // A link-object contact takes the smaller coefficient (Min rule): the links must not be
     // the slipperier side, or the material's value would not be the one simulated.
-    let object_friction = match &spec.object {
-        GraspObject::Sponge(s) => s.friction,
-        GraspObject::Octagon { friction, .. } => *friction,
-    };
+    let object_friction = spec.object.friction();
     if scene.simulation.link_friction < object_friction {
         return Err(SimError::Build(format!(
             "{}: link_friction = {} is below the object's friction on links ({}); contacts would take the links' value. Set [simulation] link_friction to at least {}",

@@ -240,11 +240,7 @@ pub fn arch_guess(mech: &Mechanism, tips: &Tips) -> Vec<f64> {
 
 /// Brings `θ` back onto the closure manifold by minimum-norm Gauss–Newton steps
 /// `θ ← θ − Gᵀ(GGᵀ)⁻¹ c`. `None` if it does not converge (the loop cannot be closed from here).
-pub(crate) fn restore_closure(
-    mech: &Mechanism,
-    tips: &Tips,
-    mut theta: Vec<f64>,
-) -> Option<Vec<f64>> {
+pub fn restore_closure(mech: &Mechanism, tips: &Tips, mut theta: Vec<f64>) -> Option<Vec<f64>> {
     let tol = closure_tolerance(mech);
     for _ in 0..40 {
         let geo = LoopGeometry::new(&mech.spring, *tips, &theta);
@@ -324,10 +320,7 @@ fn newton(
     options: &SolveOptions,
 ) -> Result<(Vec<f64>, usize), StaticsError> {
     let k_max = mech.spring.max_rate();
-    let singular = || StaticsError::Singular {
-        distance: (tips.b - tips.a).norm(),
-        reach: mech.spring_reach(),
-    };
+    let singular = || StaticsError::singular(mech, tips);
     let mut ev = evaluate(mech, tips, &theta, loads).ok_or_else(singular)?;
     for iteration in 0..options.max_iterations {
         let rnorm = ev.reduced_gradient_norm() / k_max;
@@ -422,10 +415,7 @@ fn finish(
     iterations: usize,
     loads: &[PointLoad],
 ) -> Result<Equilibrium, StaticsError> {
-    let singular = || StaticsError::Singular {
-        distance: (tips.b - tips.a).norm(),
-        reach: mech.spring_reach(),
-    };
+    let singular = || StaticsError::singular(mech, &tips);
     let ev = evaluate(mech, &tips, &theta, loads).ok_or_else(singular)?;
     let z = null_space_basis(&ev.closure_jacobian).ok_or_else(singular)?;
     let h = lagrangian_hessian(mech, &tips, &theta, loads, ev.multipliers);

@@ -20,10 +20,7 @@ pub(crate) fn run(
 ) -> Result<(Vec<f64>, usize), StaticsError> {
     let k_max = mech.spring.max_rate();
     let k_sum: f64 = mech.spring.spring_rates.iter().sum();
-    let singular = || StaticsError::Singular {
-        distance: (tips.b - tips.a).norm(),
-        reach: mech.spring_reach(),
-    };
+    let singular = || StaticsError::singular(mech, tips);
     let mut gain = 1.0 / k_sum;
     let mut ev = evaluate(mech, tips, &theta, loads).ok_or_else(singular)?;
     for iteration in 0..options.max_iterations {

@@ -10,7 +10,8 @@ mod sensitivity;
 mod stiffness;
 
 pub use equilibrium::{
-    actuator_torques, arch_guess, solve, Equilibrium, SolveOptions, SolverKind, Start, Target,
+    actuator_torques, arch_guess, restore_closure, solve, Equilibrium, SolveOptions, SolverKind,
+    Start, Target,
 };
 pub use linalg::{null_space_basis, sym2_eigenvalues};
 pub use modes::{spring_part_mass_matrix, spring_part_modes, SpringPartMode};
@@ -20,6 +21,16 @@ pub use stiffness::{control_point_stiffness, probe_stiffness, PointStiffness, St
 
 use crate::mechanism::{MechanismError, Point};
 use thiserror::Error;
+
+impl StaticsError {
+    /// The loop is singular (stretched) between `tips`.
+    pub fn singular(mech: &crate::mechanism::Mechanism, tips: &crate::mechanism::Tips) -> Self {
+        StaticsError::Singular {
+            distance: (tips.b - tips.a).norm(),
+            reach: mech.spring_reach(),
+        }
+    }
+}
 
 /// An external force applied at a control point.
 #[derive(Debug, Clone, Copy, PartialEq)]

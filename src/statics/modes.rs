@@ -28,8 +28,13 @@ pub struct SpringPartMode {
 /// The spring part's joint-space mass matrix `M(θ)` over the free elastic angles, with the
 /// actuators held (kg·m²).
 pub fn spring_part_mass_matrix(mech: &Mechanism, eq: &Equilibrium) -> DMatrix<f64> {
-    let s = &mech.spring;
-    let geo = LoopGeometry::new(s, eq.tips, &eq.theta);
+    mass_matrix(
+        &mech.spring,
+        &LoopGeometry::new(&mech.spring, eq.tips, &eq.theta),
+    )
+}
+
+fn mass_matrix(s: &crate::mechanism::SpringPart, geo: &LoopGeometry) -> DMatrix<f64> {
     let psi = geo.link_directions();
     let n = psi.len();
     let du = |k: usize| Point::new(-psi[k].sin(), psi[k].cos());
@@ -61,15 +66,12 @@ pub fn spring_part_modes(
 ) -> Result<Vec<SpringPartMode>, StaticsError> {
     let s = &mech.spring;
     let geo = LoopGeometry::new(s, eq.tips, &eq.theta);
-    let singular = || StaticsError::Singular {
-        distance: (eq.tips.b - eq.tips.a).norm(),
-        reach: s.link_lengths.iter().sum(),
-    };
+    let singular = || StaticsError::singular(mech, &eq.tips);
     let g = geo.closure_jacobian();
     let z = super::null_space_basis(&g).ok_or_else(singular)?;
     let h = geo.energy_hessian() + geo.closure_hessian_weighted(eq.internal_force);
     let kr = z.transpose() * h * &z;
-    let mr = z.transpose() * spring_part_mass_matrix(mech, eq) * &z;
+    let mr = z.transpose() * mass_matrix(s, &geo) * &z;
     // M_r = L Lᵀ; A = L⁻¹ K_r L⁻ᵀ is symmetric with the same eigenvalues ω².
     let chol = mr.cholesky().ok_or_else(singular)?;
     let l = chol.l();

@@ -55,10 +55,7 @@ pub fn sensitivity_for(
     eq: &Equilibrium,
     compliance_points: &[usize],
 ) -> Result<Sensitivity, StaticsError> {
-    let singular = || StaticsError::Singular {
-        distance: (eq.tips.b - eq.tips.a).norm(),
-        reach: mech.spring_reach(),
-    };
+    let singular = || StaticsError::singular(mech, &eq.tips);
     let n = eq.theta.len();
     let geo = LoopGeometry::new(&mech.spring, eq.tips, &eq.theta);
     let g = geo.closure_jacobian();

@@ -69,10 +69,7 @@ pub fn control_point_stiffness(
             min_eigenvalue: eq.min_reduced_eigenvalue,
         });
     }
-    let singular = || StaticsError::Singular {
-        distance: (eq.tips.b - eq.tips.a).norm(),
-        reach: mech.spring_reach(),
-    };
+    let singular = || StaticsError::singular(mech, &eq.tips);
     let geo = LoopGeometry::new(&mech.spring, eq.tips, &eq.theta);
     let z = null_space_basis(&geo.closure_jacobian()).ok_or_else(singular)?;
     let hessian = match method {
