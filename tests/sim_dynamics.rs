@@ -209,36 +209,41 @@ fn undamped_spring_part_keeps_its_total_energy() {
 }
 
 #[test]
-fn oscillation_energy_drift_comes_from_the_internal_force() {
-    // The energy table of the README. The undamped loop's oscillation energy grows at a rate
-    // proportional to the step; with rest angles equal to the rest shape's (no spring torque and
-    // no internal force at rest, the same masses, frequencies within a few per cent) the drift
-    // all but vanishes. The growth is the closing joint's internal force doing work in rapier's
-    // step, not the springs' explicit torques (which alone would be symplectic).
+fn undamped_spring_part_keeps_its_oscillation_energy() {
+    // The energy table of the README: the oscillation energy (the total less the rest shape's
+    // spring energy) of the undamped, actuator-locked loop released from a 0.58 N load on P3,
+    // its last second of 10 s against its first, at three configurations and three steps.
+    // Asserted at the default 0.25 ms step: within 1 % at every configuration (the issue's
+    // bound). Before the internal-force pair, the velocity-product correction and the closure
+    // tangent energy (src/sim/robot.rs, src/sim/inertia.rs) the first configuration gained
+    // 44 % at 0.25 ms and 582 % at 1 ms.
     let scene = paper_scene();
     let mut mech = scene.mechanism.clone();
     mech.spring.joint_damping = 0.0;
-    let q = deg(&CONFIGURATIONS_DEG[0]);
-    let rest = solve(&mech, &q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
-    let mut relaxed = mech.clone();
-    relaxed.spring.rest_angles = rest.theta_e.clone();
-    let relaxed_rest = solve(&relaxed, &q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
-    assert!(relaxed_rest.internal_force.norm() < 1e-9);
-    println!(
-        "internal force at rest: {:.3} N (prototype), {:.1e} N (relaxed springs)",
-        rest.internal_force.norm(),
-        relaxed_rest.internal_force.norm()
-    );
-    println!("| step | prototype | relaxed springs |");
-    for timestep in [2.5e-4, 5e-4, 1e-3] {
-        let loaded = released_energy(&mech, &q, timestep).oscillation_change();
-        let free = released_energy(&relaxed, &q, timestep).oscillation_change();
+    println!("| configuration (deg) | 0.25 ms | 0.5 ms | 1 ms |");
+    for q_deg in CONFIGURATIONS_DEG {
+        let q = deg(&q_deg);
+        let changes: Vec<f64> = [2.5e-4, 5e-4, 1e-3]
+            .iter()
+            .map(|&dt| {
+                let e = released_energy(&mech, &q, dt);
+                assert!(
+                    e.kinetic_max > 0.1 * (e.first - e.rest),
+                    "the spring part must actually move"
+                );
+                e.oscillation_change()
+            })
+            .collect();
         println!(
-            "| {:.2} ms | {:+.1} % | {:+.2} % |",
-            timestep * 1e3,
-            100.0 * loaded,
-            100.0 * free
+            "| {q_deg:?} | {:+.3} % | {:+.3} % | {:+.3} % |",
+            100.0 * changes[0],
+            100.0 * changes[1],
+            100.0 * changes[2]
         );
-        assert!(loaded > 0.0 && free.abs() < 0.1 * loaded);
+        assert!(
+            changes[0].abs() < 0.01,
+            "at {q_deg:?} the oscillation energy changed by {:+.2} % in 10 s at 0.25 ms",
+            100.0 * changes[0]
+        );
     }
 }

@@ -10,6 +10,7 @@
 mod contacts;
 pub mod emulator;
 pub mod grasp;
+mod inertia;
 mod object;
 mod probe;
 mod rig;
@@ -199,7 +200,7 @@ impl Simulation {
     /// The internal force robot `robot`'s loop carries, read off its closing joint in the last
     /// step, in the robot's frame, N (see [`SimRobot::internal_force`]).
     pub fn internal_force(&self, robot: usize) -> crate::mechanism::Point {
-        self.robots[robot].internal_force(&self.world, self.substep())
+        self.robots[robot].internal_force()
     }
 
     /// The length of one solver substep, s: joint and contact impulses are per substep.
@@ -256,6 +257,10 @@ impl Simulation {
         }
         self.apply_object_forces();
         self.world.step();
+        let substep = self.substep();
+        for r in &mut self.robots {
+            r.absorb_closing_force(&self.world, substep);
+        }
         self.time += dt;
         self.steps += 1;
         for (_, b) in self.world.bodies.iter() {

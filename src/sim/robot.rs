@@ -68,6 +68,11 @@ pub struct SimRobot {
     pub saturated_steps: u64,
     /// Each actuated joint's motor torque in the last step, N·m.
     pub efforts: Vec<f64>,
+    /// The loop's internal force carried as an applied force pair at `J_Ne` (world frame, the
+    /// force on the last spring link; the right tip link takes the opposite): the closing
+    /// joint's total force of the step before, so the joint's own impulse carries only its
+    /// change over one step (see [`SimRobot::apply_spring_torques`]).
+    pub closing_force: Vector,
     /// Whether each actuated joint's motor was at its torque limit in the last step.
     pub saturated: Vec<bool>,
 }
@@ -245,6 +250,8 @@ impl SimRobot {
             saturated_steps: 0,
             efforts: vec![0.0; m.actuated_joint_count()],
             saturated: vec![false; m.actuated_joint_count()],
+            // The start shape's internal force: −λ acts on the spring part.
+            closing_force: vec(-placement.rotate_to_world(start.internal_force)),
         };
         robot.settle_layout(world, start)?;
         Ok(robot)
@@ -403,24 +410,38 @@ impl SimRobot {
         out
     }
 
-    /// The internal force the loop carries, read off the closing joint at `J_Ne`, in the
-    /// robot's own frame (the analytic model's), N: the counterpart of
-    /// [`Equilibrium::internal_force`] `λ`, so `−λ` is the force the right chain's tip exerts on
-    /// the spring part. Rapier stores the joint's last impulse in the basis of its first frame
-    /// (the last spring link's), from the last solver substep; divided by that substep's length
-    /// `substep` it is the force on that link. One step's reading dithers with the servos'
-    /// encoder-count limit cycle (up to 0.7 % at the prototype's resolution); its mean over tens
-    /// of milliseconds is the static force.
-    pub fn internal_force(&self, world: &PhysicsWorld, substep: f64) -> Point {
+    /// The internal force the loop carried at `J_Ne` in the last step, in the robot's own frame
+    /// (the analytic model's), N: the counterpart of [`Equilibrium::internal_force`] `λ`, so
+    /// `−λ` is the force the right chain's tip exerts on the spring part. It is
+    /// [`SimRobot::closing_force`] once the step's joint impulse has been absorbed into it. One
+    /// step's reading dithers with the servos' encoder-count limit cycle (up to 0.7 % at the
+    /// prototype's resolution); its mean over tens of milliseconds is the static force.
+    pub fn internal_force(&self) -> Point {
+        // Force on the spring part is −λ; λ is expressed in the robot's frame.
+        -self.placement.rotate_to_local(point(self.closing_force))
+    }
+
+    /// The force the closing joint's own impulse put on the last spring link in the last
+    /// step, world frame, N. Rapier stores the joint's last impulse in the basis of its first
+    /// frame (the last spring link's), from the last solver substep; divided by that substep's
+    /// length it is a force.
+    fn closing_impulse_force(&self, world: &PhysicsWorld, substep: f64) -> Vector {
         let Some(joint) = world.impulse_joints.get(self.closing_joint) else {
-            return Point::new(f64::NAN, f64::NAN);
+            return Vector::new(f64::NAN, f64::NAN);
         };
         let psi = Self::body_angle(world, *self.spring_links.last().unwrap());
         let (s, c) = psi.sin_cos();
-        let local = Point::new(joint.impulses[0], joint.impulses[1]) / substep;
-        let world_force = Point::new(c * local.x - s * local.y, s * local.x + c * local.y);
-        // Force on the spring part is −λ; λ is expressed in the robot's frame.
-        -self.placement.rotate_to_local(world_force)
+        let local = Vector::new(joint.impulses[0], joint.impulses[1]) / substep;
+        Vector::new(c * local.x - s * local.y, s * local.x + c * local.y)
+    }
+
+    /// After a step: the closing joint's force of that step becomes the applied force pair of
+    /// the next (see [`SimRobot::apply_spring_torques`]).
+    pub fn absorb_closing_force(&mut self, world: &PhysicsWorld, substep: f64) {
+        let residual = self.closing_impulse_force(world, substep);
+        if residual.x.is_finite() && residual.y.is_finite() {
+            self.closing_force += residual;
+        }
     }
 
     /// The analytic model of this robot at its servo targets: the equilibrium (from scratch) and
@@ -493,14 +514,40 @@ impl SimRobot {
     }
 
     /// Applies the coil springs and dampers of the elastic joints as body torques for the next
-    /// step: `τ = −k(θ − θ0) − c θ̇`, `+τ` on the child body and `−τ` on the parent.
+    /// step, `τ = −k(θ − θ0) − c θ̇`, `+τ` on the child body and `−τ` on the parent, and the
+    /// loop's internal force as the force pair [`SimRobot::closing_force`] at `J_Ne`.
+    ///
+    /// The pair is what keeps the undamped spring part's energy: rapier divides applied forces
+    /// by the multibody's mass matrix augmented with `dt ×` its linearised Coriolis terms, but
+    /// a joint impulse by the plain mass matrix. The spring torques that the internal force
+    /// balances would otherwise leave a residual linear in the velocities and proportional to
+    /// `dt λ`, which pumps energy into the lowest mode. Applied as a force, the internal force
+    /// takes the spring torques' path, and the closing joint corrects only its change over
+    /// one step.
     pub fn apply_spring_torques(&self, world: &mut PhysicsWorld) {
+        let last = *self.spring_links.last().unwrap();
+        let tip = *self.right_links.last().unwrap();
+        let len = *self
+            .mechanism
+            .spring
+            .link_lengths
+            .last()
+            .expect("spring links");
+        let at = world.bodies[last]
+            .position()
+            .transform_point(Vector::new(len, 0.0));
+        if let Some(link) = world.multibody_joints.rigid_body_link(self.ground).copied() {
+            if let Some(mb) = world.multibody_joints.get_multibody_mut(link.multibody) {
+                super::inertia::restore_closure_tangent_energy(mb, &world.bodies, last, tip, at);
+            }
+        }
         let angles = self.elastic_angles(world);
         let s = &self.mechanism.spring;
         let pairs = self.elastic_joint_bodies();
         for h in self.all_links() {
             if let Some(b) = world.bodies.get_mut(h) {
                 b.reset_torques(false);
+                b.reset_forces(false);
             }
         }
         for (i, (parent, child)) in pairs.into_iter().enumerate() {
@@ -508,6 +555,24 @@ impl SimRobot {
             let tau = -s.spring_rates[i] * (angles[i] - s.rest_angles[i]) - s.joint_damping * rate;
             world.bodies[child].add_torque(tau, false);
             world.bodies[parent].add_torque(-tau, false);
+        }
+        if let Some(link) = world.multibody_joints.rigid_body_link(self.ground).copied() {
+            if let Some(mb) = world.multibody_joints.get_multibody(link.multibody) {
+                super::inertia::add_velocity_product_correction(
+                    mb,
+                    &mut world.bodies,
+                    world.integration_parameters.dt,
+                );
+            }
+        }
+        let f = self.closing_force;
+        for (h, force) in [(last, f), (tip, -f)] {
+            let b = &mut world.bodies[h];
+            // The moment arm from the body's centre of mass, taken from its pose: rapier's
+            // cached world centre of mass is stale until the first step after the layout.
+            let com = b.position().transform_point(b.local_center_of_mass());
+            b.add_force(force, false);
+            b.add_torque((at - com).perp_dot(force), false);
         }
     }
 
