@@ -23,6 +23,7 @@
 //! with the drive's torque limit; the motors' rotor inertia through the gear is the joints'
 //! armature.
 
+use super::inertia::LoopInertia;
 use super::servo::{Servo, ServoSettings};
 use super::SimError;
 use crate::mechanism::{wrap_angle, DriveModel, Mechanism, Placement, Point};
@@ -75,6 +76,9 @@ pub struct SimRobot {
     pub closing_force: Vector,
     /// Whether each actuated joint's motor was at its torque limit in the last step.
     pub saturated: Vec<bool>,
+    /// The multibody's tree, masses and closing-joint ends, for the energy corrections of
+    /// [`SimRobot::apply_spring_torques`].
+    inertia: LoopInertia,
 }
 
 fn vec(p: Point) -> Vector {
@@ -252,6 +256,7 @@ impl SimRobot {
             saturated: vec![false; m.actuated_joint_count()],
             // The start shape's internal force: −λ acts on the spring part.
             closing_force: vec(-placement.rotate_to_world(start.internal_force)),
+            inertia: LoopInertia::default(),
         };
         robot.settle_layout(world, start)?;
         Ok(robot)
@@ -325,6 +330,11 @@ impl SimRobot {
         }
         mb.forward_kinematics(&world.bodies, false);
         mb.update_rigid_bodies(&mut world.bodies, false);
+        let last = *self.spring_links.last().expect("spring links");
+        let tip = *self.right_links.last().expect("right links");
+        self.inertia = LoopInertia::new(mb, &world.bodies, last, tip).ok_or_else(|| {
+            SimError::Build("the closing joint's links are not in the multibody".into())
+        })?;
         for h in self.all_links() {
             if let Some(b) = world.bodies.get_mut(h) {
                 b.set_linvel(Vector::ZERO, true);
@@ -536,11 +546,6 @@ impl SimRobot {
         let at = world.bodies[last]
             .position()
             .transform_point(Vector::new(len, 0.0));
-        if let Some(link) = world.multibody_joints.rigid_body_link(self.ground).copied() {
-            if let Some(mb) = world.multibody_joints.get_multibody_mut(link.multibody) {
-                super::inertia::restore_closure_tangent_energy(mb, &world.bodies, last, tip, at);
-            }
-        }
         let angles = self.elastic_angles(world);
         let s = &self.mechanism.spring;
         let pairs = self.elastic_joint_bodies();
@@ -557,12 +562,9 @@ impl SimRobot {
             world.bodies[parent].add_torque(-tau, false);
         }
         if let Some(link) = world.multibody_joints.rigid_body_link(self.ground).copied() {
-            if let Some(mb) = world.multibody_joints.get_multibody(link.multibody) {
-                super::inertia::add_velocity_product_correction(
-                    mb,
-                    &mut world.bodies,
-                    world.integration_parameters.dt,
-                );
+            if let Some(mb) = world.multibody_joints.get_multibody_mut(link.multibody) {
+                let dt = world.integration_parameters.dt;
+                self.inertia.correct(mb, &mut world.bodies, at, dt);
             }
         }
         let f = self.closing_force;
