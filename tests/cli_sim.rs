@@ -67,6 +67,25 @@ fn speed_json_has_the_documented_fields() {
 }
 
 #[test]
+fn speed_runs_a_grasp_scenes_whole_protocol() {
+    // A [grasp] scene is timed over its whole protocol: settle, close and hold (0.3 + 1.0 +
+    // 0.5 s in the octagon scene) and the pull after them, at the scene's 0.5 ms step.
+    let (code, out, err) = flexloop(&["speed", "scenes/grasp-octagon-i.toml", "--json"]);
+    assert_eq!(code, 0, "{err}");
+    let v: Value = serde_json::from_str(out.trim()).unwrap();
+    let dt = v["timestep_s"].as_f64().unwrap();
+    assert_eq!(dt, 5e-4);
+    let simulated = v["steps"].as_f64().unwrap() * dt;
+    assert!(simulated > 1.8, "the protocol ran {simulated} s");
+    let (rate, factor) = (
+        v["steps_per_second"].as_f64().unwrap(),
+        v["realtime_factor"].as_f64().unwrap(),
+    );
+    assert!((factor / rate - dt).abs() < 1e-12 && factor > 0.0);
+    assert!(v["planning_s"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
 fn bad_probe_and_speed_input_exits_2() {
     for (args, needle) in [
         (

@@ -213,8 +213,8 @@ fn undamped_spring_part_keeps_its_oscillation_energy() {
     // The energy table of the README: the oscillation energy (the total less the rest shape's
     // spring energy) of the undamped, actuator-locked loop released from a 0.58 N load on P3,
     // its last second of 10 s against its first, at three configurations and three steps.
-    // Asserted at the default 0.25 ms step: within 1 % at every configuration (the issue's
-    // bound). Before the internal-force pair, the velocity-product correction and the closure
+    // Asserted at the robot and sponge scenes' 0.25 ms step and the octagon scenes' 0.5 ms:
+    // within 1 % at every configuration. Before the internal-force pair, the velocity-product correction and the closure
     // tangent energy (src/sim/robot.rs, src/sim/inertia.rs) the first configuration gained
     // 44 % at 0.25 ms and 582 % at 1 ms.
     let scene = paper_scene();
@@ -240,10 +240,12 @@ fn undamped_spring_part_keeps_its_oscillation_energy() {
             100.0 * changes[1],
             100.0 * changes[2]
         );
-        assert!(
-            changes[0].abs() < 0.01,
-            "at {q_deg:?} the oscillation energy changed by {:+.2} % in 10 s at 0.25 ms",
-            100.0 * changes[0]
-        );
+        for (change, step) in changes.iter().zip(["0.25 ms", "0.5 ms"]) {
+            assert!(
+                change.abs() < 0.01,
+                "at {q_deg:?} the oscillation energy changed by {:+.2} % in 10 s at {step}",
+                100.0 * change
+            );
+        }
     }
 }

@@ -56,39 +56,48 @@ fn upside_down() -> Placement {
 #[test]
 fn settled_simulation_matches_the_analytic_equilibrium() {
     // 5e-4 rad is the contract; the encoder resolution (3.07e-5 rad) and the servo dead band
-    // put the floor near 5e-5 rad.
+    // put the floor near 5e-5 rad. At the robot scenes' 0.25 ms step and the octagon grasp
+    // scenes' 0.5 ms.
     let scene = paper_scene();
     let mech = &scene.mechanism;
-    let mut worst: f64 = 0.0;
-    for q_deg in HELD_DEG {
-        let q = deg(&q_deg);
-        let eq = solve(mech, &q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
-        let torques = actuator_torques(mech, &eq).unwrap();
-        assert!(
-            torques
-                .iter()
-                .all(|t| t.abs() < scene.drive.joint_torque_limit()),
-            "{q_deg:?}: {torques:?}"
+    for timestep in [2.5e-4, 5e-4] {
+        let mut worst: f64 = 0.0;
+        for q_deg in HELD_DEG {
+            let q = deg(&q_deg);
+            let eq = solve(mech, &q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
+            let torques = actuator_torques(mech, &eq).unwrap();
+            assert!(
+                torques
+                    .iter()
+                    .all(|t| t.abs() < scene.drive.joint_torque_limit()),
+                "{q_deg:?}: {torques:?}"
+            );
+            let mut sim = Simulation::new(SimSettings {
+                timestep,
+                ..SimSettings::default()
+            });
+            let r = sim
+                .add_robot(mech, &scene.drive, Placement::default(), &q)
+                .unwrap();
+            sim.run_for(1.5).unwrap();
+            let saturated = sim.robots[r].saturated_steps;
+            sim.run_for(0.5).unwrap();
+            let theta = sim.robots[r].elastic_angles(&sim.world);
+            let err = max_abs_diff(&theta, &eq.theta_e);
+            assert!(
+                err < 5e-4,
+                "{q_deg:?}: sim {theta:?} vs analytic {:?} ({err:.2e} rad)",
+                eq.theta_e
+            );
+            worst = worst.max(err);
+            // Held without reaching the torque limit once settled.
+            assert_eq!(sim.robots[r].saturated_steps, saturated, "{q_deg:?}");
+        }
+        println!(
+            "largest elastic-angle difference at {:.2} ms, simulation vs analytic: {worst:.2e} rad",
+            timestep * 1e3
         );
-        let mut sim = Simulation::new(SimSettings::default());
-        let r = sim
-            .add_robot(mech, &scene.drive, Placement::default(), &q)
-            .unwrap();
-        sim.run_for(1.5).unwrap();
-        let saturated = sim.robots[r].saturated_steps;
-        sim.run_for(0.5).unwrap();
-        let theta = sim.robots[r].elastic_angles(&sim.world);
-        let err = max_abs_diff(&theta, &eq.theta_e);
-        assert!(
-            err < 5e-4,
-            "{q_deg:?}: sim {theta:?} vs analytic {:?} ({err:.2e} rad)",
-            eq.theta_e
-        );
-        worst = worst.max(err);
-        // Held without reaching the torque limit once settled.
-        assert_eq!(sim.robots[r].saturated_steps, saturated, "{q_deg:?}");
     }
-    println!("largest elastic-angle difference, simulation vs analytic: {worst:.2e} rad");
 }
 
 #[test]

@@ -8,9 +8,10 @@ use std::path::PathBuf;
 
 #[derive(Debug, Args)]
 pub struct SpeedArgs {
-    /// Scene file (TOML) with [[robots]].
+    /// Scene file (TOML): its [[robots]] world is stepped, or a [grasp] scene's whole protocol
+    /// is run (its length sets the steps).
     scene: PathBuf,
-    /// Timed steps.
+    /// Timed steps ([[robots]] scenes).
     #[arg(long, default_value_t = 10_000)]
     steps: u64,
     /// Untimed warm-up steps.
@@ -26,9 +27,15 @@ pub fn run(a: &SpeedArgs) -> Result<()> {
         anyhow::bail!("--steps must be at least 1");
     }
     let scene = args::load_scene(&a.scene)?;
-    let mut sim = Simulation::from_scene(&scene)?;
-    let report = measure_speed(&mut sim, a.steps, a.warmup)
-        .with_context(|| format!("simulating {}", a.scene.display()))?;
+    let report = match &scene.grasp {
+        Some(grasp) => flexloop::regress::grasp_speed(&scene, grasp)
+            .with_context(|| format!("running the grasp of {}", a.scene.display()))?,
+        None => {
+            let mut sim = Simulation::from_scene(&scene)?;
+            measure_speed(&mut sim, a.steps, a.warmup)
+                .with_context(|| format!("simulating {}", a.scene.display()))?
+        }
+    };
     if a.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
@@ -41,6 +48,9 @@ pub fn run(a: &SpeedArgs) -> Result<()> {
             report.time_per_step_us,
             report.realtime_factor
         );
+        if let Some(p) = report.planning_s {
+            println!("  (the whole grasp protocol, nothing recorded; planning took {p:.3} s more)");
+        }
     }
     Ok(())
 }

@@ -165,6 +165,35 @@ pub fn simulate_grasp(
     Ok(run_grasp(scene, grasp, &plan, &mut rig, rec)?)
 }
 
+/// How fast a grasp scene simulates: the grasp is planned (timed apart), then its world built
+/// and the whole protocol (approach, close, hold, disturbances) run through the rig port with
+/// nothing recorded; steps are the run's simulated time over the scene's step.
+pub fn grasp_speed(
+    scene: &scene::Scene,
+    grasp: &scene::GraspSpec,
+) -> Result<crate::sim::SpeedReport, RunError> {
+    let start = std::time::Instant::now();
+    let plan = GraspPlan::new(scene, grasp)?;
+    let planning = start.elapsed().as_secs_f64();
+    let start = std::time::Instant::now();
+    let world = crate::sim::build_grasp_world(scene, grasp, &plan.q_start)?;
+    let mut rig =
+        crate::sim::SimRig::new(world, &crate::sim::GRASP_ROBOTS, 1.0 / scene.control_rate)?;
+    let run = run_grasp(
+        scene,
+        grasp,
+        &plan,
+        &mut rig,
+        &mut crate::experiment::NoRecorder,
+    )?;
+    let dt = scene.simulation.timestep;
+    let steps = (run.time_s / dt).round() as u64;
+    let mut report =
+        crate::sim::SpeedReport::from_wall_time(steps, dt, start.elapsed().as_secs_f64());
+    report.planning_s = Some(planning);
+    Ok(report)
+}
+
 /// Builds one robot of the scene's mechanism driven by `drive`, at rest holding `q`, in the
 /// scene's simulated world, and runs the force-gauge probe of control point `point` (0-based)
 /// along `direction` through the rig port at the scene's control rate, recording to `rec`.

@@ -17,6 +17,24 @@ pub struct SpeedReport {
     pub realtime_factor: f64,
     /// The world's time step, s.
     pub timestep_s: f64,
+    /// Wall time spent planning before the timed steps (grasp scenes), s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub planning_s: Option<f64>,
+}
+
+impl SpeedReport {
+    /// The report for `steps` steps of `timestep` seconds that took `wall` seconds.
+    pub fn from_wall_time(steps: u64, timestep: f64, wall: f64) -> SpeedReport {
+        let wall = wall.max(1e-12);
+        SpeedReport {
+            steps,
+            steps_per_second: steps as f64 / wall,
+            time_per_step_us: 1e6 * wall / steps.max(1) as f64,
+            realtime_factor: steps as f64 * timestep / wall,
+            timestep_s: timestep,
+            planning_s: None,
+        }
+    }
 }
 
 /// Steps `warmup` steps untimed, then `steps` timed steps.
@@ -32,13 +50,9 @@ pub fn measure_speed(
     for _ in 0..steps {
         sim.step()?;
     }
-    let wall = start.elapsed().as_secs_f64().max(1e-12);
-    let dt = sim.settings().timestep;
-    Ok(SpeedReport {
+    Ok(SpeedReport::from_wall_time(
         steps,
-        steps_per_second: steps as f64 / wall,
-        time_per_step_us: 1e6 * wall / steps as f64,
-        realtime_factor: steps as f64 * dt / wall,
-        timestep_s: dt,
-    })
+        sim.settings().timestep,
+        start.elapsed().as_secs_f64(),
+    ))
 }
