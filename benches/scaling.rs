@@ -1,8 +1,9 @@
 //! How cost grows with the robot: the statics (equilibrium from scratch plus the stiffness at
 //! every spring link's midpoint), a planner solve for the paper's distribution (ii) against
 //! the number of elastic joints (6, 12, 24, 48, the same spring part cut finer:
-//! `Mechanism::with_elastic_joints`), and one simulation step against the number of
-//! prototypes in a world (1, 2, 4, 8, side by side, not touching).
+//! `Mechanism::with_elastic_joints`), one simulation step of one such robot (0.25 ms), and one
+//! simulation step against the number of prototypes in a world (1, 2, 4, 8, side by side, not
+//! touching).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use flexloop::control::Planner;
@@ -67,6 +68,19 @@ fn scaling(c: &mut Criterion) {
         let planner = Planner::new(&mech, scene.planner_limits);
         group.bench_with_input(BenchmarkId::from_parameter(ne), &planner, |b, planner| {
             b.iter(|| planner.plan(black_box(request)).unwrap())
+        });
+    }
+    group.finish();
+
+    let mut group = c.benchmark_group("sim_step_elastic_joints");
+    for ne in ELASTIC_JOINTS {
+        let mech = scene.mechanism.with_elastic_joints(ne).unwrap();
+        let mut sim = Simulation::new(SimSettings::default());
+        sim.add_robot(&mech, &scene.drive, Placement::default(), &q)
+            .unwrap();
+        sim.run_for(0.05).unwrap();
+        group.bench_function(BenchmarkId::from_parameter(ne), |b| {
+            b.iter(|| sim.step().unwrap())
         });
     }
     group.finish();

@@ -6,6 +6,7 @@ mod common;
 
 use common::{deg, paper_scene};
 use flexloop::mechanism::{LoopGeometry, MechanismError};
+use flexloop::sim::{Placement, SimSettings, Simulation};
 use flexloop::statics::{control_point_stiffness, solve, SolveOptions, Start, StiffnessMethod};
 
 #[test]
@@ -73,4 +74,34 @@ fn a_loop_that_cannot_move_is_refused() {
         m.with_elastic_joints(3),
         Err(MechanismError::TooFewElasticJoints { requested: 3 })
     );
+}
+
+#[test]
+fn refined_loops_settle_in_simulation_at_the_analytic_shape() {
+    // Released at their analytic equilibrium with the scene's damping, 12- and 24-joint loops
+    // hold it within the 5e-4 rad contract of the prototype's settle test. (Before the dampers
+    // were made implicit a 12-joint loop shook itself apart within 5 ms: an explicit damper
+    // needs c dt / I < 2, and its 23 mm links have I = 3.9e-7 kg·m² against c = 0.004.)
+    let scene = paper_scene();
+    let q = deg(&[90.0, -30.0, 90.0, 30.0]);
+    for ne in [12, 24] {
+        let mech = scene.mechanism.with_elastic_joints(ne).unwrap();
+        let mut sim = Simulation::new(SimSettings::default());
+        let r = sim
+            .add_robot(&mech, &scene.drive, Placement::default(), &q)
+            .unwrap();
+        sim.run_for(1.0).unwrap();
+        let (eq, _) = sim.robots[r].model_at_targets().unwrap();
+        let theta = sim.robots[r].elastic_angles(&sim.world);
+        let err = theta
+            .iter()
+            .zip(&eq.theta_e)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        println!("{ne} joints: largest elastic-angle difference after 1 s {err:.2e} rad");
+        assert!(
+            err < 5e-4,
+            "{ne} joints: {err:.2e} rad from the analytic shape"
+        );
+    }
 }

@@ -9,15 +9,20 @@
 //! turned by π so that its angle is `θENe` itself (0 when straight, far from the ±π wrap of
 //! impulse-joint angles).
 //!
-//! Elastic joints carry the coil spring and its damper, `τ = −k(θ − θ0) − c θ̇` in N·m/rad, which
-//! flexloop applies itself every step as equal and opposite torques on the two bodies of the
-//! joint; rapier's integrator (semi-implicit Euler) then treats it symplectically. Neither of
+//! Elastic joints carry the coil spring and its damper, `τ = −k(θ − θ0) − c θ̇` in N·m/rad. The
+//! spring flexloop applies itself every step as equal and opposite torques on the two bodies of
+//! the joint; rapier's integrator (semi-implicit Euler) then treats it symplectically. The damper
+//! is implicit: the multibody's joint damping on `J_1..J_(Ne−1)` and a force-based velocity
+//! motor on the closing joint at `J_Ne`. An explicit damper is stable only while
+//! `c dt / I < 2`, which the refined loops' short links break (at 12 joints
+//! `0.004 × 0.25 ms / 3.9e-7 kg·m² = 2.6`: the loop shook itself apart in 5 ms). Neither of
 //! rapier's own options is exact here: its multibody joint spring is integrated by backward
 //! Euler (`−k(q − rest) − k dt v⁺`), a numerical damping of `k dt` that would drain the energy of
 //! an undamped spring part within seconds, and the force-based motor of a joint between links of
 //! one multibody measures the angle error as `sin(θ/2)`, half the stiffness and not linear. The
 //! explicit spring is stable while `ω dt ≪ 2` (ω ≈ 80 rad/s for the prototype's 50 mm links).
-//! The multibody's default joint damping is replaced everywhere by the scene's values.
+//! The multibody's default joint damping is replaced everywhere by the scene's values (zero on
+//! the actuated joints, whose servos damp them).
 //!
 //! Actuated joints are driven by [`super::servo::Servo`]s through force-based velocity motors
 //! with the drive's torque limit; the motors' rotor inertia through the gear is the joints'
@@ -214,11 +219,21 @@ impl SimRobot {
         // Loop closure at J_Ne (its coil spring is applied as body torques).
         let last_len = *m.spring.link_lengths.last().expect("spring links");
         let tip_len = *m.right.link_lengths.last().expect("right links");
-        let closing = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
+        // Its damper is the joint's velocity motor (force based: a torque −c θ̇ENe), which
+        // rapier's solver treats implicitly, like the multibody's damping of the other
+        // elastic joints.
+        // An undamped loop gets no motor: with a zero gain the motor still damped the undamped
+        // loop's oscillation (−4.7 % of its energy in 10 s, measured).
+        let mut closing = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
             .local_frame1(Pose::translation(last_len, 0.0))
             .local_frame2(Pose::new(Vector::new(tip_len, 0.0), std::f64::consts::PI))
-            .contacts_enabled(false)
-            .build();
+            .contacts_enabled(false);
+        if m.spring.joint_damping > 0.0 {
+            closing = closing
+                .motor_model(JointAxis::AngX, MotorModel::ForceBased)
+                .motor_velocity(JointAxis::AngX, 0.0, m.spring.joint_damping);
+        }
+        let closing = closing.build();
         let closing_joint = world.insert_impulse_joint(
             *spring_links.last().expect("spring links"),
             *right_links.last().expect("right links"),
@@ -283,8 +298,9 @@ impl SimRobot {
         for (i, &h) in self.right_links.iter().enumerate() {
             coords.push((h, start.q[nl + i], false, 0.0, armature));
         }
+        let damping = self.mechanism.spring.joint_damping;
         for (k, &h) in self.spring_links.iter().enumerate() {
-            coords.push((h, start.theta[k], true, 0.0, 0.0));
+            coords.push((h, start.theta[k], true, damping, 0.0));
         }
         let (mb_index, _) = {
             let link = world
@@ -523,9 +539,10 @@ impl SimRobot {
         pairs
     }
 
-    /// Applies the coil springs and dampers of the elastic joints as body torques for the next
-    /// step, `τ = −k(θ − θ0) − c θ̇`, `+τ` on the child body and `−τ` on the parent, and the
-    /// loop's internal force as the force pair [`SimRobot::closing_force`] at `J_Ne`.
+    /// Applies the coil springs of the elastic joints as body torques for the next step,
+    /// `τ = −k(θ − θ0)`, `+τ` on the child body and `−τ` on the parent (their dampers are
+    /// implicit, set up when the robot is built), and the loop's internal force as the force
+    /// pair [`SimRobot::closing_force`] at `J_Ne`.
     ///
     /// The pair is what keeps the undamped spring part's energy: rapier divides applied forces
     /// by the multibody's mass matrix augmented with `dt ×` its linearised Coriolis terms, but
@@ -556,8 +573,7 @@ impl SimRobot {
             }
         }
         for (i, (parent, child)) in pairs.into_iter().enumerate() {
-            let rate = world.bodies[child].angvel() - world.bodies[parent].angvel();
-            let tau = -s.spring_rates[i] * (angles[i] - s.rest_angles[i]) - s.joint_damping * rate;
+            let tau = -s.spring_rates[i] * (angles[i] - s.rest_angles[i]);
             world.bodies[child].add_torque(tau, false);
             world.bodies[parent].add_torque(-tau, false);
         }
