@@ -72,8 +72,14 @@ fn temp_dir(tag: &str) -> PathBuf {
     d
 }
 
+/// Sponge (i)'s scene without its comparison with (ii), which these suites do not hold.
 fn sponge_text() -> String {
-    std::fs::read_to_string(crate_path("scenes/grasp-sponge-i.toml")).unwrap()
+    std::fs::read_to_string(crate_path("scenes/grasp-sponge-i.toml"))
+        .unwrap()
+        .replace(
+            "[{ value = 2.7215, tolerance = 0.272 }, { above = \"grasp-sponge-ii\" }]",
+            "{ value = 2.7215, tolerance = 0.272 }",
+        )
 }
 
 fn write(dir: &Path, name: &str, text: &str) {
@@ -337,4 +343,58 @@ fn a_grasp_without_the_observer_runs_to_the_hold_and_says_what_it_skipped() {
     )));
     // The rig is left inactive.
     assert_eq!(blind.lifecycle(), flexloop::rig::Lifecycle::Inactive);
+}
+
+#[test]
+fn expectations_may_compare_scenes_and_name_a_missing_one() {
+    // The octagon scenes with relations between them: (ii)'s margin above (i)'s (the paper's
+    // octagon ordering, which the present set-up does not give: a failing check), (i)'s
+    // squeeze above (ii)'s (true: its centre is stiffer), and one naming a scene that is not in
+    // the suite.
+    let dir = temp_dir("relations");
+    let text = |n: &str| std::fs::read_to_string(crate_path(&format!("scenes/{n}.toml"))).unwrap();
+    write(
+        &dir,
+        "grasp-octagon-i.toml",
+        &text("grasp-octagon-i").replace(
+            "contact_points = { min = 2 }",
+            "contact_points = { min = 2 }\nsqueeze_force_n = { above = \"grasp-octagon-ii\" }\nslip_m = { below = \"grasp-octagon-iii\" }",
+        ),
+    );
+    write(
+        &dir,
+        "grasp-octagon-ii.toml",
+        &text("grasp-octagon-ii").replace(
+            "grasp_margin_n = { value = 1.003, tolerance = 0.100 }",
+            "grasp_margin_n = [{ value = 1.003, tolerance = 0.100 }, { above = \"grasp-octagon-i\" }]",
+        ),
+    );
+    let files = discover(&dir.join("scenes")).unwrap();
+    let summary = run_suite(&files, None, 2, None, &|_| {}).unwrap();
+    let check = |scene: &str, metric: &str, expected: &str| {
+        summary
+            .scenes
+            .iter()
+            .find(|s| s.scene == scene)
+            .unwrap()
+            .checks
+            .iter()
+            .find(|c| c.metric == metric && c.expected.contains(expected))
+            .unwrap_or_else(|| panic!("{scene} {metric} {expected}"))
+            .clone()
+    };
+    let squeeze = check("grasp-octagon-i", "squeeze_force_n", "grasp-octagon-ii");
+    assert!(squeeze.pass, "{squeeze:?}");
+    let missing = check("grasp-octagon-i", "slip_m", "grasp-octagon-iii");
+    assert!(
+        !missing.pass && missing.got.contains("not in this suite"),
+        "{missing:?}"
+    );
+    let ordering = check("grasp-octagon-ii", "grasp_margin_n", "grasp-octagon-i");
+    assert!(!ordering.pass, "{ordering:?}");
+    // The stored value still holds, and a failing relation fails the scene.
+    assert!(check("grasp-octagon-ii", "grasp_margin_n", "±").pass);
+    for s in &summary.scenes {
+        assert!(!s.pass, "{}", s.scene);
+    }
 }

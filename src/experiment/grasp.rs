@@ -102,6 +102,23 @@ pub struct GraspMetrics {
     pub slip_m: f64,
     /// Total normal squeeze (sum of contact forces of the lower robot) at the end of the hold, N.
     pub squeeze_force_n: f64,
+    /// The pull at which the object began to slide over the pads (its slip rate first above
+    /// [`SLIDE_RATE`]), N; `None` if it never did. The margin is larger by what the pull grew
+    /// while the object slid `slip_distance`.
+    #[serde(default)]
+    pub slide_onset_n: Option<f64>,
+    /// The sum of the normal contact forces on the object (both robots) at the slide's onset, N.
+    #[serde(default)]
+    pub slip_normal_n: f64,
+    /// How much of the pull the contact normals themselves bore there (their component against
+    /// the pull: the geometric part of the hold, not friction), N.
+    #[serde(default)]
+    pub normal_resistance_n: f64,
+    /// Coulomb's bound on the pull at the slide's onset: the pads' friction `μ · slip_normal_n`
+    /// (μ the link–object pair's coefficient), the object's sliding friction on the table
+    /// `μ_table m g` and `normal_resistance_n`, N. `None` where the object did not slide.
+    #[serde(default)]
+    pub coulomb_bound_n: Option<f64>,
     /// Deepest penetration between a link and the object at the end of the hold, m.
     pub penetration_m: f64,
     /// Sponge compression along the squeeze axis at the end of the hold, m (0 for rigid objects).
@@ -117,6 +134,11 @@ pub struct GraspMetrics {
     /// Steps taken.
     pub steps: u64,
 }
+
+/// The slip rate of the object over the pads above which it counts as sliding, m/s: about
+/// three times the creep the pads' compliance lets through while the pull grows (0.25-0.45 mm/s
+/// in the bundled scenes).
+pub const SLIDE_RATE: f64 = 1e-3;
 
 /// A finished grasp run.
 #[derive(Debug, Clone)]
@@ -155,7 +177,7 @@ pub fn run_grasp(
         Some(spec.main_point),
         both(&plan.q_start),
     )?;
-    let result = protocol(&mut d, spec, plan);
+    let result = protocol(&mut d, spec, plan, scene.simulation.link_friction);
     let result = d.end(result);
     if let Ok(run) = &result {
         d.rec.finish(&Outcome::Grasp(run));
@@ -167,6 +189,7 @@ fn protocol(
     d: &mut Driver<'_>,
     spec: &GraspSpec,
     plan: &GraspPlan,
+    link_friction: f64,
 ) -> Result<GraspRun, ExperimentError> {
     let p = spec.protocol;
     let period = d.rig.period();
@@ -303,6 +326,9 @@ fn protocol(
     let mut capped = false;
     let mut slip = 0.0;
     let mut pull: f64 = 0.0;
+    // (pull, normal force sum, the normals' resistance along the pull) where sliding set in.
+    let mut onset: Option<(f64, f64, f64)> = None;
+    let mut last_slip = 0.0;
     if held {
         if d.rig.pull().is_none() {
             d.rec.event(&Event::Skipped {
@@ -331,6 +357,21 @@ fn protocol(
                 if slip > spec.slip_distance {
                     break;
                 }
+                // Sliding sets in where the slip rate first exceeds SLIDE_RATE: Coulomb's bound
+                // is checked there, with the contact forces of that tick.
+                let rate = (slip - last_slip) / period;
+                last_slip = slip;
+                if onset.is_none() && rate > SLIDE_RATE {
+                    if let Some(o) = d.rig.observer() {
+                        let contacts = o.contacts();
+                        let normal: f64 = contacts.iter().map(|c| c.force.norm()).sum();
+                        let along: f64 = contacts
+                            .iter()
+                            .map(|c| c.force.dot(&spec.pull_direction))
+                            .sum();
+                        onset = Some((pull, normal, -along / spec.pull_direction.norm()));
+                    }
+                }
                 margin = pull;
                 if pull >= spec.pull_max {
                     after_max += 1;
@@ -350,6 +391,15 @@ fn protocol(
         }
     }
     let steps = d.rig.observer().map_or(d.ticks, |o| o.steps());
+    // Coulomb: against the pull, friction at the pads gives at most μ N, the table μ_t m g,
+    // and the contact normals what their tilt against the pull direction gives.
+    let pair_friction = spec.object.friction().min(link_friction);
+    let table = match spec.setting {
+        crate::scene::Setting::Table => spec.table_friction * spec.object.mass() * 9.81,
+        crate::scene::Setting::Vertical => 0.0,
+    };
+    let coulomb_bound =
+        onset.map(|(_, normal, resistance)| pair_friction * normal + table + resistance);
     Ok(GraspRun {
         planned_stiffness: plan.planned_stiffness.clone(),
         metrics: Some(GraspMetrics {
@@ -358,6 +408,10 @@ fn protocol(
             margin_capped: capped,
             slip_m: slip,
             squeeze_force_n: squeeze_force,
+            slide_onset_n: onset.map(|o| o.0),
+            slip_normal_n: onset.map_or(0.0, |o| o.1),
+            normal_resistance_n: onset.map_or(0.0, |o| o.2),
+            coulomb_bound_n: coulomb_bound,
             penetration_m: penetration,
             compression_m: compression,
             contact_points: contacts.iter().filter(|c| c.force_n > threshold).count(),

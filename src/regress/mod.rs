@@ -51,6 +51,10 @@ pub enum Expectation {
     AtLeast(f64),
     /// `got ≤ max`.
     AtMost(f64),
+    /// `got` above the same metric of the named scene of the suite.
+    Above(String),
+    /// `got` below the same metric of the named scene of the suite.
+    Below(String),
 }
 
 impl std::fmt::Display for Expectation {
@@ -60,16 +64,22 @@ impl std::fmt::Display for Expectation {
             Expectation::Near { value, tolerance } => write!(f, "{value} ± {tolerance}"),
             Expectation::AtLeast(v) => write!(f, "≥ {v}"),
             Expectation::AtMost(v) => write!(f, "≤ {v}"),
+            Expectation::Above(scene) => write!(f, "> {scene}'s"),
+            Expectation::Below(scene) => write!(f, "< {scene}'s"),
         }
     }
 }
 
-const METRICS: [&str; 8] = [
+const METRICS: [&str; 12] = [
     "held",
     "grasp_margin_n",
     "margin_capped",
     "slip_m",
     "squeeze_force_n",
+    "slip_normal_n",
+    "normal_resistance_n",
+    "coulomb_ratio",
+    "margin_over_squeeze",
     "penetration_m",
     "compression_m",
     "contact_points",
@@ -87,6 +97,14 @@ fn metric(m: &GraspMetrics, name: &str) -> Option<Value> {
         "grasp_margin_n" => Value::Number(m.grasp_margin_n),
         "slip_m" => Value::Number(m.slip_m),
         "squeeze_force_n" => Value::Number(m.squeeze_force_n),
+        "slip_normal_n" => Value::Number(m.slip_normal_n),
+        "normal_resistance_n" => Value::Number(m.normal_resistance_n),
+        // The pull at the slide's onset over Coulomb's bound there: at most 1.
+        "coulomb_ratio" => Value::Number(m.slide_onset_n? / m.coulomb_bound_n?),
+        // Above 2μ the grasp holds by more than the hold's squeeze and friction can explain.
+        "margin_over_squeeze" if m.squeeze_force_n > 0.0 => {
+            Value::Number(m.grasp_margin_n / m.squeeze_force_n)
+        }
         "penetration_m" => Value::Number(m.penetration_m),
         "compression_m" => Value::Number(m.compression_m),
         "contact_points" => Value::Number(m.contact_points as f64),
@@ -109,30 +127,48 @@ pub fn parse_expectations(
             ));
         }
         let bad = || {
-            format!("{}: [expect] {key}: write `true`/`false`, {{ value = X, tolerance = T }}, {{ min = X }} or {{ max = X }}", path.display())
+            format!("{}: [expect] {key}: write `true`/`false`, {{ value = X, tolerance = T }}, {{ min = X }}, {{ max = X }}, {{ above = \"SCENE\" }} or {{ below = \"SCENE\" }}, or an array of these", path.display())
         };
+        let scene_name =
+            |t: &toml::Table, k: &str| t.get(k).and_then(|v| v.as_str()).map(String::from);
         let num = |t: &toml::Table, k: &str| -> Option<f64> {
             t.get(k)
                 .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
         };
-        let e = match v {
-            toml::Value::Boolean(b) => Expectation::Is(*b),
-            toml::Value::Table(t) => match (
-                num(t, "value"),
-                num(t, "tolerance"),
-                num(t, "min"),
-                num(t, "max"),
-            ) {
-                (Some(value), Some(tolerance), None, None) if tolerance >= 0.0 => {
-                    Expectation::Near { value, tolerance }
+        let one = |v: &toml::Value| -> Result<Expectation, String> {
+            Ok(match v {
+                toml::Value::Boolean(b) => Expectation::Is(*b),
+                toml::Value::Table(t) if t.len() == 1 && scene_name(t, "above").is_some() => {
+                    Expectation::Above(scene_name(t, "above").expect("checked"))
                 }
-                (None, None, Some(min), None) => Expectation::AtLeast(min),
-                (None, None, None, Some(max)) => Expectation::AtMost(max),
+                toml::Value::Table(t) if t.len() == 1 && scene_name(t, "below").is_some() => {
+                    Expectation::Below(scene_name(t, "below").expect("checked"))
+                }
+                toml::Value::Table(t) => match (
+                    num(t, "value"),
+                    num(t, "tolerance"),
+                    num(t, "min"),
+                    num(t, "max"),
+                ) {
+                    (Some(value), Some(tolerance), None, None) if tolerance >= 0.0 => {
+                        Expectation::Near { value, tolerance }
+                    }
+                    (None, None, Some(min), None) => Expectation::AtLeast(min),
+                    (None, None, None, Some(max)) => Expectation::AtMost(max),
+                    _ => return Err(bad()),
+                },
                 _ => return Err(bad()),
-            },
-            _ => return Err(bad()),
+            })
         };
-        out.push((key.clone(), e));
+        // One expectation, or several for one metric as an array of them.
+        match v {
+            toml::Value::Array(items) if !items.is_empty() => {
+                for item in items {
+                    out.push((key.clone(), one(item)?));
+                }
+            }
+            _ => out.push((key.clone(), one(v)?)),
+        }
     }
     Ok(out)
 }
@@ -403,24 +439,29 @@ pub fn replay_log(
 
 /// Runs one scene file and checks it against its expectations; writes its logs to `out` and
 /// streams it, as a recording named after the scene, to `rerun`.
-pub fn run_scene(
+fn run_scene(
     path: &Path,
     out: Option<&Path>,
     rerun: Option<&crate::viz::RerunSinks>,
-) -> SceneOutcome {
+) -> (SceneOutcome, Relations) {
     let stem = path
         .file_stem()
         .map_or("?".into(), |s| s.to_string_lossy().into_owned());
-    let fail = |scene: String, error: String| SceneOutcome {
-        scene,
-        pass: false,
-        error: Some(error),
-        metrics: None,
-        checks: Vec::new(),
-        picture_error: None,
-        stream_error: None,
-        planned_stiffness: Vec::new(),
-        pull: Vec::new(),
+    let fail = |scene: String, error: String| -> (SceneOutcome, Relations) {
+        (
+            SceneOutcome {
+                scene,
+                pass: false,
+                error: Some(error),
+                metrics: None,
+                checks: Vec::new(),
+                picture_error: None,
+                stream_error: None,
+                planned_stiffness: Vec::new(),
+                pull: Vec::new(),
+            },
+            Vec::new(),
+        )
     };
     let scene = match scene::load(path) {
         Ok(s) => s,
@@ -469,10 +510,22 @@ pub fn run_scene(
             picture_error = drawn.err().map(|e| e.to_string());
         }
     }
+    let (relations, expectations): (Vec<_>, Vec<_>) = expectations
+        .into_iter()
+        .partition(|(_, e)| matches!(e, Expectation::Above(_) | Expectation::Below(_)));
     let checks: Vec<Check> = expectations
         .iter()
         .map(|(name, e)| {
-            let got = metric(&metrics, name).expect("validated metric name");
+            let Some(got) = metric(&metrics, name) else {
+                return Check {
+                    metric: name.clone(),
+                    expected: e.to_string(),
+                    got:
+                        "undefined for this run (the object did not slide, or there was no squeeze)"
+                            .into(),
+                    pass: false,
+                };
+            };
             let (pass, text) = match (&got, e) {
                 (Value::Bool(g), Expectation::Is(b)) => (g == b, g.to_string()),
                 (Value::Number(g), Expectation::Near { value, tolerance }) => {
@@ -481,7 +534,7 @@ pub fn run_scene(
                 (Value::Number(g), Expectation::AtLeast(v)) => (g >= v, format!("{g:.4}")),
                 (Value::Number(g), Expectation::AtMost(v)) => (g <= v, format!("{g:.4}")),
                 (Value::Bool(g), _) => (false, g.to_string()),
-                (Value::Number(g), Expectation::Is(_)) => (false, format!("{g:.4}")),
+                (Value::Number(g), _) => (false, format!("{g:.4}")),
             };
             Check {
                 metric: name.clone(),
@@ -498,7 +551,7 @@ pub fn run_scene(
             ["neither", "one", "both"][metrics.touching.min(2)]
         )
     });
-    SceneOutcome {
+    let outcome = SceneOutcome {
         scene: scene.name,
         pass: error.is_none() && checks.iter().all(|c| c.pass),
         error,
@@ -513,8 +566,57 @@ pub fn run_scene(
         checks,
         picture_error,
         stream_error,
+    };
+    (outcome, relations)
+}
+
+/// Checks the expectations that compare a scene's metric with another scene's of the suite
+/// (`{ above = "SCENE" }`, `{ below = "SCENE" }`), once every scene has run.
+fn check_relations(scenes: &mut [SceneOutcome], relations: &[Relations]) {
+    let value = |scenes: &[SceneOutcome], scene: &str, name: &str| -> Result<f64, String> {
+        let other = scenes.iter().find(|o| o.scene == scene).ok_or_else(|| {
+            format!("{scene} is not in this suite; run the suite over the directory that holds both scenes")
+        })?;
+        let m = other
+            .metrics
+            .as_ref()
+            .ok_or_else(|| format!("{scene} did not run"))?;
+        match metric(m, name) {
+            Some(Value::Number(v)) => Ok(v),
+            _ => Err(format!("{name} is not a number for {scene}")),
+        }
+    };
+    for (i, relations) in relations.iter().enumerate() {
+        for (name, e) in relations {
+            let (scene, above) = match e {
+                Expectation::Above(s) => (s.as_str(), true),
+                Expectation::Below(s) => (s.as_str(), false),
+                _ => continue,
+            };
+            let mine = match scenes[i].metrics.as_ref().map(|m| metric(m, name)) {
+                Some(Some(Value::Number(v))) => Ok(v),
+                _ => Err(format!("{name} is not a number for this scene")),
+            };
+            let (pass, got) = match (mine, value(scenes, scene, name)) {
+                (Ok(a), Ok(b)) => (
+                    if above { a > b } else { a < b },
+                    format!("{a:.4} vs {b:.4}"),
+                ),
+                (Err(e), _) | (_, Err(e)) => (false, e),
+            };
+            scenes[i].checks.push(Check {
+                metric: name.clone(),
+                expected: e.to_string(),
+                got,
+                pass,
+            });
+            scenes[i].pass &= pass;
+        }
     }
 }
+
+/// A scene's `[expect]` entries that compare with another scene (metric, expectation).
+type Relations = Vec<(String, Expectation)>;
 
 /// The scene files of `dir` that have an `[expect]` section, sorted by file name.
 pub fn discover(dir: &Path) -> Result<Vec<PathBuf>, RegressError> {
@@ -538,7 +640,8 @@ pub fn discover(dir: &Path) -> Result<Vec<PathBuf>, RegressError> {
     Ok(files)
 }
 
-/// Runs every scene of `files` on `jobs` threads; `progress` is called as each finishes.
+/// Runs every scene of `files` on `jobs` threads; `progress` is called as each finishes (before
+/// the expectations that compare scenes with each other are checked, which the summary holds).
 /// Writes `out/summary.json` (and each run's logs) when `out` is given; streams every scene, one
 /// recording each, to `rerun` when given.
 pub fn run_suite(
@@ -549,7 +652,8 @@ pub fn run_suite(
     progress: &(dyn Fn(&SceneOutcome) + Sync),
 ) -> Result<Summary, RegressError> {
     let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<SceneOutcome>>> = Mutex::new(vec![None; files.len()]);
+    let results: Mutex<Vec<Option<(SceneOutcome, Relations)>>> =
+        Mutex::new(vec![None; files.len()]);
     std::thread::scope(|s| {
         for _ in 0..jobs.max(1).min(files.len()) {
             s.spawn(|| loop {
@@ -557,20 +661,21 @@ pub fn run_suite(
                 if i >= files.len() {
                     break;
                 }
-                let outcome = run_scene(&files[i], out, rerun);
+                let (outcome, relations) = run_scene(&files[i], out, rerun);
                 progress(&outcome);
-                results.lock().expect("no thread panicked holding the lock")[i] = Some(outcome);
+                results.lock().expect("no thread panicked holding the lock")[i] =
+                    Some((outcome, relations));
             });
         }
     });
-    let summary = Summary {
-        scenes: results
-            .into_inner()
-            .expect("no thread panicked holding the lock")
-            .into_iter()
-            .map(|o| o.expect("every scene ran"))
-            .collect(),
-    };
+    let (mut scenes, relations): (Vec<SceneOutcome>, Vec<Relations>) = results
+        .into_inner()
+        .expect("no thread panicked holding the lock")
+        .into_iter()
+        .map(|o| o.expect("every scene ran"))
+        .unzip();
+    check_relations(&mut scenes, &relations);
+    let summary = Summary { scenes };
     if let Some(dir) = out {
         record::write_json(&dir.join("summary.json"), &summary)?;
         record::write_atomically(

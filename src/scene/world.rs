@@ -220,6 +220,14 @@ impl Default for GraspProtocol {
 }
 
 impl GraspObject {
+    /// The object's mass, kg.
+    pub fn mass(&self) -> f64 {
+        match self {
+            GraspObject::Sponge(s) => s.density * s.side * s.side * s.depth,
+            GraspObject::Octagon { mass, .. } => *mass,
+        }
+    }
+
     /// The object's friction coefficient against the links.
     pub fn friction(&self) -> f64 {
         match self {

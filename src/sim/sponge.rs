@@ -56,7 +56,7 @@ impl Sponge {
         }
         let spacing = spec.side / n as f64;
         let radius = 0.5 * spacing;
-        let mass = spec.density * spec.side * spec.side * spec.depth;
+        let mass = crate::scene::GraspObject::Sponge(spec).mass();
         let node_mass = mass / (n * n) as f64;
         let inertia = 0.5 * node_mass * radius * radius;
         let groups = InteractionGroups::new(
