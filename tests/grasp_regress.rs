@@ -398,3 +398,44 @@ fn expectations_may_compare_scenes_and_name_a_missing_one() {
         assert!(!s.pass, "{}", s.scene);
     }
 }
+
+#[test]
+fn the_disturbance_study_keeps_coulomb_and_heads_the_report() {
+    // The octagon scenes under the study's four disturbances: the tangential row is the scene's
+    // own regression run (the same margin), every run that slid stays within Coulomb's bound
+    // where it started to slide, and the report opens with the paper's-finding table.
+    use flexloop::regress::study::{disturbance_study, orderings, Disturbance};
+    let files: Vec<PathBuf> = ["grasp-octagon-i", "grasp-octagon-ii"]
+        .iter()
+        .map(|n| crate_path(&format!("scenes/{n}.toml")))
+        .collect();
+    let rows = disturbance_study(&files, 2);
+    assert_eq!(rows.len(), 2 * Disturbance::ALL.len());
+    let summary = run_suite(&files, None, 2, None, &|_| {}).unwrap();
+    for r in &rows {
+        let m = r
+            .metrics
+            .as_ref()
+            .unwrap_or_else(|| panic!("{} / {}: {:?}", r.scene, r.disturbance, r.error));
+        if let (Some(onset), Some(bound)) = (m.slide_onset_n, m.coulomb_bound_n) {
+            assert!(
+                onset <= bound,
+                "{} / {}: {onset} > {bound}",
+                r.scene,
+                r.disturbance
+            );
+        }
+        if r.disturbance == Disturbance::Tangential.label() {
+            assert_eq!(m.grasp_margin_n, margin(&summary, &r.scene), "{}", r.scene);
+        }
+    }
+    let order = orderings(&rows);
+    assert_eq!(order.len(), Disturbance::ALL.len());
+    assert!(order
+        .iter()
+        .all(|o| o.margins.len() == 2 && o.paper == "ii"));
+    let html = flexloop::viz::report::report_html_with_study(&summary, Some((&rows, &order)));
+    let study = html.find("The paper's finding under disturbances").unwrap();
+    let suite = html.find("scenes pass").unwrap();
+    assert!(study < suite, "the study's table comes first");
+}

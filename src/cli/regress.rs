@@ -3,7 +3,7 @@
 
 use anyhow::Result;
 use clap::Args;
-use flexloop::regress::{discover, run_suite, SceneOutcome};
+use flexloop::regress::{discover, run_suite, study, SceneOutcome};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -22,6 +22,10 @@ pub struct RegressArgs {
     /// Each scene is one recording.
     #[command(flatten)]
     rerun: super::args::Rerun,
+    /// Also run the disturbance study (every scene under tangential, normal and oblique pulls
+    /// and off-centre): its table is printed and, with --out, heads report.html (study.json).
+    #[arg(long)]
+    study: bool,
 }
 
 /// Returns whether every scene passed.
@@ -80,6 +84,47 @@ pub fn run(a: &RegressArgs) -> Result<bool> {
     }
     let passed = summary.scenes.iter().filter(|s| s.pass).count();
     println!("{passed} of {} scenes pass", summary.scenes.len());
+    if a.study {
+        let rows = study::disturbance_study(&files, jobs);
+        let orderings = study::orderings(&rows);
+        println!();
+        println!(
+            "{:<9} {:<36} {:<28} {:>7} {:>6} {:>7}",
+            "object", "disturbance", "margins (N)", "better", "paper", "agrees"
+        );
+        for o in &orderings {
+            let margins: Vec<String> = o
+                .margins
+                .iter()
+                .map(|(d, m)| format!("({d}) {m:.3}"))
+                .collect();
+            println!(
+                "{:<9} {:<36} {:<28} {:>7} {:>6} {:>7}",
+                o.object,
+                o.disturbance,
+                margins.join(" "),
+                format!("({})", o.better),
+                format!("({})", o.paper),
+                if o.agrees() { "yes" } else { "no" }
+            );
+        }
+        for r in rows.iter().filter(|r| r.error.is_some()) {
+            println!(
+                "  {} / {}: {}",
+                r.scene,
+                r.disturbance,
+                r.error.as_deref().unwrap_or("")
+            );
+        }
+        if let Some(dir) = &a.out {
+            flexloop::record::write_json(&dir.join("study.json"), &rows)?;
+            flexloop::record::write_atomically(
+                &dir.join("report.html"),
+                flexloop::viz::report::report_html_with_study(&summary, Some((&rows, &orderings)))
+                    .as_bytes(),
+            )?;
+        }
+    }
     // The suite's results stand (printed and written); a recording asked for and not made is
     // still an error.
     let unstreamed: Vec<&str> = summary

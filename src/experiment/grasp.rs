@@ -129,6 +129,9 @@ pub struct GraspMetrics {
     pub touching: usize,
     /// Contact per control point at the end of the hold.
     pub contacts: Vec<PointContact>,
+    /// Control ticks in which some servo was at its torque limit (the motors then give way).
+    #[serde(default)]
+    pub saturated_ticks: u64,
     /// Simulated time, s.
     pub sim_time_s: f64,
     /// Steps taken.
@@ -417,6 +420,7 @@ fn protocol(
             contact_points: contacts.iter().filter(|c| c.force_n > threshold).count(),
             touching: touching.iter().filter(|t| **t).count(),
             contacts,
+            saturated_ticks: d.saturated_ticks,
             sim_time_s: d.rig.now(),
             steps,
         }),

@@ -374,6 +374,8 @@ pub(crate) struct Driver<'a> {
     /// The pull on the object, when the experiment sets one.
     pub pull: Option<Point>,
     saturated: Vec<bool>,
+    /// Ticks in which some joint was at its torque limit.
+    pub(crate) saturated_ticks: u64,
 }
 
 impl<'a> Driver<'a> {
@@ -419,6 +421,7 @@ impl<'a> Driver<'a> {
             state,
             pull: None,
             saturated: vec![false; n],
+            saturated_ticks: 0,
         })
     }
 
@@ -447,6 +450,9 @@ impl<'a> Driver<'a> {
             state: &self.state,
         });
         let time = self.rig.now();
+        if self.state.joints.iter().any(|j| j.saturated) {
+            self.saturated_ticks += 1;
+        }
         for (i, j) in self.state.joints.iter().enumerate() {
             if j.saturated && !self.saturated[i] {
                 self.rec.event(&Event::Saturation {

@@ -11,7 +11,7 @@ pub mod summary;
 pub use files::{write_atomically, write_csv, write_json, RecordError};
 pub use log::{LogWriteError, RunLogWriter, SCHEMA_VERSION, UNITS};
 pub use read::{export_csv, read_log, LogReadError, RunLog};
-pub use summary::{Check, SceneOutcome, Summary};
+pub use summary::{Check, Ordering, SceneOutcome, StudyRow, Summary};
 
 use crate::experiment::grasp::{GraspMetrics, GraspRun};
 use serde::Serialize;

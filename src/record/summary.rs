@@ -54,3 +54,43 @@ impl Summary {
         self.scenes.iter().all(|s| s.pass)
     }
 }
+
+/// One grasp scene under one disturbance (a row of the disturbance study).
+#[derive(Debug, Clone, Serialize)]
+pub struct StudyRow {
+    /// The scene.
+    pub scene: String,
+    /// The object (`sponge`, `octagon`).
+    pub object: String,
+    /// The stiffness distribution both robots planned for.
+    pub distribution: String,
+    /// The disturbance (see `regress::study::Disturbance`).
+    pub disturbance: String,
+    /// Why the run could not be made, if it could not.
+    pub error: Option<String>,
+    /// The metrics, if it ran.
+    pub metrics: Option<crate::experiment::grasp::GraspMetrics>,
+}
+
+/// For one object and disturbance: which distribution bore more, and whether that is the
+/// paper's finding.
+#[derive(Debug, Clone, Serialize)]
+pub struct Ordering {
+    /// The object.
+    pub object: String,
+    /// The disturbance.
+    pub disturbance: String,
+    /// `(distribution, margin N)` for each distribution that ran, in scene order.
+    pub margins: Vec<(String, f64)>,
+    /// The distribution with the larger margin.
+    pub better: String,
+    /// The distribution the paper finds holds this object better.
+    pub paper: String,
+}
+
+impl Ordering {
+    /// Whether the simulation orders the distributions as the paper does.
+    pub fn agrees(&self) -> bool {
+        self.better == self.paper
+    }
+}

@@ -6,6 +6,8 @@
 //! A scene that fails (bad file, blown-up simulation) is reported with its error; the others
 //! still run. Results come back in file-name order whatever the number of jobs.
 
+pub mod study;
+
 use crate::experiment::grasp::{run_grasp, GraspMetrics, GraspPlan};
 use crate::experiment::{Recorder, Recorders};
 use crate::record::{self, RecordError, RunLogWriter};

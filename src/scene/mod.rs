@@ -437,6 +437,7 @@ impl Context<'_> {
         }
         Ok(GraspSpec {
             object,
+            distribution: d.name.clone(),
             table_friction: m.friction_on_table.0,
             setting,
             targets: d.request.targets.clone(),

@@ -159,6 +159,8 @@ pub enum Setting {
 pub struct GraspSpec {
     /// The object.
     pub object: GraspObject,
+    /// The name of the stiffness distribution both robots plan for.
+    pub distribution: String,
     /// Friction coefficient of the object on the table.
     pub table_friction: f64,
     /// Table or vertical.
@@ -220,6 +222,14 @@ impl Default for GraspProtocol {
 }
 
 impl GraspObject {
+    /// What the object is, in a word (`sponge`, `octagon`).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            GraspObject::Sponge(_) => "sponge",
+            GraspObject::Octagon { .. } => "octagon",
+        }
+    }
+
     /// The object's mass, kg.
     pub fn mass(&self) -> f64 {
         match self {

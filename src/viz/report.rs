@@ -1,7 +1,7 @@
 //! The regression report: one HTML page with the results table, each scene's picture at the hold
 //! and SVG plots (pull force against time, stiffness targets against achieved).
 
-use crate::record::Summary;
+use crate::record::{Ordering, StudyRow, Summary};
 use std::fmt::Write;
 
 fn esc(s: &str) -> String {
@@ -169,11 +169,102 @@ pub fn stiffness_plot_svg(title: &str, rows: &[(usize, f64, Option<f64>)]) -> St
 
 /// The report page of a summary whose runs' logs and pictures sit beside it.
 pub fn report_html(summary: &Summary) -> String {
+    report_html_with_study(summary, None)
+}
+
+/// The disturbance study as the report's first section: the paper's finding (object ×
+/// distribution × disturbance, the margins, the ordering and whether it agrees), then every
+/// run's metrics.
+fn study_html(rows: &[StudyRow], orderings: &[Ordering]) -> String {
+    let mut s = String::from(
+        "<section><h2>The paper's finding under disturbances</h2>\
+         <p>Which stiffness distribution holds each object better: the grasp margin (the largest \
+         pull borne before the object slid 5 mm over the pads; 0 if the grasp did not hold) of \
+         each distribution under each disturbance. The paper finds (i) better for the sponge and \
+         (ii) for the octagon.</p><table><tr><th>object</th><th>disturbance</th><th>margins [N]</th>\
+         <th>better</th><th>paper</th><th>agrees</th></tr>",
+    );
+    for o in orderings {
+        let margins: Vec<String> = o
+            .margins
+            .iter()
+            .map(|(d, m)| format!("({}) {m:.3}", esc(d)))
+            .collect();
+        let (class, word) = if o.agrees() {
+            ("pass", "yes")
+        } else {
+            ("fail", "no")
+        };
+        let _ = write!(
+            s,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>({})</td><td>({})</td><td class=\"{class}\">{word}</td></tr>",
+            esc(&o.object),
+            esc(&o.disturbance),
+            margins.join(", "),
+            esc(&o.better),
+            esc(&o.paper)
+        );
+    }
+    s.push_str(
+        "</table><p>Every run: margin over the hold's squeeze (above 2μ the hold is more than \
+         friction), the pull where sliding set in over Coulomb's bound there, the control points \
+         in contact at the end of the hold, and the control ticks with a servo at its torque \
+         limit.</p><table><tr><th>scene</th><th>disturbance</th><th>held</th><th>margin [N]</th>\
+         <th>margin / squeeze</th><th>onset / Coulomb</th><th>points in contact</th>\
+         <th>saturated ticks</th></tr>",
+    );
+    for r in rows {
+        match (&r.metrics, &r.error) {
+            (Some(m), _) => {
+                let ratio = match (m.slide_onset_n, m.coulomb_bound_n) {
+                    (Some(a), Some(b)) if b > 0.0 => format!("{:.3}", a / b),
+                    _ => "did not slide".into(),
+                };
+                let per_squeeze = if m.squeeze_force_n > 0.0 {
+                    format!("{:.3}", m.grasp_margin_n / m.squeeze_force_n)
+                } else {
+                    "no squeeze".into()
+                };
+                let _ = write!(
+                    s,
+                    "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.3}{}</td><td>{per_squeeze}</td><td>{ratio}</td><td>{}</td><td>{}</td></tr>",
+                    esc(&r.scene),
+                    esc(&r.disturbance),
+                    if m.held { "yes" } else { "no" },
+                    m.grasp_margin_n,
+                    if m.margin_capped { " (capped)" } else { "" },
+                    m.contact_points,
+                    m.saturated_ticks
+                );
+            }
+            (None, e) => {
+                let _ = write!(
+                    s,
+                    "<tr><td>{}</td><td>{}</td><td colspan=\"6\" class=\"fail\">{}</td></tr>",
+                    esc(&r.scene),
+                    esc(&r.disturbance),
+                    esc(e.as_deref().unwrap_or("no metrics"))
+                );
+            }
+        }
+    }
+    s.push_str("</table></section>");
+    s
+}
+
+/// The report, with the disturbance study's tables first when given.
+pub fn report_html_with_study(
+    summary: &Summary,
+    study: Option<(&[StudyRow], &[Ordering])>,
+) -> String {
     let mut s = String::from(
         "<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>flexloop regression</title>\
          <style>body{font-family:sans-serif;margin:24px}table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:3px 8px}\
          .fail{color:#b00}.pass{color:#070}section{margin-top:28px}</style></head><body><h1>flexloop grasp regression</h1>",
     );
+    if let Some((rows, orderings)) = study {
+        s.push_str(&study_html(rows, orderings));
+    }
     let passed = summary.scenes.iter().filter(|x| x.pass).count();
     let _ = write!(s, "<p>{passed} of {} scenes pass.</p><table><tr><th>scene</th><th>metric</th><th>expected</th><th>got</th><th>pass</th></tr>", summary.scenes.len());
     for sc in &summary.scenes {

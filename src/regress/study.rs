@@ -1,0 +1,175 @@
+//! The disturbance study: every grasp scene held as its protocol holds it, then disturbed in
+//! several ways, so that the two stiffness distributions can be compared under more than the
+//! one tangential pull of the regression scenes.
+//!
+//! Each disturbance changes only the grasp's pull direction or the object's start position;
+//! the plan, the squeeze and the slip criterion stay the scene's. Not built: a torque about the
+//! object's axis (the rig port's pull actuator applies a force only) and a shake.
+
+use super::{simulate_grasp, RunError};
+use crate::experiment::NoRecorder;
+use crate::mechanism::Point;
+use crate::record::{Ordering, StudyRow};
+use crate::scene::{self, GraspSpec};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering as AtomicOrdering};
+use std::sync::Mutex;
+
+/// A way to disturb a held object.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Disturbance {
+    /// The pull along the pads (+x), the regression scenes' own.
+    Tangential,
+    /// The pull along the squeeze axis (+y), into the upper robot.
+    Normal,
+    /// The pull at 45° between the two.
+    Oblique,
+    /// The tangential pull with the object started 5 mm to the side (+x) of the robots' axis.
+    OffCentre,
+}
+
+impl Disturbance {
+    /// Every disturbance of the study, in its table's order.
+    pub const ALL: [Disturbance; 4] = [
+        Disturbance::Tangential,
+        Disturbance::Normal,
+        Disturbance::Oblique,
+        Disturbance::OffCentre,
+    ];
+
+    /// Its name in tables.
+    pub fn label(self) -> &'static str {
+        match self {
+            Disturbance::Tangential => "tangential pull",
+            Disturbance::Normal => "normal pull",
+            Disturbance::Oblique => "oblique pull (45°)",
+            Disturbance::OffCentre => "tangential, object 5 mm off-centre",
+        }
+    }
+
+    /// `spec` disturbed this way.
+    pub fn apply(self, spec: &GraspSpec) -> GraspSpec {
+        let mut out = spec.clone();
+        match self {
+            Disturbance::Tangential => out.pull_direction = Point::new(1.0, 0.0),
+            Disturbance::Normal => out.pull_direction = Point::new(0.0, 1.0),
+            Disturbance::Oblique => {
+                out.pull_direction = Point::new(1.0, 1.0) / std::f64::consts::SQRT_2
+            }
+            Disturbance::OffCentre => {
+                out.pull_direction = Point::new(1.0, 0.0);
+                out.object_offset += Point::new(0.005, 0.0);
+            }
+        }
+        out
+    }
+}
+
+/// The distribution the paper finds holds `object` better: (i), the stiff centre, presses into
+/// the soft sponge; (ii), softer at the centre and stiff outside, lets the shape follow the
+/// rigid octagon's faces.
+pub fn paper_better(object: &str) -> &'static str {
+    match object {
+        "sponge" => "i",
+        _ => "ii",
+    }
+}
+
+fn run_one(path: &PathBuf, d: Disturbance) -> StudyRow {
+    let stem = path
+        .file_stem()
+        .map_or("?".into(), |s| s.to_string_lossy().into_owned());
+    let mut row = StudyRow {
+        scene: stem,
+        object: String::new(),
+        distribution: String::new(),
+        disturbance: d.label().into(),
+        error: None,
+        metrics: None,
+    };
+    let scene = match scene::load(path) {
+        Ok(s) => s,
+        Err(e) => {
+            row.error = Some(e.to_string());
+            return row;
+        }
+    };
+    row.scene.clone_from(&scene.name);
+    let Some(spec) = scene.grasp.as_ref() else {
+        row.error = Some(format!("{}: no [grasp] section", path.display()));
+        return row;
+    };
+    row.object = spec.object.kind().into();
+    row.distribution.clone_from(&spec.distribution);
+    let disturbed = d.apply(spec);
+    match simulate_grasp(&scene, &disturbed, &mut NoRecorder) {
+        Ok(run) => row.metrics = run.metrics,
+        Err(e) => row.error = Some(format!("{}: {}", path.display(), RunError::to_string(&e))),
+    }
+    row
+}
+
+/// Every grasp scene of `files` under every [`Disturbance`], on `jobs` threads; rows in scene,
+/// then disturbance order.
+pub fn disturbance_study(files: &[PathBuf], jobs: usize) -> Vec<StudyRow> {
+    let work: Vec<(usize, Disturbance)> = (0..files.len())
+        .flat_map(|i| Disturbance::ALL.into_iter().map(move |d| (i, d)))
+        .collect();
+    let next = AtomicUsize::new(0);
+    let rows: Mutex<Vec<Option<StudyRow>>> = Mutex::new(vec![None; work.len()]);
+    std::thread::scope(|s| {
+        for _ in 0..jobs.max(1).min(work.len()) {
+            s.spawn(|| loop {
+                let k = next.fetch_add(1, AtomicOrdering::SeqCst);
+                let Some(&(i, d)) = work.get(k) else { break };
+                let row = run_one(&files[i], d);
+                rows.lock().expect("no thread panicked holding the lock")[k] = Some(row);
+            });
+        }
+    });
+    rows.into_inner()
+        .expect("no thread panicked holding the lock")
+        .into_iter()
+        .map(|r| r.expect("every run ran"))
+        .collect()
+}
+
+/// Per object and disturbance, the distributions' margins and which bore more.
+pub fn orderings(rows: &[StudyRow]) -> Vec<Ordering> {
+    let mut out: Vec<Ordering> = Vec::new();
+    for r in rows {
+        let Some(m) = &r.metrics else { continue };
+        let margin = if m.held { m.grasp_margin_n } else { 0.0 };
+        match out
+            .iter_mut()
+            .find(|o| o.object == r.object && o.disturbance == r.disturbance)
+        {
+            Some(o) => o.margins.push((r.distribution.clone(), margin)),
+            None => out.push(Ordering {
+                object: r.object.clone(),
+                disturbance: r.disturbance.clone(),
+                margins: vec![(r.distribution.clone(), margin)],
+                better: String::new(),
+                paper: paper_better(&r.object).into(),
+            }),
+        }
+    }
+    for o in &mut out {
+        let best = o
+            .margins
+            .iter()
+            .map(|m| m.1)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let at_best: Vec<&String> = o
+            .margins
+            .iter()
+            .filter(|m| m.1 == best)
+            .map(|m| &m.0)
+            .collect();
+        o.better = match at_best.as_slice() {
+            [one] => (*one).clone(),
+            _ => "tie".into(),
+        };
+    }
+    out
+}
