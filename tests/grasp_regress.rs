@@ -439,3 +439,38 @@ fn the_disturbance_study_keeps_coulomb_and_heads_the_report() {
     let suite = html.find("scenes pass").unwrap();
     assert!(study < suite, "the study's table comes first");
 }
+
+#[test]
+fn the_size_study_scales_the_object_and_keeps_its_faces_where_the_plan_holds() {
+    use flexloop::regress::study::{orderings, resized, size_in_links, size_study, SIZES_IN_LINKS};
+    for name in ["grasp-octagon-i", "grasp-sponge-i"] {
+        let scene = flexloop::scene::load(crate_path(&format!("scenes/{name}.toml"))).unwrap();
+        let spec = scene.grasp.clone().unwrap();
+        let link = scene.mechanism.spring.link_lengths[0];
+        let face = |s: &flexloop::scene::GraspSpec| 0.5 * s.gap - s.half_height();
+        for size in SIZES_IN_LINKS {
+            let r = resized(&spec, size, link);
+            assert!(
+                (size_in_links(&r, link) - size).abs() < 1e-12,
+                "{name} {size}"
+            );
+            assert!((face(&r) - face(&spec)).abs() < 1e-12, "{name} {size}");
+            // The same density: mass goes as the area.
+            let area_ratio = (size / size_in_links(&spec, link)).powi(2);
+            let rel = r.object.mass() / spec.object.mass() / area_ratio - 1.0;
+            assert!(rel.abs() < 1e-12, "{name} {size}: {rel}");
+        }
+    }
+    // One scene through the study: every size runs and holds.
+    let rows = size_study(&[crate_path("scenes/grasp-octagon-i.toml")], 2);
+    assert_eq!(rows.len(), SIZES_IN_LINKS.len());
+    for (r, size) in rows.iter().zip(SIZES_IN_LINKS) {
+        assert!((r.size_in_links - size).abs() < 1e-12);
+        let m = r
+            .metrics
+            .as_ref()
+            .unwrap_or_else(|| panic!("{size}: {:?}", r.error));
+        assert!(m.held, "{size}");
+    }
+    assert_eq!(orderings(&rows).len(), SIZES_IN_LINKS.len());
+}

@@ -23,7 +23,8 @@ pub struct RegressArgs {
     #[command(flatten)]
     rerun: super::args::Rerun,
     /// Also run the disturbance study (every scene under tangential, normal and oblique pulls
-    /// and off-centre): its table is printed and, with --out, heads report.html (study.json).
+    /// and off-centre) and the size study (every scene's object at 0.5-2 spring-link lengths):
+    /// their tables are printed and, with --out, head report.html (study.json, sizes.json).
     #[arg(long)]
     study: bool,
 }
@@ -87,41 +88,50 @@ pub fn run(a: &RegressArgs) -> Result<bool> {
     if a.study {
         let rows = study::disturbance_study(&files, jobs);
         let orderings = study::orderings(&rows);
-        println!();
-        println!(
-            "{:<9} {:<36} {:<28} {:>7} {:>6} {:>7}",
-            "object", "disturbance", "margins (N)", "better", "paper", "agrees"
-        );
-        for o in &orderings {
-            let margins: Vec<String> = o
-                .margins
-                .iter()
-                .map(|(d, m)| format!("({d}) {m:.3}"))
-                .collect();
+        let sizes = study::size_study(&files, jobs);
+        let size_orderings = study::orderings(&sizes);
+        for (rows, orderings) in [(&rows, &orderings), (&sizes, &size_orderings)] {
+            println!();
             println!(
-                "{:<9} {:<36} {:<28} {:>7} {:>6} {:>7}",
-                o.object,
-                o.disturbance,
-                margins.join(" "),
-                format!("({})", o.better),
-                format!("({})", o.paper),
-                if o.agrees() { "yes" } else { "no" }
+                "{:<9} {:<44} {:<28} {:>7} {:>6} {:>7}",
+                "object", "disturbance", "margins (N)", "better", "paper", "agrees"
             );
-        }
-        for r in rows.iter().filter(|r| r.error.is_some()) {
-            println!(
-                "  {} / {}: {}",
-                r.scene,
-                r.disturbance,
-                r.error.as_deref().unwrap_or("")
-            );
+            for o in orderings.iter() {
+                let margins: Vec<String> = o
+                    .margins
+                    .iter()
+                    .map(|(d, m)| format!("({d}) {m:.3}"))
+                    .collect();
+                println!(
+                    "{:<9} {:<44} {:<28} {:>7} {:>6} {:>7}",
+                    o.object,
+                    o.disturbance,
+                    margins.join(" "),
+                    format!("({})", o.better),
+                    format!("({})", o.paper),
+                    if o.agrees() { "yes" } else { "no" }
+                );
+            }
+            for r in rows.iter().filter(|r| r.error.is_some()) {
+                println!(
+                    "  {} / {}: {}",
+                    r.scene,
+                    r.disturbance,
+                    r.error.as_deref().unwrap_or("")
+                );
+            }
         }
         if let Some(dir) = &a.out {
             flexloop::record::write_json(&dir.join("study.json"), &rows)?;
+            flexloop::record::write_json(&dir.join("sizes.json"), &sizes)?;
             flexloop::record::write_atomically(
                 &dir.join("report.html"),
-                flexloop::viz::report::report_html_with_study(&summary, Some((&rows, &orderings)))
-                    .as_bytes(),
+                flexloop::viz::report::report_html_with_studies(
+                    &summary,
+                    Some((&rows, &orderings)),
+                    Some((&sizes, &size_orderings)),
+                )
+                .as_bytes(),
             )?;
         }
     }

@@ -66,6 +66,8 @@ pub struct StudyRow {
     pub distribution: String,
     /// The disturbance (see `regress::study::Disturbance`).
     pub disturbance: String,
+    /// The object's size in spring-link lengths: the octagon's face, the sponge's side.
+    pub size_in_links: f64,
     /// Why the run could not be made, if it could not.
     pub error: Option<String>,
     /// The metrics, if it ran.

@@ -10,7 +10,7 @@ use super::{simulate_grasp, RunError};
 use crate::experiment::NoRecorder;
 use crate::mechanism::Point;
 use crate::record::{Ordering, StudyRow};
-use crate::scene::{self, GraspSpec};
+use crate::scene::{self, GraspObject, GraspSpec};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering as AtomicOrdering};
 use std::sync::Mutex;
@@ -75,7 +75,79 @@ pub fn paper_better(object: &str) -> &'static str {
     }
 }
 
-fn run_one(path: &PathBuf, d: Disturbance) -> StudyRow {
+/// The object's size in spring-link lengths (`link` m): the octagon's face, the sponge's side.
+pub fn size_in_links(spec: &GraspSpec, link: f64) -> f64 {
+    match spec.object {
+        GraspObject::Octagon { circumradius, .. } => {
+            2.0 * circumradius * (std::f64::consts::PI / 8.0).sin() / link
+        }
+        GraspObject::Sponge(s) => s.side / link,
+    }
+}
+
+/// `spec` with its object scaled to `size` spring-link lengths (`link` m) at the same density,
+/// and the robots' ground lines moved so that the faces stay where the plan holds the centre
+/// control points.
+pub fn resized(spec: &GraspSpec, size: f64, link: f64) -> GraspSpec {
+    let mut out = spec.clone();
+    let scale = size / size_in_links(spec, link);
+    match &mut out.object {
+        GraspObject::Octagon {
+            circumradius, mass, ..
+        } => {
+            *circumradius *= scale;
+            *mass *= scale * scale;
+        }
+        GraspObject::Sponge(s) => s.side *= scale,
+    }
+    out.gap += 2.0 * (out.half_height() - spec.half_height());
+    out
+}
+
+/// Sizes of the size study, in spring-link lengths.
+pub const SIZES_IN_LINKS: [f64; 6] = [0.5, 0.75, 1.0, 1.25, 1.5, 2.0];
+
+/// Every grasp scene of `files` with its object at every size of [`SIZES_IN_LINKS`] (the
+/// spring part's first link is the unit), under the tangential pull; rows in scene, then size
+/// order.
+pub fn size_study(files: &[PathBuf], jobs: usize) -> Vec<StudyRow> {
+    let work: Vec<(usize, Variant)> = (0..files.len())
+        .flat_map(|i| {
+            SIZES_IN_LINKS
+                .into_iter()
+                .map(move |size| (i, Variant::Size(size)))
+        })
+        .collect();
+    run_all(files, &work, jobs)
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Variant {
+    Disturbed(Disturbance),
+    Size(f64),
+}
+
+fn run_all(files: &[PathBuf], work: &[(usize, Variant)], jobs: usize) -> Vec<StudyRow> {
+    let next = AtomicUsize::new(0);
+    let rows: Mutex<Vec<Option<StudyRow>>> = Mutex::new(vec![None; work.len()]);
+    std::thread::scope(|s| {
+        for _ in 0..jobs.max(1).min(work.len()) {
+            s.spawn(|| loop {
+                let k = next.fetch_add(1, AtomicOrdering::SeqCst);
+                let Some(&(i, v)) = work.get(k) else { break };
+                let row = run_one(&files[i], v);
+                rows.lock().expect("no thread panicked holding the lock")[k] = Some(row);
+            });
+        }
+    });
+    rows.into_inner()
+        .expect("no thread panicked holding the lock")
+        .into_iter()
+        .map(|r| r.expect("every run ran"))
+        .collect()
+}
+
+fn run_one(path: &PathBuf, v: Variant) -> StudyRow {
     let stem = path
         .file_stem()
         .map_or("?".into(), |s| s.to_string_lossy().into_owned());
@@ -83,7 +155,14 @@ fn run_one(path: &PathBuf, d: Disturbance) -> StudyRow {
         scene: stem,
         object: String::new(),
         distribution: String::new(),
-        disturbance: d.label().into(),
+        disturbance: match v {
+            Variant::Disturbed(d) => d.label().into(),
+            Variant::Size(size) => format!(
+                "{}, {size:.2} spring links",
+                Disturbance::Tangential.label()
+            ),
+        },
+        size_in_links: f64::NAN,
         error: None,
         metrics: None,
     };
@@ -101,7 +180,28 @@ fn run_one(path: &PathBuf, d: Disturbance) -> StudyRow {
     };
     row.object = spec.object.kind().into();
     row.distribution.clone_from(&spec.distribution);
-    let disturbed = d.apply(spec);
+    let link = scene.mechanism.spring.link_lengths[0];
+    let mut scene = scene.clone();
+    let disturbed = match v {
+        Variant::Disturbed(d) => d.apply(spec),
+        Variant::Size(size) => {
+            let resized = resized(spec, size, link);
+            // A smaller sponge's lattice is stiffer per node mass (its highest frequency goes
+            // as 1/side), and it is integrated explicitly: the step shrinks with the side, the
+            // control loop still ticking with every step.
+            if let (GraspObject::Sponge(a), GraspObject::Sponge(b)) =
+                (&resized.object, &spec.object)
+            {
+                let scale = a.side / b.side;
+                if scale < 1.0 {
+                    scene.simulation.timestep *= scale;
+                    scene.control_rate /= scale;
+                }
+            }
+            Disturbance::Tangential.apply(&resized)
+        }
+    };
+    row.size_in_links = size_in_links(&disturbed, link);
     match simulate_grasp(&scene, &disturbed, &mut NoRecorder) {
         Ok(run) => row.metrics = run.metrics,
         Err(e) => row.error = Some(format!("{}: {}", path.display(), RunError::to_string(&e))),
@@ -112,26 +212,14 @@ fn run_one(path: &PathBuf, d: Disturbance) -> StudyRow {
 /// Every grasp scene of `files` under every [`Disturbance`], on `jobs` threads; rows in scene,
 /// then disturbance order.
 pub fn disturbance_study(files: &[PathBuf], jobs: usize) -> Vec<StudyRow> {
-    let work: Vec<(usize, Disturbance)> = (0..files.len())
-        .flat_map(|i| Disturbance::ALL.into_iter().map(move |d| (i, d)))
+    let work: Vec<(usize, Variant)> = (0..files.len())
+        .flat_map(|i| {
+            Disturbance::ALL
+                .into_iter()
+                .map(move |d| (i, Variant::Disturbed(d)))
+        })
         .collect();
-    let next = AtomicUsize::new(0);
-    let rows: Mutex<Vec<Option<StudyRow>>> = Mutex::new(vec![None; work.len()]);
-    std::thread::scope(|s| {
-        for _ in 0..jobs.max(1).min(work.len()) {
-            s.spawn(|| loop {
-                let k = next.fetch_add(1, AtomicOrdering::SeqCst);
-                let Some(&(i, d)) = work.get(k) else { break };
-                let row = run_one(&files[i], d);
-                rows.lock().expect("no thread panicked holding the lock")[k] = Some(row);
-            });
-        }
-    });
-    rows.into_inner()
-        .expect("no thread panicked holding the lock")
-        .into_iter()
-        .map(|r| r.expect("every run ran"))
-        .collect()
+    run_all(files, &work, jobs)
 }
 
 /// Per object and disturbance, the distributions' margins and which bore more.

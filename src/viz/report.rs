@@ -252,10 +252,86 @@ fn study_html(rows: &[StudyRow], orderings: &[Ordering]) -> String {
     s
 }
 
+/// A plot series with its label owned: (label, colour, points).
+type OwnedSeries = (String, &'static str, Vec<(f64, f64)>);
+
+/// The size study: per object, each distribution's margin against the object's size in
+/// spring-link lengths, as a table (with the ordering and the paper's) and a plot.
+fn size_html(rows: &[StudyRow], orderings: &[Ordering]) -> String {
+    let mut s = String::from(
+        "<section><h2>Object size against the spring link</h2><p>The tangential pull with \
+         the object scaled (same density; the octagon's face, the sponge's side, in lengths of \
+         the 50 mm spring link), the robots' ground lines moved so that the faces stay where the \
+         plan holds the centre points.</p><table><tr><th>object</th><th>size</th>\
+         <th>margins [N]</th><th>better</th><th>paper</th><th>agrees</th></tr>",
+    );
+    for o in orderings {
+        let margins: Vec<String> = o
+            .margins
+            .iter()
+            .map(|(d, m)| format!("({}) {m:.3}", esc(d)))
+            .collect();
+        let (class, word) = if o.agrees() {
+            ("pass", "yes")
+        } else {
+            ("fail", "no")
+        };
+        let _ = write!(
+            s,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>({})</td><td>({})</td><td class=\"{class}\">{word}</td></tr>",
+            esc(&o.object),
+            esc(&o.disturbance),
+            margins.join(", "),
+            esc(&o.better),
+            esc(&o.paper)
+        );
+    }
+    s.push_str("</table>");
+    let mut objects: Vec<&str> = rows.iter().map(|r| r.object.as_str()).collect();
+    objects.dedup();
+    const COLOURS: [&str; 4] = ["#1f5fbf", "#bf3f1f", "#2f8f2f", "#8f2f8f"];
+    for object in objects {
+        let mut series: Vec<OwnedSeries> = Vec::new();
+        for r in rows.iter().filter(|r| r.object == object) {
+            let Some(m) = &r.metrics else { continue };
+            let label = format!("({}) margin [N]", r.distribution);
+            let y = if m.held { m.grasp_margin_n } else { 0.0 };
+            match series.iter_mut().find(|x| x.0 == label) {
+                Some(x) => x.2.push((r.size_in_links, y)),
+                None => {
+                    let colour = COLOURS[series.len() % COLOURS.len()];
+                    series.push((label, colour, vec![(r.size_in_links, y)]));
+                }
+            }
+        }
+        let borrowed: Vec<Series<'_>> = series
+            .iter()
+            .map(|(l, c, p)| (l.as_str(), *c, p.clone()))
+            .collect();
+        s.push_str(&line_plot_svg(
+            &format!("{object}: grasp margin against size"),
+            "size [spring-link lengths]",
+            "margin [N]",
+            &borrowed,
+        ));
+    }
+    s.push_str("</section>");
+    s
+}
+
 /// The report, with the disturbance study's tables first when given.
 pub fn report_html_with_study(
     summary: &Summary,
     study: Option<(&[StudyRow], &[Ordering])>,
+) -> String {
+    report_html_with_studies(summary, study, None)
+}
+
+/// The report, with the disturbance study's and the size study's tables first when given.
+pub fn report_html_with_studies(
+    summary: &Summary,
+    study: Option<(&[StudyRow], &[Ordering])>,
+    sizes: Option<(&[StudyRow], &[Ordering])>,
 ) -> String {
     let mut s = String::from(
         "<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>flexloop regression</title>\
@@ -264,6 +340,9 @@ pub fn report_html_with_study(
     );
     if let Some((rows, orderings)) = study {
         s.push_str(&study_html(rows, orderings));
+    }
+    if let Some((rows, orderings)) = sizes {
+        s.push_str(&size_html(rows, orderings));
     }
     let passed = summary.scenes.iter().filter(|x| x.pass).count();
     let _ = write!(s, "<p>{passed} of {} scenes pass.</p><table><tr><th>scene</th><th>metric</th><th>expected</th><th>got</th><th>pass</th></tr>", summary.scenes.len());
