@@ -6,7 +6,10 @@
 //! `ν = C12/C11 = 1/3` and 2D Young's modulus `E_2D = C11 (1 − ν²) = 4 k1 / 3`, independent of
 //! the lattice spacing. A block of depth `d` of a material of modulus `E` has `E_2D = E d`, so
 //! `k1 = 3 E d / 4`. The lattice's ν is fixed at 1/3, close to the 0.2-0.35 of flexible PU foam;
-//! a scene's Poisson ratio is checked against it.
+//! a scene's Poisson ratio is checked against it. Measured (`tests/sponge_elasticity.rs`, the
+//! block squeezed between frictionless plates): the 4 × 4 lattice of the grasp scenes gives
+//! back E within 6 % but ν 0.27, because its outline's edge springs count fully though each
+//! belongs to one cell; at 8 × 8 E is within 3 % and ν 0.30.
 //!
 //! A lattice rather than rapier's soft bodies: its elastic constants map in closed form, its
 //! contacts with the robot's links are ordinary rigid contacts whose forces flexloop reads per
