@@ -172,18 +172,9 @@ pub fn report_html(summary: &Summary) -> String {
     report_html_with_study(summary, None)
 }
 
-/// The disturbance study as the report's first section: the paper's finding (object ×
-/// distribution × disturbance, the margins, the ordering and whether it agrees), then every
-/// run's metrics.
-fn study_html(rows: &[StudyRow], orderings: &[Ordering]) -> String {
-    let mut s = String::from(
-        "<section><h2>The paper's finding under disturbances</h2>\
-         <p>Which stiffness distribution holds each object better: the grasp margin (the largest \
-         pull borne before the object slid 5 mm over the pads; 0 if the grasp did not hold) of \
-         each distribution under each disturbance. The paper finds (i) better for the sponge and \
-         (ii) for the octagon.</p><table><tr><th>object</th><th>disturbance</th><th>margins [N]</th>\
-         <th>better</th><th>paper</th><th>agrees</th></tr>",
-    );
+/// One table row per ordering: object, disturbance, each distribution's margin, the better,
+/// the paper's and whether they agree.
+fn ordering_rows(s: &mut String, orderings: &[Ordering]) {
     for o in orderings {
         let margins: Vec<String> = o
             .margins
@@ -205,6 +196,21 @@ fn study_html(rows: &[StudyRow], orderings: &[Ordering]) -> String {
             esc(&o.paper)
         );
     }
+}
+
+/// The disturbance study as the report's first section: the paper's finding (object ×
+/// distribution × disturbance, the margins, the ordering and whether it agrees), then every
+/// run's metrics.
+fn study_html(rows: &[StudyRow], orderings: &[Ordering]) -> String {
+    let mut s = String::from(
+        "<section><h2>The paper's finding under disturbances</h2>\
+         <p>Which stiffness distribution holds each object better: the grasp margin (the largest \
+         pull borne before the object slid 5 mm over the pads; 0 if the grasp did not hold) of \
+         each distribution under each disturbance. The paper finds (i) better for the sponge and \
+         (ii) for the octagon.</p><table><tr><th>object</th><th>disturbance</th><th>margins [N]</th>\
+         <th>better</th><th>paper</th><th>agrees</th></tr>",
+    );
+    ordering_rows(&mut s, orderings);
     s.push_str(
         "</table><p>Every run: margin over the hold's squeeze (above 2μ the hold is more than \
          friction), the pull where sliding set in over Coulomb's bound there, the control points \
@@ -265,27 +271,7 @@ fn size_html(rows: &[StudyRow], orderings: &[Ordering]) -> String {
          plan holds the centre points.</p><table><tr><th>object</th><th>size</th>\
          <th>margins [N]</th><th>better</th><th>paper</th><th>agrees</th></tr>",
     );
-    for o in orderings {
-        let margins: Vec<String> = o
-            .margins
-            .iter()
-            .map(|(d, m)| format!("({}) {m:.3}", esc(d)))
-            .collect();
-        let (class, word) = if o.agrees() {
-            ("pass", "yes")
-        } else {
-            ("fail", "no")
-        };
-        let _ = write!(
-            s,
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>({})</td><td>({})</td><td class=\"{class}\">{word}</td></tr>",
-            esc(&o.object),
-            esc(&o.disturbance),
-            margins.join(", "),
-            esc(&o.better),
-            esc(&o.paper)
-        );
-    }
+    ordering_rows(&mut s, orderings);
     s.push_str("</table>");
     let mut objects: Vec<&str> = rows.iter().map(|r| r.object.as_str()).collect();
     objects.dedup();
