@@ -474,3 +474,31 @@ fn the_size_study_scales_the_object_and_keeps_its_faces_where_the_plan_holds() {
     }
     assert_eq!(orderings(&rows).len(), SIZES_IN_LINKS.len());
 }
+
+#[test]
+fn a_malformed_relation_names_the_file_and_the_forms() {
+    use flexloop::regress::{parse_expectations, Expectation};
+    let path = Path::new("scenes/x.toml");
+    for bad in [
+        "grasp_margin_n = { above = 3 }",
+        "grasp_margin_n = { above = \"grasp-sponge-ii\", value = 1.0 }",
+        "grasp_margin_n = []",
+        "grasp_margin_n = [true, { below = 2 }]",
+    ] {
+        let table: toml::Table = bad.parse().unwrap();
+        let e = parse_expectations(&table, path).unwrap_err();
+        assert!(
+            e.contains("scenes/x.toml")
+                && e.contains("grasp_margin_n")
+                && e.contains("above = \"SCENE\""),
+            "{bad}: {e}"
+        );
+    }
+    let table: toml::Table =
+        "grasp_margin_n = [{ value = 1.0, tolerance = 0.1 }, { below = \"b\" }]"
+            .parse()
+            .unwrap();
+    let e = parse_expectations(&table, path).unwrap();
+    assert_eq!(e.len(), 2);
+    assert_eq!(e[1].1, Expectation::Below("b".into()));
+}
