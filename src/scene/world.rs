@@ -56,9 +56,9 @@ impl Default for ServoGains {
 
 impl Default for SimSettings {
     /// 0.25 ms steps, one substep with 4 PGS iterations, 0.1 m length unit (parts of
-    /// 50-100 mm). At 0.25 ms the undamped spring part keeps its total energy within 0.2 % over
-    /// 10 s and the settled shape within 6e-5 rad of the analytic equilibrium; at 1 ms with one
-    /// substep some stiff configurations go unstable.
+    /// 50-100 mm). At 0.25 ms the undamped spring part keeps its oscillation energy within
+    /// 0.5 % over 10 s and the settled shape within 5e-5 rad of the analytic equilibrium (1 %
+    /// and the same at 0.5 ms).
     fn default() -> Self {
         SimSettings {
             timestep: 2.5e-4,
