@@ -1,6 +1,6 @@
 //! Simulation benchmarks: one step of one prototype (`scenes/paper-10r.toml`, 0.25 ms, one
 //! substep) and one step of two prototypes with a free box (`scenes/bench-two-robots-box.toml`,
-//! 1 ms, two substeps, contacts on).
+//! 1 ms, one substep, contacts on).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use flexloop::scene;
