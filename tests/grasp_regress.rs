@@ -117,13 +117,15 @@ fn bad_scenes_end_with_a_clear_error_and_the_others_still_run() {
             .replace("name = \"grasp-sponge-i\"", "name = \"never-closes\"")
             .replace("gap = 0.42", "gap = 0.42\nobject_offset = [0.2, 0.0]"),
     );
-    // A 10 ms step: the explicit springs of the light links blow up.
+    // A 10 ms step (the control loop ticking with it): the explicit springs of the light
+    // links blow up.
     write(
         &dir,
         "e-blows-up.toml",
         &good
             .replace("name = \"grasp-sponge-i\"", "name = \"blows-up\"")
-            .replace("timestep = 0.00025", "timestep = 0.01"),
+            .replace("timestep = 0.00025", "timestep = 0.01")
+            .replace("rate_hz = 4000", "rate_hz = 100"),
     );
     write(&dir, "f-truncated.toml", &good[..good.len() / 2]);
     let out = dir.join("out");
@@ -501,4 +503,20 @@ fn a_malformed_relation_names_the_file_and_the_forms() {
     let e = parse_expectations(&table, path).unwrap();
     assert_eq!(e.len(), 2);
     assert_eq!(e[1].1, Expectation::Below("b".into()));
+}
+
+#[test]
+fn a_control_rate_that_is_no_whole_number_of_steps_is_refused() {
+    // The octagon scenes step at 0.5 ms: a 4 kHz control loop would tick every half step.
+    let mut scene = flexloop::scene::load(crate_path("scenes/grasp-octagon-i.toml")).unwrap();
+    scene.control_rate = 4000.0;
+    let grasp = scene.grasp.clone().unwrap();
+    let err =
+        flexloop::regress::simulate_grasp(&scene, &grasp, &mut flexloop::experiment::NoRecorder)
+            .unwrap_err()
+            .to_string();
+    assert!(
+        err.contains("rate_hz") && err.contains("2000.0 Hz"),
+        "{err}"
+    );
 }

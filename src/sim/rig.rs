@@ -31,7 +31,8 @@ pub struct SimRig {
 
 impl SimRig {
     /// The rig of a simulation whose robots all share one mechanism, named `names`, ticking
-    /// every `period` seconds (rounded to whole simulation steps, at least one).
+    /// every `period` seconds, which must be a whole number (at least one) of simulation steps:
+    /// otherwise the control loop would silently run at another rate than the scene's.
     pub fn new(sim: Simulation, names: &[&str], period: f64) -> Result<Self, SimError> {
         let first = sim
             .robots
@@ -47,7 +48,17 @@ impl SimRig {
         let names: Vec<String> = names.iter().map(|s| s.to_string()).collect();
         let joints = joints_of(&first.mechanism, &first.drive, &names);
         let dt = sim.settings().timestep;
-        let steps_per_tick = ((period / dt).round() as u64).max(1);
+        let ratio = period / dt;
+        if !(ratio.round() >= 1.0 && (ratio - ratio.round()).abs() < 1e-6 * ratio.max(1.0)) {
+            return Err(SimError::Build(format!(
+                "the control period {:.6} ms ([control] rate_hz = {:.1}) is not a whole number of simulation steps of {:.6} ms; set rate_hz to 1/(k × timestep) for a whole k ≥ 1, e.g. {:.1} Hz",
+                1e3 * period,
+                1.0 / period,
+                1e3 * dt,
+                1.0 / (dt * ratio.round().max(1.0))
+            )));
+        }
+        let steps_per_tick = ratio.round() as u64;
         Ok(SimRig {
             sim,
             names,
