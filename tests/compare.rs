@@ -327,7 +327,11 @@ fn an_emulated_rig_with_stiffer_springs_differs_where_springs_act() {
         joints_of(&scene.mechanism, &scene.drive, &["robot0".to_string()]),
         &scene.drive,
         BridgeSettings {
+            // This test compares logs, not the link's deadlines: a stall of this shared 2-core
+            // machine (tens of ms, seen in the soak) must not zero the rig's outputs and end
+            // the trial (the watchdogs have tests of their own, in tests/rig_bridge.rs).
             missed_replies: 50,
+            rig_watchdog_ms: 250,
             ..BridgeSettings::for_drive(&scene.drive)
         },
     )
