@@ -10,7 +10,7 @@
 //! part released from a 0.58 N load on P3 lost in 10 s at 1 ms, with or without the loop's
 //! internal force). Adding the generalised force `dt C′(v) â`, with `â`
 //! the last step's free acceleration, turns the solve back into `M a = f − c(v)` up to
-//! `O(dt²)`: the symplectic Euler step that conserves the oscillation energy.
+//! `O(dt²)`: the explicit (symplectic Euler) treatment of the velocity-product forces.
 //!
 //! A multibody of revolute joints in the plane is all this needs: link `i` (centre of mass
 //! `p_i`, mass `m_i`) hangs from the joints `j ∈ P(i)` on its path from the root, joint `j` at
@@ -20,7 +20,6 @@
 //! and `c_m = Σ_{i: m∈P(i)} m_i ⊥(p_i − o_m) · a_i` (in the plane a link's angular
 //! acceleration has no velocity-product part). `c` is quadratic in `u`, so
 //! `C′(v) x = c(v + x) − c(v) − c(x)`.
-
 //!
 //! **Closure projection.** The closing joint keeps the loop's two ends together at the
 //! velocity level: each step it removes the velocity's component that would pull `J_Ne` apart,
@@ -57,7 +56,7 @@ pub(crate) struct LoopInertia {
 }
 
 /// The pose-dependent part: joint positions, centres of mass, which dofs are kinematic.
-struct Pose2 {
+struct TreePose {
     /// World position of each link's joint (the body's origin), m.
     joints: Vec<Vector>,
     /// World centre of mass of each link, m.
@@ -107,7 +106,7 @@ impl LoopInertia {
         Some(out)
     }
 
-    fn pose(&self, mb: &Multibody, bodies: &RigidBodySet) -> Pose2 {
+    fn pose(&self, mb: &Multibody, bodies: &RigidBodySet) -> TreePose {
         let mut kinematic = vec![false; self.ndofs];
         for link in mb.links() {
             if link.joint().ndofs() == 1 {
@@ -126,7 +125,7 @@ impl LoopInertia {
                 )
             })
             .unzip();
-        Pose2 {
+        TreePose {
             joints,
             centres,
             kinematic,
@@ -181,7 +180,7 @@ impl LoopInertia {
     }
 
     /// The velocity-product generalised forces `c(u)` at generalised velocity `u`.
-    fn velocity_product(&self, pose: &Pose2, u: &[f64]) -> Vec<f64> {
+    fn velocity_product(&self, pose: &TreePose, u: &[f64]) -> Vec<f64> {
         let speed = |l: usize| self.dofs[l].map_or(0.0, |d| u[d]);
         let mut c = vec![0.0; self.ndofs];
         for (i, path) in self.paths.iter().enumerate() {
@@ -214,7 +213,7 @@ impl LoopInertia {
     }
 
     /// See the module documentation, "Closure projection". Kinematic dofs keep their velocity.
-    fn restore_tangent_energy(&self, mb: &mut Multibody, pose: &Pose2, at: Vector) {
+    fn restore_tangent_energy(&self, mb: &mut Multibody, pose: &TreePose, at: Vector) {
         let n = self.ndofs;
         let mut mass = DMatrix::<f64>::zeros(n, n);
         for (i, path) in self.paths.iter().enumerate() {
