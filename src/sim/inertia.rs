@@ -31,7 +31,7 @@
 //! remaining, tangential velocity so that `½ vᵀ M v` is unchanged, `M` the multibody's mass
 //! matrix at its present pose and `J` the relative velocity of the closing joint's anchors.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DVector, DVectorView};
 use rapier2d_f64::prelude::*;
 
 /// The parts of a robot's multibody that its corrections need, fixed once it is built: the
@@ -44,8 +44,9 @@ pub(crate) struct LoopInertia {
     parents: Vec<Option<usize>>,
     /// Each link's generalised coordinate (its joint's dof); `None` for the 0-dof root.
     dofs: Vec<Option<usize>>,
-    /// For each link, the links with a dof on its path from the root (itself last).
-    paths: Vec<Vec<usize>>,
+    /// For each link, the joints on its path from the root (its own last), as (the link the
+    /// joint turns, that joint's dof).
+    paths: Vec<Vec<(usize, usize)>>,
     /// Mass of each link, kg.
     masses: Vec<f64>,
     /// Rotational inertia of each link about its centre of mass, kg·m².
@@ -93,8 +94,8 @@ impl LoopInertia {
             let mut path = Vec::new();
             let mut at = Some(i);
             while let Some(l) = at {
-                if out.dofs[l].is_some() {
-                    path.push(l);
+                if let Some(d) = out.dofs[l] {
+                    path.push((l, d));
                 }
                 at = out.parents[l];
             }
@@ -131,7 +132,19 @@ impl LoopInertia {
             kinematic,
         }
     }
+}
 
+impl TreePose {
+    /// `x` (a generalised vector) with its kinematic dofs' entries zero.
+    fn free(&self, x: DVectorView<'_, f64>) -> Vec<f64> {
+        x.iter()
+            .zip(&self.kinematic)
+            .map(|(&x, &k)| if k { 0.0 } else { x })
+            .collect()
+    }
+}
+
+impl LoopInertia {
     /// Applies both corrections for the coming step of length `dt`: the closure's tangent
     /// energy to the multibody's generalised velocity, then the velocity-product correction
     /// `dt C′(v) â` as joint torques on the bodies (`â` the last step's free acceleration). A
@@ -149,13 +162,8 @@ impl LoopInertia {
         }
         let pose = self.pose(mb, bodies);
         self.restore_tangent_energy(mb, &pose, at);
-        let still = |d: usize, x: f64| if pose.kinematic[d] { 0.0 } else { x };
-        let v: Vec<f64> = (0..self.ndofs)
-            .map(|d| still(d, mb.generalized_velocity()[d]))
-            .collect();
-        let a: Vec<f64> = (0..self.ndofs)
-            .map(|d| still(d, mb.generalized_acceleration()[d]))
-            .collect();
+        let v = pose.free(mb.generalized_velocity());
+        let a = pose.free(mb.generalized_acceleration());
         if v.iter().chain(&a).any(|x| !x.is_finite()) {
             return;
         }
@@ -181,7 +189,6 @@ impl LoopInertia {
 
     /// The velocity-product generalised forces `c(u)` at generalised velocity `u`.
     fn velocity_product(&self, pose: &TreePose, u: &[f64]) -> Vec<f64> {
-        let speed = |l: usize| self.dofs[l].map_or(0.0, |d| u[d]);
         let mut c = vec![0.0; self.ndofs];
         for (i, path) in self.paths.iter().enumerate() {
             let p = pose.centres[i];
@@ -189,24 +196,22 @@ impl LoopInertia {
             let mut omega = 0.0;
             let omegas: Vec<f64> = path
                 .iter()
-                .map(|&j| {
-                    omega += speed(j);
+                .map(|&(_, d)| {
+                    omega += u[d];
                     omega
                 })
                 .collect();
             // Σ_{k after j} u_k (p_i − o_k), accumulated from the link back to the root.
             let mut after = Vector::ZERO;
             let mut acc = Vector::ZERO;
-            for (&j, &w) in path.iter().zip(&omegas).rev() {
+            for (&(j, d), &w) in path.iter().zip(&omegas).rev() {
                 let r = p - pose.joints[j];
-                acc -= speed(j) * (w * r + after);
-                after += speed(j) * r;
+                acc -= u[d] * (w * r + after);
+                after += u[d] * r;
             }
             let weighted = self.masses[i] * acc;
-            for &m in path {
-                if let Some(d) = self.dofs[m] {
-                    c[d] += (p - pose.joints[m]).perp().dot(weighted);
-                }
+            for &(m, d) in path {
+                c[d] += (p - pose.joints[m]).perp().dot(weighted);
             }
         }
         c
@@ -218,11 +223,8 @@ impl LoopInertia {
         let mut mass = DMatrix::<f64>::zeros(n, n);
         for (i, path) in self.paths.iter().enumerate() {
             let p = pose.centres[i];
-            for &r in path {
-                for &c in path {
-                    let (Some(dr), Some(dc)) = (self.dofs[r], self.dofs[c]) else {
-                        continue;
-                    };
+            for &(r, dr) in path {
+                for &(c, dc) in path {
                     let lin = (p - pose.joints[r]).perp().dot((p - pose.joints[c]).perp());
                     mass[(dr, dc)] += self.masses[i] * lin + self.inertias[i];
                 }
@@ -230,12 +232,10 @@ impl LoopInertia {
         }
         let mut jac = DMatrix::<f64>::zeros(2, n);
         for (end, sign) in [(self.ends.0, 1.0), (self.ends.1, -1.0)] {
-            for &j in &self.paths[end] {
-                if let Some(d) = self.dofs[j] {
-                    let col = sign * (at - pose.joints[j]).perp();
-                    jac[(0, d)] += col.x;
-                    jac[(1, d)] += col.y;
-                }
+            for &(j, d) in &self.paths[end] {
+                let col = sign * (at - pose.joints[j]).perp();
+                jac[(0, d)] += col.x;
+                jac[(1, d)] += col.y;
             }
         }
         for d in 0..n {
@@ -248,16 +248,7 @@ impl LoopInertia {
                 jac.column_mut(d).fill(0.0);
             }
         }
-        let v = DVector::from_iterator(
-            n,
-            (0..n).map(|d| {
-                if pose.kinematic[d] {
-                    0.0
-                } else {
-                    mb.generalized_velocity()[d]
-                }
-            }),
-        );
+        let v = DVector::from_vec(pose.free(mb.generalized_velocity()));
         let total_energy = 0.5 * v.dot(&(&mass * &v));
         let Some(chol) = mass.cholesky() else {
             return;

@@ -463,7 +463,7 @@ impl SimRobot {
 
     /// After a step: the closing joint's force of that step becomes the applied force pair of
     /// the next (see [`SimRobot::apply_spring_torques`]).
-    pub fn absorb_closing_force(&mut self, world: &PhysicsWorld, substep: f64) {
+    pub(crate) fn absorb_closing_force(&mut self, world: &PhysicsWorld, substep: f64) {
         let residual = self.closing_impulse_force(world, substep);
         if residual.x.is_finite() && residual.y.is_finite() {
             self.closing_force += residual;
