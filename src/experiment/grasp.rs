@@ -397,12 +397,9 @@ fn protocol(
     // Coulomb: against the pull, friction at the pads gives at most μ N, the table μ_t m g,
     // and the contact normals what their tilt against the pull direction gives.
     let pair_friction = spec.object.friction().min(link_friction);
-    let table = match spec.setting {
-        crate::scene::Setting::Table => spec.table_friction * spec.object.mass() * 9.81,
-        crate::scene::Setting::Vertical => 0.0,
-    };
-    let coulomb_bound =
-        onset.map(|(_, normal, resistance)| pair_friction * normal + table + resistance);
+    let coulomb_bound = onset.map(|(_, normal, resistance)| {
+        pair_friction * normal + spec.table_friction_force() + resistance
+    });
     Ok(GraspRun {
         planned_stiffness: plan.planned_stiffness.clone(),
         metrics: Some(GraspMetrics {

@@ -17,7 +17,7 @@ use thiserror::Error;
 use toml::Spanned;
 pub use world::{
     GraspObject, GraspProtocol, GraspSpec, ObjectShape, ServoGains, Setting, SimSettings,
-    SpongeSpec,
+    SpongeSpec, STANDARD_GRAVITY,
 };
 
 /// A scene read from a file.

@@ -247,7 +247,18 @@ impl GraspObject {
     }
 }
 
+/// Standard gravity, m/s²: the weight on the table (and, standing up, in the plane).
+pub const STANDARD_GRAVITY: f64 = 9.81;
+
 impl GraspSpec {
+    /// The object's sliding friction on the table, `μ_table m g` on a table, 0 standing up, N.
+    pub fn table_friction_force(&self) -> f64 {
+        match self.setting {
+            Setting::Table => self.table_friction * self.object.mass() * STANDARD_GRAVITY,
+            Setting::Vertical => 0.0,
+        }
+    }
+
     /// Half the object's extent toward the robots, m.
     pub fn half_height(&self) -> f64 {
         match self.object {

@@ -33,7 +33,7 @@ pub fn build_grasp_world(
 ) -> Result<Simulation, SimError> {
     let mech = &scene.mechanism;
     let mut sim = Simulation::new(scene.simulation);
-    let g = 9.81;
+    let g = crate::scene::STANDARD_GRAVITY;
     if spec.setting == Setting::Vertical {
         sim.world.gravity = Vector::new(0.0, -g);
     }
@@ -83,7 +83,7 @@ pub fn build_grasp_world(
                 friction,
             )?;
             if spec.setting == Setting::Table {
-                sim.table_friction.push((h, spec.table_friction * mass * g));
+                sim.table_friction.push((h, spec.table_friction_force()));
             }
             sim.objects.push(("octagon".into(), h));
         }
