@@ -642,6 +642,33 @@ pub fn discover(dir: &Path) -> Result<Vec<PathBuf>, RegressError> {
     Ok(files)
 }
 
+/// `work(item)` for every item on `jobs` threads, each taking the next item as it finishes one;
+/// the results in the items' order.
+pub(crate) fn in_parallel<T: Sync, R: Send>(
+    items: &[T],
+    jobs: usize,
+    work: impl Fn(&T) -> R + Sync,
+) -> Vec<R> {
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<R>>> = Mutex::new((0..items.len()).map(|_| None).collect());
+    std::thread::scope(|s| {
+        for _ in 0..jobs.max(1).min(items.len()) {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::SeqCst);
+                let Some(item) = items.get(i) else { break };
+                let r = work(item);
+                results.lock().expect("no thread panicked holding the lock")[i] = Some(r);
+            });
+        }
+    });
+    results
+        .into_inner()
+        .expect("no thread panicked holding the lock")
+        .into_iter()
+        .map(|r| r.expect("every item ran"))
+        .collect()
+}
+
 /// Runs every scene of `files` on `jobs` threads; `progress` is called as each finishes (before
 /// the expectations that compare scenes with each other are checked, which the summary holds).
 /// Writes `out/summary.json` (and each run's logs) when `out` is given; streams every scene, one
@@ -653,28 +680,13 @@ pub fn run_suite(
     rerun: Option<&crate::viz::RerunSinks>,
     progress: &(dyn Fn(&SceneOutcome) + Sync),
 ) -> Result<Summary, RegressError> {
-    let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<(SceneOutcome, Relations)>>> =
-        Mutex::new(vec![None; files.len()]);
-    std::thread::scope(|s| {
-        for _ in 0..jobs.max(1).min(files.len()) {
-            s.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::SeqCst);
-                if i >= files.len() {
-                    break;
-                }
-                let (outcome, relations) = run_scene(&files[i], out, rerun);
-                progress(&outcome);
-                results.lock().expect("no thread panicked holding the lock")[i] =
-                    Some((outcome, relations));
-            });
-        }
-    });
-    let (mut scenes, relations): (Vec<SceneOutcome>, Vec<Relations>) = results
-        .into_inner()
-        .expect("no thread panicked holding the lock")
+    let (mut scenes, relations): (Vec<SceneOutcome>, Vec<Relations>) =
+        in_parallel(files, jobs, |file| {
+            let (outcome, relations) = run_scene(file, out, rerun);
+            progress(&outcome);
+            (outcome, relations)
+        })
         .into_iter()
-        .map(|o| o.expect("every scene ran"))
         .unzip();
     check_relations(&mut scenes, &relations);
     let summary = Summary { scenes };

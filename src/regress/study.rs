@@ -6,14 +6,12 @@
 //! the plan, the squeeze and the slip criterion stay the scene's. Not built: a torque about the
 //! object's axis (the rig port's pull actuator applies a force only) and a shake.
 
-use super::{simulate_grasp, RunError};
+use super::simulate_grasp;
 use crate::experiment::NoRecorder;
 use crate::mechanism::Point;
 use crate::record::{Ordering, StudyRow};
 use crate::scene::{self, GraspObject, GraspSpec};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicUsize, Ordering as AtomicOrdering};
-use std::sync::Mutex;
 
 /// A way to disturb a held object.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -128,23 +126,7 @@ enum Variant {
 }
 
 fn run_all(files: &[PathBuf], work: &[(usize, Variant)], jobs: usize) -> Vec<StudyRow> {
-    let next = AtomicUsize::new(0);
-    let rows: Mutex<Vec<Option<StudyRow>>> = Mutex::new(vec![None; work.len()]);
-    std::thread::scope(|s| {
-        for _ in 0..jobs.max(1).min(work.len()) {
-            s.spawn(|| loop {
-                let k = next.fetch_add(1, AtomicOrdering::SeqCst);
-                let Some(&(i, v)) = work.get(k) else { break };
-                let row = run_one(&files[i], v);
-                rows.lock().expect("no thread panicked holding the lock")[k] = Some(row);
-            });
-        }
-    });
-    rows.into_inner()
-        .expect("no thread panicked holding the lock")
-        .into_iter()
-        .map(|r| r.expect("every run ran"))
-        .collect()
+    super::in_parallel(work, jobs, |&(i, v)| run_one(&files[i], v))
 }
 
 fn run_one(path: &PathBuf, v: Variant) -> StudyRow {
@@ -174,18 +156,18 @@ fn run_one(path: &PathBuf, v: Variant) -> StudyRow {
         }
     };
     row.scene.clone_from(&scene.name);
-    let Some(spec) = scene.grasp.as_ref() else {
+    let Some(spec) = scene.grasp.clone() else {
         row.error = Some(format!("{}: no [grasp] section", path.display()));
         return row;
     };
     row.object = spec.object.kind().into();
     row.distribution.clone_from(&spec.distribution);
     let link = scene.mechanism.spring.link_lengths[0];
-    let mut scene = scene.clone();
+    let mut scene = scene;
     let disturbed = match v {
-        Variant::Disturbed(d) => d.apply(spec),
+        Variant::Disturbed(d) => d.apply(&spec),
         Variant::Size(size) => {
-            let resized = resized(spec, size, link);
+            let resized = resized(&spec, size, link);
             // A smaller sponge's lattice is stiffer per node mass (its highest frequency goes
             // as 1/side), and it is integrated explicitly: the step shrinks with the side, the
             // control loop still ticking with every step.
@@ -204,7 +186,7 @@ fn run_one(path: &PathBuf, v: Variant) -> StudyRow {
     row.size_in_links = size_in_links(&disturbed, link);
     match simulate_grasp(&scene, &disturbed, &mut NoRecorder) {
         Ok(run) => row.metrics = run.metrics,
-        Err(e) => row.error = Some(format!("{}: {}", path.display(), RunError::to_string(&e))),
+        Err(e) => row.error = Some(format!("{}: {e}", path.display())),
     }
     row
 }
