@@ -575,17 +575,14 @@ fn run_scene(
 /// Checks the expectations that compare a scene's metric with another scene's of the suite
 /// (`{ above = "SCENE" }`, `{ below = "SCENE" }`), once every scene has run.
 fn check_relations(scenes: &mut [SceneOutcome], relations: &[Relations]) {
-    let value = |scenes: &[SceneOutcome], scene: &str, name: &str| -> Result<f64, String> {
-        let other = scenes.iter().find(|o| o.scene == scene).ok_or_else(|| {
-            format!("{scene} is not in this suite; run the suite over the directory that holds both scenes")
-        })?;
-        let m = other
+    let number = |o: &SceneOutcome, name: &str| -> Result<f64, String> {
+        let m = o
             .metrics
             .as_ref()
-            .ok_or_else(|| format!("{scene} did not run"))?;
+            .ok_or_else(|| format!("{} did not run", o.scene))?;
         match metric(m, name) {
             Some(Value::Number(v)) => Ok(v),
-            _ => Err(format!("{name} is not a number for {scene}")),
+            _ => Err(format!("{name} is not a number for {}", o.scene)),
         }
     };
     for (i, relations) in relations.iter().enumerate() {
@@ -595,11 +592,15 @@ fn check_relations(scenes: &mut [SceneOutcome], relations: &[Relations]) {
                 Expectation::Below(s) => (s.as_str(), false),
                 _ => continue,
             };
-            let mine = match scenes[i].metrics.as_ref().map(|m| metric(m, name)) {
-                Some(Some(Value::Number(v))) => Ok(v),
-                _ => Err(format!("{name} is not a number for this scene")),
-            };
-            let (pass, got) = match (mine, value(scenes, scene, name)) {
+            let mine = number(&scenes[i], name);
+            let other = scenes
+                .iter()
+                .find(|o| o.scene == scene)
+                .ok_or_else(|| {
+                    format!("{scene} is not in this suite; run the suite over the directory that holds both scenes")
+                })
+                .and_then(|o| number(o, name));
+            let (pass, got) = match (mine, other) {
                 (Ok(a), Ok(b)) => (
                     if above { a > b } else { a < b },
                     format!("{a:.4} vs {b:.4}"),
