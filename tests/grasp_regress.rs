@@ -436,7 +436,8 @@ fn the_disturbance_study_keeps_coulomb_and_heads_the_report() {
     assert!(order
         .iter()
         .all(|o| o.margins.len() == 2 && o.paper == "ii"));
-    let html = flexloop::viz::report::report_html_with_study(&summary, Some((&rows, &order)));
+    let html =
+        flexloop::viz::report::report_html_with_studies(&summary, Some((&rows, &order)), None);
     let study = html.find("The paper's finding under disturbances").unwrap();
     let suite = html.find("scenes pass").unwrap();
     assert!(study < suite, "the study's table comes first");

@@ -138,6 +138,21 @@ pub struct GraspMetrics {
     pub steps: u64,
 }
 
+impl GraspMetrics {
+    /// The pull at the slide's onset over Coulomb's bound there: at most 1 (`None` where the
+    /// object did not slide, or the bound is not positive).
+    pub fn coulomb_ratio(&self) -> Option<f64> {
+        let (onset, bound) = (self.slide_onset_n?, self.coulomb_bound_n?);
+        (bound > 0.0).then(|| onset / bound)
+    }
+
+    /// The margin over the hold's squeeze: above 2μ the grasp holds by more than friction of
+    /// that squeeze can explain (`None` without a squeeze).
+    pub fn margin_over_squeeze(&self) -> Option<f64> {
+        (self.squeeze_force_n > 0.0).then(|| self.grasp_margin_n / self.squeeze_force_n)
+    }
+}
+
 /// The slip rate of the object over the pads above which it counts as sliding, m/s: about
 /// three times the creep the pads' compliance lets through while the pull grows (0.25-0.45 mm/s
 /// in the bundled scenes).

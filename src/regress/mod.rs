@@ -101,12 +101,8 @@ fn metric(m: &GraspMetrics, name: &str) -> Option<Value> {
         "squeeze_force_n" => Value::Number(m.squeeze_force_n),
         "slip_normal_n" => Value::Number(m.slip_normal_n),
         "normal_resistance_n" => Value::Number(m.normal_resistance_n),
-        // The pull at the slide's onset over Coulomb's bound there: at most 1.
-        "coulomb_ratio" => Value::Number(m.slide_onset_n? / m.coulomb_bound_n?),
-        // Above 2μ the grasp holds by more than the hold's squeeze and friction can explain.
-        "margin_over_squeeze" if m.squeeze_force_n > 0.0 => {
-            Value::Number(m.grasp_margin_n / m.squeeze_force_n)
-        }
+        "coulomb_ratio" => Value::Number(m.coulomb_ratio()?),
+        "margin_over_squeeze" => Value::Number(m.margin_over_squeeze()?),
         "penetration_m" => Value::Number(m.penetration_m),
         "compression_m" => Value::Number(m.compression_m),
         "contact_points" => Value::Number(m.contact_points as f64),

@@ -169,7 +169,7 @@ pub fn stiffness_plot_svg(title: &str, rows: &[(usize, f64, Option<f64>)]) -> St
 
 /// The report page of a summary whose runs' logs and pictures sit beside it.
 pub fn report_html(summary: &Summary) -> String {
-    report_html_with_study(summary, None)
+    report_html_with_studies(summary, None, None)
 }
 
 /// One table row per ordering: object, disturbance, each distribution's margin, the better,
@@ -222,15 +222,12 @@ fn study_html(rows: &[StudyRow], orderings: &[Ordering]) -> String {
     for r in rows {
         match (&r.metrics, &r.error) {
             (Some(m), _) => {
-                let ratio = match (m.slide_onset_n, m.coulomb_bound_n) {
-                    (Some(a), Some(b)) if b > 0.0 => format!("{:.3}", a / b),
-                    _ => "did not slide".into(),
-                };
-                let per_squeeze = if m.squeeze_force_n > 0.0 {
-                    format!("{:.3}", m.grasp_margin_n / m.squeeze_force_n)
-                } else {
-                    "no squeeze".into()
-                };
+                let ratio = m
+                    .coulomb_ratio()
+                    .map_or("did not slide".into(), |r| format!("{r:.3}"));
+                let per_squeeze = m
+                    .margin_over_squeeze()
+                    .map_or("no squeeze".into(), |r| format!("{r:.3}"));
                 let _ = write!(
                     s,
                     "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.3}{}</td><td>{per_squeeze}</td><td>{ratio}</td><td>{}</td><td>{}</td></tr>",
@@ -303,14 +300,6 @@ fn size_html(rows: &[StudyRow], orderings: &[Ordering]) -> String {
     }
     s.push_str("</section>");
     s
-}
-
-/// The report, with the disturbance study's tables first when given.
-pub fn report_html_with_study(
-    summary: &Summary,
-    study: Option<(&[StudyRow], &[Ordering])>,
-) -> String {
-    report_html_with_studies(summary, study, None)
 }
 
 /// The report, with the disturbance study's and the size study's tables first when given.
