@@ -86,11 +86,11 @@ pub fn run(a: &RegressArgs) -> Result<bool> {
     let passed = summary.scenes.iter().filter(|s| s.pass).count();
     println!("{passed} of {} scenes pass", summary.scenes.len());
     if a.study {
-        let rows = study::disturbance_study(&files, jobs);
-        let orderings = study::orderings(&rows);
-        let sizes = study::size_study(&files, jobs);
-        let size_orderings = study::orderings(&sizes);
-        for (rows, orderings) in [(&rows, &orderings), (&sizes, &size_orderings)] {
+        let studies = study::Studies::run(&files, jobs);
+        for (rows, orderings) in [
+            (&studies.disturbances, &studies.disturbance_orderings),
+            (&studies.sizes, &studies.size_orderings),
+        ] {
             println!();
             println!(
                 "{:<9} {:<44} {:<28} {:>7} {:>6} {:>7}",
@@ -122,17 +122,7 @@ pub fn run(a: &RegressArgs) -> Result<bool> {
             }
         }
         if let Some(dir) = &a.out {
-            flexloop::record::write_json(&dir.join("study.json"), &rows)?;
-            flexloop::record::write_json(&dir.join("sizes.json"), &sizes)?;
-            flexloop::record::write_atomically(
-                &dir.join("report.html"),
-                flexloop::viz::report::report_html_with_studies(
-                    &summary,
-                    Some((&rows, &orderings)),
-                    Some((&sizes, &size_orderings)),
-                )
-                .as_bytes(),
-            )?;
+            studies.write(dir, &summary)?;
         }
     }
     // The suite's results stand (printed and written); a recording asked for and not made is

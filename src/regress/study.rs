@@ -9,7 +9,7 @@
 use super::simulate_grasp;
 use crate::experiment::NoRecorder;
 use crate::mechanism::Point;
-use crate::record::{Ordering, StudyRow};
+use crate::record::{Ordering, RecordError, StudyRow, Summary};
 use crate::scene::{self, GraspObject, GraspSpec};
 use std::path::PathBuf;
 
@@ -242,4 +242,47 @@ pub fn orderings(rows: &[StudyRow]) -> Vec<Ordering> {
         };
     }
     out
+}
+
+/// Both studies of a suite's scenes, with their orderings.
+#[derive(Debug, Clone)]
+pub struct Studies {
+    /// [`disturbance_study`]'s rows.
+    pub disturbances: Vec<StudyRow>,
+    /// Their orderings.
+    pub disturbance_orderings: Vec<Ordering>,
+    /// [`size_study`]'s rows.
+    pub sizes: Vec<StudyRow>,
+    /// Their orderings.
+    pub size_orderings: Vec<Ordering>,
+}
+
+impl Studies {
+    /// Runs both studies over `files` on `jobs` threads.
+    pub fn run(files: &[PathBuf], jobs: usize) -> Studies {
+        let disturbances = disturbance_study(files, jobs);
+        let sizes = size_study(files, jobs);
+        Studies {
+            disturbance_orderings: orderings(&disturbances),
+            size_orderings: orderings(&sizes),
+            disturbances,
+            sizes,
+        }
+    }
+
+    /// Writes `dir/study.json`, `dir/sizes.json`, and `dir/report.html` for `summary` with the
+    /// studies' tables first.
+    pub fn write(&self, dir: &std::path::Path, summary: &Summary) -> Result<(), RecordError> {
+        crate::record::write_json(&dir.join("study.json"), &self.disturbances)?;
+        crate::record::write_json(&dir.join("sizes.json"), &self.sizes)?;
+        crate::record::write_atomically(
+            &dir.join("report.html"),
+            crate::viz::report::report_html_with_studies(
+                summary,
+                Some((&self.disturbances, &self.disturbance_orderings)),
+                Some((&self.sizes, &self.size_orderings)),
+            )
+            .as_bytes(),
+        )
+    }
 }
