@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{deg, paper_scene};
+use common::{deg, max_abs_diff, paper_scene};
 use flexloop::mechanism::{LoopGeometry, MechanismError};
 use flexloop::sim::{Placement, SimSettings, Simulation};
 use flexloop::statics::{control_point_stiffness, solve, SolveOptions, Start, StiffnessMethod};
@@ -93,11 +93,7 @@ fn refined_loops_settle_in_simulation_at_the_analytic_shape() {
         sim.run_for(1.0).unwrap();
         let (eq, _) = sim.robots[r].model_at_targets().unwrap();
         let theta = sim.robots[r].elastic_angles(&sim.world);
-        let err = theta
-            .iter()
-            .zip(&eq.theta_e)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
+        let err = max_abs_diff(&theta, &eq.theta_e);
         println!("{ne} joints: largest elastic-angle difference after 1 s {err:.2e} rad");
         assert!(
             err < 5e-4,

@@ -214,9 +214,9 @@ fn undamped_spring_part_keeps_its_oscillation_energy() {
     // spring energy) of the undamped, actuator-locked loop released from a 0.58 N load on P3,
     // its last second of 10 s against its first, at three configurations and three steps.
     // Asserted at the robot and sponge scenes' 0.25 ms step and the octagon scenes' 0.5 ms:
-    // within 1 % at every configuration. Before the internal-force pair, the velocity-product correction and the closure
-    // tangent energy (src/sim/robot.rs, src/sim/inertia.rs) the first configuration gained
-    // 44 % at 0.25 ms and 582 % at 1 ms.
+    // within 1 % at every configuration. Before the internal-force pair, the velocity-product
+    // correction and the closure tangent energy (src/sim/robot.rs, src/sim/inertia.rs) the
+    // first configuration gained 44 % at 0.25 ms and 582 % at 1 ms.
     let scene = paper_scene();
     let mut mech = scene.mechanism.clone();
     mech.spring.joint_damping = 0.0;
