@@ -1,9 +1,11 @@
 //! How cost grows with the robot: the statics (equilibrium from scratch plus the stiffness at
 //! every spring link's midpoint), a planner solve for the paper's distribution (ii) against
 //! the number of elastic joints (6, 12, 24, 48, the same spring part cut finer:
-//! `Mechanism::with_elastic_joints`), one simulation step of one such robot (0.25 ms), and one
-//! simulation step against the number of prototypes in a world (1, 2, 4, 8, side by side, not
-//! touching).
+//! `Mechanism::with_elastic_joints`), one simulation step of one such robot (at 0.25 ms and at
+//! the octagon scenes' 0.5 ms, where the loops of 24 and more joints carry the stabilising
+//! armature), and one simulation step against the number of prototypes in a world (1, 2, 4, 8,
+//! side by side, not touching). The actuator angles are ones the prototype's motors hold at
+//! every refinement (at (90, −30, 90, 30)° the 48-joint loop needs more than their limit).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use flexloop::control::Planner;
@@ -25,7 +27,7 @@ fn paper() -> Scene {
 }
 
 fn q() -> Vec<f64> {
-    [90.0f64, -30.0, 90.0, 30.0]
+    [80.0f64, -20.0, 80.0, 20.0]
         .iter()
         .map(|v| v.to_radians())
         .collect()
@@ -72,18 +74,26 @@ fn scaling(c: &mut Criterion) {
     }
     group.finish();
 
-    let mut group = c.benchmark_group("sim_step_elastic_joints");
-    for ne in ELASTIC_JOINTS {
-        let mech = scene.mechanism.with_elastic_joints(ne).unwrap();
-        let mut sim = Simulation::new(SimSettings::default());
-        sim.add_robot(&mech, &scene.drive, Placement::default(), &q)
-            .unwrap();
-        sim.run_for(0.05).unwrap();
-        group.bench_function(BenchmarkId::from_parameter(ne), |b| {
-            b.iter(|| sim.step().unwrap())
-        });
+    for (name, timestep) in [
+        ("sim_step_elastic_joints", 2.5e-4),
+        ("sim_step_elastic_joints_0.5ms", 5e-4),
+    ] {
+        let mut group = c.benchmark_group(name);
+        for ne in ELASTIC_JOINTS {
+            let mech = scene.mechanism.with_elastic_joints(ne).unwrap();
+            let mut sim = Simulation::new(SimSettings {
+                timestep,
+                ..SimSettings::default()
+            });
+            sim.add_robot(&mech, &scene.drive, Placement::default(), &q)
+                .unwrap();
+            sim.run_for(0.05).unwrap();
+            group.bench_function(BenchmarkId::from_parameter(ne), |b| {
+                b.iter(|| sim.step().unwrap())
+            });
+        }
+        group.finish();
     }
-    group.finish();
 
     let mut group = c.benchmark_group("sim_step_robots");
     for robots in ROBOTS {

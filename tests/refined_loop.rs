@@ -78,13 +78,18 @@ fn a_loop_that_cannot_move_is_refused() {
 
 #[test]
 fn refined_loops_settle_in_simulation_at_the_analytic_shape() {
-    // Released at their analytic equilibrium with the scene's damping, 12- and 24-joint loops
-    // hold it within the 5e-4 rad contract of the prototype's settle test. (Before the dampers
+    // Released at their analytic equilibrium with the scene's damping, 12-, 24- and 48-joint
+    // loops hold it within the 5e-4 rad contract of the prototype's settle test. (Before the dampers
     // were made implicit a 12-joint loop shook itself apart within 5 ms: an explicit damper
     // needs c dt / I < 2, and its 23 mm links have I = 3.9e-7 kg·m² against c = 0.004.)
+    // The actuator angles are ones the prototype's motors can hold at every refinement: at
+    // (90, −30, 90, 30)° the finer loops' internal force grows towards the elastica's (1.39 N at
+    // 6 joints, 1.88 N at 48) and the base joints need 0.40 N·m, over the 0.389 N·m limit, so a
+    // 48-joint loop there sags 5.6 mrad at its saturated base servos.
     let scene = paper_scene();
-    let q = deg(&[90.0, -30.0, 90.0, 30.0]);
-    for ne in [12, 24] {
+    let q = deg(&[80.0, -20.0, 80.0, 20.0]);
+    let limit = scene.drive.joint_torque_limit();
+    for ne in [12, 24, 48] {
         let mech = scene.mechanism.with_elastic_joints(ne).unwrap();
         let mut sim = Simulation::new(SimSettings::default());
         let r = sim
@@ -92,12 +97,68 @@ fn refined_loops_settle_in_simulation_at_the_analytic_shape() {
             .unwrap();
         sim.run_for(1.0).unwrap();
         let (eq, _) = sim.robots[r].model_at_targets().unwrap();
+        let holding = flexloop::statics::actuator_torques(&mech, &eq).unwrap();
+        assert!(
+            holding.iter().all(|t| t.abs() < limit),
+            "{ne} joints: holding torques {holding:?} N·m over the {limit} N·m limit"
+        );
         let theta = sim.robots[r].elastic_angles(&sim.world);
         let err = max_abs_diff(&theta, &eq.theta_e);
         println!("{ne} joints: largest elastic-angle difference after 1 s {err:.2e} rad");
+        assert_eq!(
+            sim.robots[r].saturated_steps, 0,
+            "{ne} joints: a servo saturated"
+        );
         assert!(
             err < 5e-4,
             "{ne} joints: {err:.2e} rad from the analytic shape"
         );
     }
+}
+
+#[test]
+fn links_closer_along_the_loop_than_a_u_turn_do_not_touch() {
+    // A strip of half-thickness r folds onto itself over no less than π r of arc: links closer
+    // than that along the loop are kept apart, all others may touch. The prototype's 50 mm links
+    // have no such pair; the 48-joint loop's 5.3 mm links exclude their second and third
+    // neighbours (5.3 and 10.6 mm of arc between them, against π · 4 mm = 12.6 mm): 45 + 44
+    // pairs among its 47 spring links, and each chain's 100 mm tip link with the second and
+    // third spring links from it.
+    let scene = paper_scene();
+    let q = deg(&[90.0, -30.0, 90.0, 30.0]);
+    let mut sim = Simulation::new(SimSettings::default());
+    sim.add_robot(&scene.mechanism, &scene.drive, Placement::default(), &q)
+        .unwrap();
+    assert!(sim.self_contact.is_empty());
+    assert!(sim.robots[0]
+        .close_link_pairs(flexloop::sim::SELF_CONTACT_ARC)
+        .is_empty());
+
+    let mech = scene.mechanism.with_elastic_joints(48).unwrap();
+    let mut sim = Simulation::new(SimSettings::default());
+    sim.add_robot(&mech, &scene.drive, Placement::default(), &q)
+        .unwrap();
+    let robot = &sim.robots[0];
+    let pairs = robot.close_link_pairs(flexloop::sim::SELF_CONTACT_ARC);
+    // Positions around the loop: the left tip link is −1, the right tip link 47.
+    let (left_tip, right_tip) = (robot.left_links[1], robot.right_links[1]);
+    let around = |h| -> i64 {
+        if h == left_tip {
+            -1
+        } else if h == right_tip {
+            47
+        } else {
+            robot
+                .spring_links
+                .iter()
+                .position(|&s| s == h)
+                .expect("a spring or tip link") as i64
+        }
+    };
+    assert_eq!(pairs.len(), 45 + 44 + 2 * 2);
+    for &(a, b) in &pairs {
+        let gap = around(b).abs_diff(around(a));
+        assert!(gap == 2 || gap == 3, "a pair {gap} links apart");
+    }
+    assert_eq!(sim.self_contact.len(), pairs.len());
 }

@@ -249,3 +249,64 @@ fn undamped_spring_part_keeps_its_oscillation_energy() {
         }
     }
 }
+
+#[test]
+fn a_finely_cut_loop_is_stabilised_and_keeps_its_modes_and_energy() {
+    // A 24-joint loop's fastest mode (1.1 kHz) turns 3.5 rad per 0.5 ms step, beyond the
+    // explicit springs' limit of 2: without help it blows up within the first second. With the
+    // stabilising armature ½ dt² k on its elastic joints it runs at the octagon scenes' 0.5 ms;
+    // its three lowest modes (12.7–52 Hz) stay within the 1 % modal contract (the armature
+    // slows a mode by about ¼ (ω dt)², 0.65 % at 52 Hz, less the step's own (ω dt)²/24) and
+    // the undamped oscillation energy within the 1 % energy contract over 10 s. The prototype
+    // needs no armature at any step up to 1 ms (its fastest mode turns 0.24 rad per step).
+    let scene = paper_scene();
+    let q = deg(&[80.0, -20.0, 80.0, 20.0]);
+    let mut prototype = scene.mechanism.clone();
+    prototype.spring.joint_damping = 0.0;
+    let eq = solve(
+        &prototype,
+        &q,
+        Start::Scratch,
+        &[],
+        &SolveOptions::default(),
+    )
+    .unwrap();
+    assert!(!flexloop::sim::needs_stabilising(&prototype, &eq, 1e-3));
+
+    let mut mech = scene.mechanism.with_elastic_joints(24).unwrap();
+    mech.spring.joint_damping = 0.0;
+    let timestep = 5e-4;
+    let eq = solve(&mech, &q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
+    let (sim, r) = locked_loop(&mech, &eq, timestep);
+    assert!(sim.robots[r].stabilised);
+    let modes = spring_part_modes(&mech, &eq).unwrap();
+    for (j, mode) in modes.iter().take(3).enumerate() {
+        let f = simulated_frequency(&mech, &eq, &mode.shape, timestep, 2.0);
+        let error = f / mode.frequency_hz - 1.0;
+        println!(
+            "24 joints, dt {timestep:.1e} s, mode {j}: analytic {:.4} Hz, simulated {f:.4} Hz ({:+.3} %)",
+            mode.frequency_hz,
+            100.0 * error
+        );
+        assert!(
+            error.abs() < 0.01,
+            "mode {j}: {f} Hz against {} Hz",
+            mode.frequency_hz
+        );
+    }
+    let e = released_energy(&mech, &q, timestep);
+    let change = e.oscillation_change();
+    println!(
+        "24 joints, dt {timestep:.1e} s: oscillation energy {:+.3} % in 10 s",
+        100.0 * change
+    );
+    assert!(
+        e.kinetic_max > 0.1 * (e.first - e.rest),
+        "the spring part must actually move"
+    );
+    assert!(
+        change.abs() < 0.01,
+        "oscillation energy changed {:+.2} %",
+        100.0 * change
+    );
+}

@@ -217,19 +217,55 @@ impl LoopInertia {
         c
     }
 
+    /// The multibody's mass matrix without armature, by composite bodies (`O(n²)` for `n`
+    /// links, where summing each link's `Jᵀ m J` is `O(n³)` on a deep chain). Joints `r` and
+    /// `c`, `r` on the path to `c`, share the links of `c`'s subtree `T(c)`:
+    /// `M_rc = Σ_{i∈T(c)} [m_i (p_i − o_r)·(p_i − o_c) + I_i]`
+    /// `     = S₂(c) − S₁(c)·(o_r + o_c) + S₀(c) o_r·o_c`,
+    /// with the subtree sums `S₀ = Σ m_i`, `S₁ = Σ m_i p_i`, `S₂ = Σ (m_i |p_i|² + I_i)`.
+    fn mass_matrix(&self, pose: &TreePose) -> DMatrix<f64> {
+        let n = self.ndofs;
+        let links = self.bodies.len();
+        let (mut s0, mut s1, mut s2) = (
+            vec![0.0; links],
+            vec![Vector::ZERO; links],
+            vec![0.0; links],
+        );
+        for i in 0..links {
+            let p = pose.centres[i];
+            s0[i] = self.masses[i];
+            s1[i] = self.masses[i] * p;
+            s2[i] = self.masses[i] * p.length_squared() + self.inertias[i];
+        }
+        // Children before parents: deepest paths first.
+        let mut order: Vec<usize> = (0..links).collect();
+        order.sort_by_key(|&i| std::cmp::Reverse(self.paths[i].len()));
+        for &i in &order {
+            if let Some(parent) = self.parents[i] {
+                s0[parent] += s0[i];
+                let moment = s1[i];
+                s1[parent] += moment;
+                s2[parent] += s2[i];
+            }
+        }
+        let mut mass = DMatrix::<f64>::zeros(n, n);
+        for (c, path) in self.paths.iter().enumerate() {
+            let Some(dc) = self.dofs[c] else { continue };
+            let oc = pose.joints[c];
+            for &(r, dr) in path {
+                let or = pose.joints[r];
+                let m = s2[c] - s1[c].dot(or + oc) + s0[c] * or.dot(oc);
+                mass[(dr, dc)] = m;
+                mass[(dc, dr)] = m;
+            }
+        }
+        mass
+    }
+
     /// See the module documentation, "Closure projection". Kinematic dofs keep their velocity.
     fn restore_tangent_energy(&self, mb: &mut Multibody, pose: &TreePose, at: Vector) {
         let n = self.ndofs;
-        let mut mass = DMatrix::<f64>::zeros(n, n);
-        for (i, path) in self.paths.iter().enumerate() {
-            let p = pose.centres[i];
-            for &(r, dr) in path {
-                for &(c, dc) in path {
-                    let lin = (p - pose.joints[r]).perp().dot((p - pose.joints[c]).perp());
-                    mass[(dr, dc)] += self.masses[i] * lin + self.inertias[i];
-                }
-            }
-        }
+        let mut mass = self.mass_matrix(pose);
         let mut jac = DMatrix::<f64>::zeros(2, n);
         for (end, sign) in [(self.ends.0, 1.0), (self.ends.1, -1.0)] {
             for &(j, d) in &self.paths[end] {

@@ -15,6 +15,7 @@ mod object;
 mod probe;
 mod rig;
 mod robot;
+mod self_contact;
 mod servo;
 mod speed;
 mod sponge;
@@ -24,7 +25,10 @@ pub use grasp::{build_grasp_world, grasp_placements, GRASP_ROBOTS};
 pub use object::{insert_object, ObjectShape};
 pub use probe::GaugeSpec;
 pub use rig::SimRig;
-pub use robot::{SimRobot, LINK_RADIUS};
+pub use robot::{
+    needs_stabilising, SimRobot, EXPLICIT_SPRING_LIMIT, LINK_RADIUS, STABILISING_ARMATURE,
+};
+pub use self_contact::{SelfContactFilter, SELF_CONTACT_ARC};
 pub use servo::{Servo, ServoSettings};
 pub use speed::{measure_speed, SpeedReport};
 pub use sponge::{Sponge, SpongeSpec, SPONGE_GROUP};
@@ -88,6 +92,8 @@ pub struct Simulation {
     pub table_friction: Vec<(RigidBodyHandle, f64)>,
     /// External forces for the next step (body, force N), e.g. a pull.
     pub external: Vec<(RigidBodyHandle, crate::mechanism::Point)>,
+    /// The robots' link pairs kept from touching themselves (see [`SelfContactFilter`]).
+    pub self_contact: SelfContactFilter,
     settings: SimSettings,
 }
 
@@ -160,6 +166,7 @@ impl Simulation {
             sponges: Vec::new(),
             table_friction: Vec::new(),
             external: Vec::new(),
+            self_contact: SelfContactFilter::default(),
             settings,
         }
     }
@@ -241,6 +248,7 @@ impl Simulation {
             self.settings.link_friction,
             self.settings.servo,
         )?;
+        self.self_contact.add_robot(&mut self.world, &robot);
         self.robots.push(robot);
         Ok(self.robots.len() - 1)
     }
@@ -256,7 +264,11 @@ impl Simulation {
             g.apply(&mut self.world);
         }
         self.apply_object_forces();
-        self.world.step();
+        if self.self_contact.is_empty() {
+            self.world.step();
+        } else {
+            self.world.step_with_events(&self.self_contact, &());
+        }
         let substep = self.substep();
         for r in &mut self.robots {
             r.absorb_closing_force(&self.world, substep);

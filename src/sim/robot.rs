@@ -20,7 +20,9 @@
 //! Euler (`−k(q − rest) − k dt v⁺`), a numerical damping of `k dt` that would drain the energy of
 //! an undamped spring part within seconds, and the force-based motor of a joint between links of
 //! one multibody measures the angle error as `sin(θ/2)`, half the stiffness and not linear. The
-//! explicit spring is stable while `ω dt ≪ 2` (ω ≈ 80 rad/s for the prototype's 50 mm links).
+//! explicit spring is stable while `ω dt < 2` (the prototype's fastest mode, 37.8 Hz, gives
+//! `ω dt = 0.06` at 0.25 ms); a loop cut so fine that it would not be gets a stabilising
+//! armature on its elastic joints ([`needs_stabilising`]).
 //! The multibody's default joint damping is replaced everywhere by the scene's values (zero on
 //! the actuated joints, whose servos damp them).
 //!
@@ -81,6 +83,9 @@ pub struct SimRobot {
     pub closing_force: Vector,
     /// Whether each actuated joint's motor was at its torque limit in the last step.
     pub saturated: Vec<bool>,
+    /// Whether the elastic joints carry the stabilising armature `β dt² k` (see
+    /// [`needs_stabilising`]).
+    pub stabilised: bool,
     /// The multibody's tree, masses and closing-joint ends, for the energy corrections of
     /// [`SimRobot::apply_spring_torques`].
     inertia: LoopInertia,
@@ -122,6 +127,33 @@ impl LinkBody {
         .density(0.0)
         .friction(friction);
         world.insert(body, collider).0
+    }
+}
+
+/// The largest `ω dt` of the spring part's small oscillations (actuators held) at which its
+/// explicit coil springs need no help.
+pub const EXPLICIT_SPRING_LIMIT: f64 = 1.0;
+
+/// The stabilising armature of an elastic joint, in units of `dt² k`.
+pub const STABILISING_ARMATURE: f64 = 0.5;
+
+/// Whether the spring part's fastest small-oscillation mode about `start` turns faster than
+/// [`EXPLICIT_SPRING_LIMIT`] radians per step of `dt` (or its modes cannot be found).
+///
+/// The coil springs are explicit torques, stable while every mode keeps `ω dt < 2`. Cutting
+/// the spring part finer raises its fastest mode as the square of the joint count (37.8 Hz at
+/// the prototype's 6 joints, 1.1 kHz at 24, 4.6 kHz at 48), far past any step worth taking. Such
+/// a loop's elastic joints get an armature `β dt² k` each, `β` = [`STABILISING_ARMATURE`]
+/// (MuJoCo's remedy for stiff joints): with `M + β dt² K` for mass the springs' `K` can turn no
+/// mode faster than `ω dt = 1/√β = √2`, inside the limit of 2, and a mode of frequency `ω` slows
+/// by about `½ β (ω dt)²` of itself (0.02 % for a 24-joint loop's 12.7 Hz fundamental at 0.5 ms,
+/// 0.65 % for its 52 Hz third mode). The prototype (`ω dt ≤ 0.24` up to 1 ms) gets none.
+pub fn needs_stabilising(mechanism: &Mechanism, start: &Equilibrium, dt: f64) -> bool {
+    match crate::statics::spring_part_modes(mechanism, start) {
+        Ok(modes) => modes.last().is_some_and(|fastest| {
+            2.0 * std::f64::consts::PI * fastest.frequency_hz * dt > EXPLICIT_SPRING_LIMIT
+        }),
+        Err(_) => true,
     }
 }
 
@@ -271,6 +303,7 @@ impl SimRobot {
             saturated: vec![false; m.actuated_joint_count()],
             // The start shape's internal force: −λ acts on the spring part.
             closing_force: vec(-placement.rotate_to_world(start.internal_force)),
+            stabilised: false,
             inertia: LoopInertia::default(),
         };
         robot.settle_layout(world, start)?;
@@ -299,8 +332,14 @@ impl SimRobot {
             coords.push((h, start.q[nl + i], false, 0.0, armature));
         }
         let damping = self.mechanism.spring.joint_damping;
+        self.stabilised = needs_stabilising(&self.mechanism, start, dt);
         for (k, &h) in self.spring_links.iter().enumerate() {
-            coords.push((h, start.theta[k], true, damping, 0.0));
+            let stabilising = if self.stabilised {
+                STABILISING_ARMATURE * dt * dt * self.mechanism.spring.spring_rates[k]
+            } else {
+                0.0
+            };
+            coords.push((h, start.theta[k], true, damping, stabilising));
         }
         let (mb_index, _) = {
             let link = world
@@ -368,6 +407,43 @@ impl SimRobot {
             .chain(&self.right_links)
             .copied()
             .collect()
+    }
+
+    /// The pairs of links not joined to each other but separated along the loop (left chain,
+    /// spring part, right chain from its tip) by less than `arc` of the links between them, m.
+    pub fn close_link_pairs(&self, arc: f64) -> Vec<(RigidBodyHandle, RigidBodyHandle)> {
+        let m = &self.mechanism;
+        let around: Vec<(RigidBodyHandle, f64)> = self
+            .left_links
+            .iter()
+            .copied()
+            .zip(m.left.link_lengths.iter().copied())
+            .chain(
+                self.spring_links
+                    .iter()
+                    .copied()
+                    .zip(m.spring.link_lengths.iter().copied()),
+            )
+            .chain(
+                self.right_links
+                    .iter()
+                    .copied()
+                    .zip(m.right.link_lengths.iter().copied())
+                    .rev(),
+            )
+            .collect();
+        let mut pairs = Vec::new();
+        for i in 0..around.len() {
+            let mut between = 0.0;
+            for j in i + 2..around.len() {
+                between += around[j - 1].1;
+                if between >= arc {
+                    break;
+                }
+                pairs.push((around[i].0, around[j].0));
+            }
+        }
+        pairs
     }
 
     /// The actuated links in `q` order.
