@@ -117,3 +117,113 @@ fn a_squeezed_sponge_gives_back_its_youngs_modulus_and_poisson_ratio() {
         }
     }
 }
+
+/// The sponge scene's block as rapier's own soft body with `nodes` particles per side, between
+/// the frictionless plates of [`squeeze`]: a fixed one below and one free to move vertically on
+/// top, pressed by `strain` × `E A`, as a free body or (`on_multibody`) as the link of a
+/// prismatic multibody joint. After 1 s at `timestep`: (E Pa, ν, the material's E, how far the
+/// top plate moved down over the block's side).
+fn squeeze_soft_body(
+    nodes: usize,
+    timestep: f64,
+    strain: f64,
+    on_multibody: bool,
+) -> (f64, f64, f64, f64) {
+    const MATERIAL_NU: f64 = 0.3;
+    let scene = flexloop::scene::load(crate_path("scenes/grasp-sponge-i.toml")).unwrap();
+    let GraspObject::Sponge(mut spec) = scene.grasp.unwrap().object else {
+        panic!("the sponge scene's object is a sponge");
+    };
+    spec.center = flexloop::mechanism::Point::new(0.0, 0.0);
+    spec.nodes = nodes;
+    let (side, e) = (spec.side, spec.youngs_modulus);
+    let area = side * spec.depth;
+    let mut world = PhysicsWorld::new();
+    world.gravity = Vector::ZERO;
+    world.integration_parameters.dt = timestep;
+    let soft = flexloop::sim::rapier_soft_block(&mut world, &spec, MATERIAL_NU);
+    let plate = || {
+        ColliderBuilder::cuboid(side, 0.005)
+            .friction(0.0)
+            .friction_combine_rule(CoefficientCombineRule::Min)
+    };
+    let gap = 0.005 + 2e-4;
+    world.insert_collider(
+        plate().translation(Vector::new(0.0, -0.5 * side - gap)),
+        None,
+    );
+    let y0 = 0.5 * side + gap;
+    let top = if on_multibody {
+        let root = world.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, y0)));
+        let (h, _) = world.insert(
+            RigidBodyBuilder::dynamic()
+                .translation(Vector::new(0.0, y0))
+                .additional_mass(0.01),
+            plate().density(0.0),
+        );
+        world
+            .insert_multibody_joint(root, h, PrismaticJointBuilder::new(Vector::Y))
+            .expect("a tree");
+        h
+    } else {
+        world
+            .insert(
+                RigidBodyBuilder::dynamic()
+                    .translation(Vector::new(0.0, y0))
+                    .locked_axes(LockedAxes::ROTATION_LOCKED | LockedAxes::TRANSLATION_LOCKED_X)
+                    .additional_mass(0.01),
+                plate().density(0.0),
+            )
+            .0
+    };
+    let spans = |world: &PhysicsWorld| {
+        // Particle (i, j) is i along x, j along y.
+        let p: Vec<Vector> = world.soft_bodies[soft].particle_positions().collect();
+        let row_mean = |f: &dyn Fn(usize) -> f64| (0..nodes).map(f).sum::<f64>() / nodes as f64;
+        let last = nodes - 1;
+        (
+            row_mean(&|i| p[i * nodes + last].y) - row_mean(&|i| p[i * nodes].y),
+            row_mean(&|j| p[last * nodes + j].x) - row_mean(&|j| p[j].x),
+        )
+    };
+    let (h0, w0) = spans(&world);
+    let force = strain * e * area;
+    for _ in 0..(1.0 / timestep).round() as usize {
+        world.bodies[top].reset_forces(false);
+        world.bodies[top].add_force(Vector::new(0.0, -force), true);
+        world.step();
+    }
+    let (h, w) = spans(&world);
+    let (eps_y, eps_x) = ((h0 - h) / side, (w - w0) / side);
+    let travel = (y0 - world.bodies[top].translation().y) / side;
+    ((force / area) / eps_y, eps_x / eps_y, e, travel)
+}
+
+#[test]
+fn rapiers_soft_body_is_the_better_block_but_cannot_be_grasped() {
+    // rapier 0.36's soft body of the same cube, squeezed the same way at 1 % strain: E within
+    // 5 % and ν within 10 % of 0.3 at 4 × 4 particles and at 8 × 8 (measured −3.3 % / 0.305
+    // and −1.2 % / 0.306; the lattice: −5.4 % / 0.266 and −2.7 % / 0.30). At 2 % strain the
+    // 8 × 8 body collapsed (E −99 %), which is one reason against it; the decisive one is the
+    // second half: the same top plate on a prismatic multibody joint, the way every robot link
+    // is jointed, passes straight through the block (it travels more than the block's side),
+    // where as a free body it stops within 7 % of the side (2 % strain, the 0.2 mm gaps to
+    // either plate and the contact skins).
+    for nodes in [4, 8] {
+        let (youngs, poisson, material, _) = squeeze_soft_body(nodes, 2.5e-4, 0.01, false);
+        println!(
+            "rapier soft body {nodes} × {nodes}, strain 0.01: E {youngs:.0} Pa ({:+.1} % of {material:.0} Pa), ν {poisson:.3}",
+            100.0 * (youngs / material - 1.0)
+        );
+        assert!((youngs / material - 1.0).abs() < 0.05, "E {youngs} Pa");
+        assert!((poisson - 0.3).abs() < 0.03, "ν {poisson}");
+    }
+    let (_, _, _, free) = squeeze_soft_body(4, 2.5e-4, 0.02, false);
+    let (_, _, _, jointed) = squeeze_soft_body(4, 2.5e-4, 0.02, true);
+    println!("top plate travel over the side: free body {free:.3}, multibody link {jointed:.3}");
+    assert!(free < 0.1, "the free plate travelled {free} of the side");
+    assert!(
+        jointed > 1.0,
+        "the jointed plate travelled {jointed} of the side"
+    );
+}

@@ -31,7 +31,7 @@ pub use robot::{
 pub use self_contact::{SelfContactFilter, SELF_CONTACT_ARC};
 pub use servo::{Servo, ServoSettings};
 pub use speed::{measure_speed, SpeedReport};
-pub use sponge::{Sponge, SpongeSpec, SPONGE_GROUP};
+pub use sponge::{rapier_soft_block, Sponge, SpongeSpec, SPONGE_GROUP};
 
 pub use crate::mechanism::Placement;
 use crate::mechanism::{DriveModel, Mechanism, MechanismError};

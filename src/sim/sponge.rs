@@ -15,7 +15,16 @@
 //! contacts with the robot's links are ordinary rigid contacts whose forces flexloop reads per
 //! collider pair, and its springs are applied once per step like the coil springs (symplectic,
 //! stable while `ω dt < 2`; `ω ≈ 5 400 rad/s` for the 4 × 4 lattice of a 50 mm cube, 1.35 at the
-//! grasp scenes' 0.25 ms). rapier's soft bodies were not evaluated.
+//! grasp scenes' 0.25 ms).
+//!
+//! rapier 0.36's own soft bodies ([`rapier_soft_block`]: linear triangles, corotational) were
+//! measured the same way and are the better elastic block: E within 3.3 % and ν 0.305 at 4 × 4
+//! particles, E within 1.2 % at 8 × 8 (which collapsed under a 2 % squeeze at 0.25 ms). They
+//! are not used because they cannot be grasped: rapier's soft-body contacts have no path to
+//! multibody links (its soft contact solver never reads a multibody's mass matrix), and in the
+//! same test a plate on a multibody joint pressed onto the soft block passed through it and
+//! shot it away, where the same plate as a free body held at 2 % strain. Every robot link is a
+//! multibody link.
 
 use super::SimError;
 use crate::mechanism::Point;
@@ -177,4 +186,43 @@ impl Sponge {
         }
         hi - lo + self.spec.side / self.spec.nodes as f64
     }
+}
+
+/// rapier's own soft body of the block `spec` describes (`spec.nodes` particles per side,
+/// corotational linear triangles, material Poisson ratio `poisson`, critically damped), centred
+/// at `spec.center`, for the comparison in the module documentation. Plane stress is passed
+/// through rapier's plane-strain Lamé parameters (`ν* = ν/(1+ν)`, `E* = E (1+2ν)/(1+ν)²`), the
+/// 2D modulus is `E* × depth`, and the contact skin is 0.1 mm. It cannot touch a robot (see
+/// the module documentation).
+pub fn rapier_soft_block(
+    world: &mut PhysicsWorld,
+    spec: &SpongeSpec,
+    poisson: f64,
+) -> SoftBodyHandle {
+    const SKIN: f64 = 1e-4;
+    let nu = poisson;
+    let plane_strain_nu = nu / (1.0 + nu);
+    let plane_strain_e = spec.youngs_modulus * (1.0 + 2.0 * nu) / ((1.0 + nu) * (1.0 + nu));
+    let mass = crate::scene::GraspObject::Sponge(*spec).mass();
+    let surface = ColliderBuilder::ball(SKIN)
+        .friction(spec.friction)
+        .friction_combine_rule(CoefficientCombineRule::Min);
+    let builder = SoftBodyBuilder::grid(
+        Vector::new(spec.center.x, spec.center.y),
+        Vector::splat(0.5 * spec.side),
+        spec.nodes,
+        spec.nodes,
+    )
+    .cell_model(SoftBodyCellModel::Corotational)
+    .material(SoftBodyMaterial {
+        young_modulus: plane_strain_e * spec.depth,
+        poisson_ratio: plane_strain_nu,
+        ..Default::default()
+    })
+    .particle_radius(SKIN)
+    .surface_collider(surface)
+    .can_sleep(false)
+    .mass(mass);
+    world.integration_parameters.soft_bodies.max_extra_substeps = 0;
+    world.insert_soft_body(builder)
 }
