@@ -33,24 +33,23 @@ fn path(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-#[test]
-fn a_simulated_runs_replay_is_the_run_again_to_the_bit() {
-    let _serial = one_at_a_time();
-    let dir = scratch("replay");
-    let scene = crate_path("scenes/grasp-octagon-i.toml");
-    let (code, _, err) = flexloop(&["run", path(&scene), "--out", path(&dir)]);
+/// Runs `scene` (file stem `stem`) into `dir`, replays its log in the same scene, and checks
+/// the replay is the run again to the bit.
+fn replay_is_the_run(scene: &Path, stem: &str, dir: &Path) {
+    let (code, _, err) = flexloop(&["run", path(scene), "--out", path(dir)]);
     assert_eq!(code, 0, "{err}");
+    let log = dir.join(format!("{stem}.mcap"));
     let (code, out, err) = flexloop(&[
         "replay",
-        path(&dir.join("grasp-octagon-i.mcap")),
+        path(&log),
         "--scene",
-        path(&scene),
+        path(scene),
         "--out",
-        path(&dir),
+        path(dir),
     ]);
     assert_eq!(code, 0, "{err}");
-    let a = read_log(&dir.join("grasp-octagon-i.mcap")).unwrap();
-    let b = read_log(&dir.join("grasp-octagon-i-replay.mcap")).unwrap();
+    let a = read_log(&log).unwrap();
+    let b = read_log(&dir.join(format!("{stem}-replay.mcap"))).unwrap();
     // Every tick of the run is replayed (the pull grows until the object slips).
     assert!(
         out.contains(&format!("replayed {} ticks", a.states.len())),
@@ -59,7 +58,7 @@ fn a_simulated_runs_replay_is_the_run_again_to_the_bit() {
     assert_eq!(a.states.len(), b.states.len());
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     for (x, y) in a.states.iter().zip(&b.states) {
-        // The grasp's pull comes back too: it is logged with every tick.
+        // The grasp's pull (or twist) comes back too: it is logged with every tick.
         assert_eq!(bits(&x.message.position), bits(&y.message.position));
         assert_eq!(bits(&x.message.velocity), bits(&y.message.velocity));
         assert_eq!(bits(&x.message.effort), bits(&y.message.effort));
@@ -68,6 +67,52 @@ fn a_simulated_runs_replay_is_the_run_again_to_the_bit() {
     assert_eq!(a.control_points, b.control_points);
     assert_eq!(a.meta("backend"), Some("sim"));
     assert_eq!(b.meta("kind"), Some("replay"));
+}
+
+#[test]
+fn a_simulated_runs_replay_is_the_run_again_to_the_bit() {
+    let _serial = one_at_a_time();
+    let dir = scratch("replay");
+    replay_is_the_run(
+        &crate_path("scenes/grasp-octagon-i.toml"),
+        "grasp-octagon-i",
+        &dir,
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_twisted_runs_replay_is_the_run_again_to_the_bit() {
+    // The octagon (i) scene with a twist about the object's axis instead of the pull: the
+    // torque of every tick is logged with it and played back.
+    let _serial = one_at_a_time();
+    let dir = scratch("replay-twist");
+    let text = std::fs::read_to_string(crate_path("scenes/grasp-octagon-i.toml")).unwrap();
+    let materials = crate_path("assets/materials.toml");
+    let text = text
+        .replace(
+            "materials = \"../assets/materials.toml\"",
+            &format!("materials = {:?}", path(&materials)),
+        )
+        .replace(
+            "name = \"grasp-octagon-i\"",
+            "name = \"grasp-octagon-twist\"",
+        )
+        .replace(
+            "slip_distance = 0.005",
+            "slip_distance = 0.005\npull_twist = true",
+        );
+    assert!(text.contains("pull_twist = true"));
+    let scene = dir.join("grasp-octagon-twist.toml");
+    std::fs::write(&scene, text).unwrap();
+    replay_is_the_run(&scene, "grasp-octagon-twist", &dir);
+    let log = read_log(&dir.join("grasp-octagon-twist.mcap")).unwrap();
+    assert!(
+        log.rig_state
+            .iter()
+            .any(|f| f.twist.is_some_and(|t| t > 0.0)),
+        "the run twisted the object"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -227,3 +227,41 @@ fn rapiers_soft_body_is_the_better_block_but_cannot_be_grasped() {
         "the jointed plate travelled {jointed} of the side"
     );
 }
+
+#[test]
+fn a_twist_on_the_sponge_is_a_pure_torque_and_its_rotation_is_read_back() {
+    // The lattice's nodes cannot turn, so a twist reaches the sponge as forces about its
+    // centroid: they sum to no force and to exactly the torque asked. Turned rigidly by 0.1 rad,
+    // the block's best-fit rotation reads 0.1 rad.
+    let scene = flexloop::scene::load(crate_path("scenes/grasp-sponge-i.toml")).unwrap();
+    let GraspObject::Sponge(mut spec) = scene.grasp.unwrap().object else {
+        panic!("the sponge scene's object is a sponge");
+    };
+    spec.center = flexloop::mechanism::Point::new(0.02, -0.01);
+    let mut sim = Simulation::new(SimSettings::default());
+    let sponge = Sponge::build(&mut sim.world, spec).unwrap();
+    let c = sponge.centroid(&sim.world);
+    let turn = 0.1f64;
+    for &h in &sponge.nodes {
+        let t = sim.world.bodies[h].translation();
+        let (x, y) = (t.x - c.x, t.y - c.y);
+        let p = Vector::new(
+            c.x + x * turn.cos() - y * turn.sin(),
+            c.y + x * turn.sin() + y * turn.cos(),
+        );
+        sim.world.bodies[h].set_translation(p, false);
+    }
+    assert!((sponge.rotation(&sim.world) - turn).abs() < 1e-12);
+    let torque = 0.05;
+    let forces = sponge.twist_forces(&sim.world, torque);
+    assert_eq!(forces.len(), sponge.nodes.len());
+    let (mut net, mut moment) = (flexloop::mechanism::Point::zeros(), 0.0);
+    for (h, f) in forces {
+        let t = sim.world.bodies[h].translation();
+        let r = flexloop::mechanism::Point::new(t.x - c.x, t.y - c.y);
+        net += f;
+        moment += r.x * f.y - r.y * f.x;
+    }
+    assert!(net.norm() < 1e-15, "net force {net:?}");
+    assert!((moment - torque).abs() < 1e-15, "torque {moment}");
+}

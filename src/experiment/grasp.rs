@@ -10,7 +10,12 @@
 //! ([`Phase::Hold`]), then a force on the object grows at `pull_rate` along `pull_direction`
 //! until the object has slipped `slip_distance` relative to the pads (the midpoint of the two
 //! centre control points) or the force has stayed at `pull_max` for `overshoot_time`
-//! ([`Phase::Pull`]). The pull needs the rig's pull actuator and the slip the observer's object
+//! ([`Phase::Pull`]). With `pull_shake_hz` set the pull is a shake instead: the force swings
+//! through ±its amplitude at that frequency while the amplitude ramps the same way, and the
+//! margin is the amplitude borne. With `pull_twist` the pull is a torque about the object's
+//! axis of the pull times the object's half-height, the slip the arc its faces turn through
+//! against the pads, and the margin the pull (the torque over the half-height: the tangential
+//! force at the two faces together, so that margin/squeeze compares with 2μ as for a pull). The pull needs the rig's pull actuator and the slip the observer's object
 //! pose; without them the run ends after the hold.
 
 use super::{Driver, Event, ExperimentError, Outcome, Phase, Recorder, RunKind, SeriesRow};
@@ -230,6 +235,19 @@ fn protocol(
         let pads = 0.5 * (points[0][spec.main_point] + points[1][spec.main_point]);
         Ok(Some(center - pads))
     };
+    // The object's turn relative to the pads: its orientation less that of the line from the
+    // lower robot's centre control point to the upper one's, rad.
+    let turned = |d: &mut Driver<'_>| -> Result<Option<f64>, ExperimentError> {
+        let Some(angle) = d.rig.observer().and_then(|o| o.object_angle()) else {
+            return Ok(None);
+        };
+        let points = d.control_points(2)?;
+        if points.len() < 2 {
+            return Ok(None);
+        }
+        let across = points[1][spec.main_point] - points[0][spec.main_point];
+        Ok(Some(angle - across.y.atan2(across.x)))
+    };
     let record = |d: &mut Driver<'_>,
                   pull: f64,
                   slip: f64,
@@ -359,18 +377,47 @@ fn protocol(
             let rel0 = rel0.unwrap_or_else(Point::zeros);
             let overshoot = d.ticks_for(p.overshoot_time);
             let mut after_max = 0;
+            let shake = spec.pull_shake_hz > 0.0;
+            // A twist is a torque `pull × arm`; its slip is the arc the faces turn through
+            // against the pads.
+            let (twist, arm) = (spec.pull_twist, spec.half_height());
+            let turn0 = if twist { turned(d)? } else { None };
+            let mut pull_ticks = 0u64;
             loop {
                 pull = (pull + spec.pull_rate * period).min(spec.pull_max);
-                let f = spec.pull_direction * pull;
+                pull_ticks += 1;
+                // A shake swings the pull through ±pull at pull_shake_hz.
+                let wave = if shake {
+                    let t = pull_ticks as f64 * period;
+                    (2.0 * std::f64::consts::PI * spec.pull_shake_hz * t).sin()
+                } else {
+                    1.0
+                };
+                let f = spec.pull_direction * (pull * wave);
+                let torque = pull * wave * arm;
                 let phase = d.phase;
                 if let Some(actuator) = d.rig.pull() {
-                    actuator
-                        .set_pull(f)
-                        .map_err(|source| ExperimentError::Rig { phase, source })?;
+                    if twist {
+                        actuator.set_twist(torque)
+                    } else {
+                        actuator.set_pull(f)
+                    }
+                    .map_err(|source| ExperimentError::Rig { phase, source })?;
                 }
-                d.pull = Some(f);
+                if twist {
+                    d.twist = Some(torque);
+                } else {
+                    d.pull = Some(f);
+                }
                 d.tick()?;
-                slip = relative(d)?.map_or(f64::INFINITY, |r| (r - rel0).norm());
+                slip = if twist {
+                    match (turned(d)?, turn0) {
+                        (Some(a), Some(a0)) => crate::mechanism::wrap_angle(a - a0).abs() * arm,
+                        _ => f64::INFINITY,
+                    }
+                } else {
+                    relative(d)?.map_or(f64::INFINITY, |r| (r - rel0).norm())
+                };
                 record(d, pull, slip, &mut series)?;
                 if slip > spec.slip_distance {
                     break;
@@ -379,7 +426,9 @@ fn protocol(
                 // is checked there, with the contact forces of that tick.
                 let rate = (slip - last_slip) / period;
                 last_slip = slip;
-                if onset.is_none() && rate > SLIDE_RATE {
+                // (Under a shake the pads' own elastic swing moves the object faster than
+                // that without any sliding: no onset is taken.)
+                if onset.is_none() && !shake && !twist && rate > SLIDE_RATE {
                     if let Some(o) = d.rig.observer() {
                         let contacts = o.contacts();
                         let normal: f64 = contacts.iter().map(|c| c.force.norm()).sum();
@@ -403,9 +452,11 @@ fn protocol(
             if let Some(actuator) = d.rig.pull() {
                 actuator
                     .set_pull(Point::zeros())
+                    .and_then(|()| actuator.set_twist(0.0))
                     .map_err(|source| ExperimentError::Rig { phase, source })?;
             }
             d.pull = None;
+            d.twist = None;
         }
     }
     let steps = d.rig.observer().map_or(d.ticks, |o| o.steps());

@@ -196,6 +196,8 @@ pub struct TickRecord<'a> {
     pub command: &'a JointCommand,
     /// The pull set on the object for the tick, world frame, N (where the experiment pulls).
     pub pull: Option<Point>,
+    /// The torque set about the object's axis for the tick, N·m (where the experiment twists).
+    pub twist: Option<f64>,
     /// The state read after it.
     pub state: &'a JointState,
 }
@@ -373,6 +375,8 @@ pub(crate) struct Driver<'a> {
     pub state: JointState,
     /// The pull on the object, when the experiment sets one.
     pub pull: Option<Point>,
+    /// The twist on the object, N·m, when the experiment sets one.
+    pub twist: Option<f64>,
     saturated: Vec<bool>,
     /// Ticks in which some joint was at its torque limit.
     pub(crate) saturated_ticks: u64,
@@ -420,6 +424,7 @@ impl<'a> Driver<'a> {
             command: JointCommand::positions(targets),
             state,
             pull: None,
+            twist: None,
             saturated: vec![false; n],
             saturated_ticks: 0,
         })
@@ -447,6 +452,7 @@ impl<'a> Driver<'a> {
             phase: self.phase,
             command: &self.command,
             pull: self.pull,
+            twist: self.twist,
             state: &self.state,
         });
         let time = self.rig.now();

@@ -1,5 +1,5 @@
-//! Playing a recorded run back through the rig port: every tick's command (and the pull on the
-//! object, where the run pulled) written again at the recorded period, with the recorded phase.
+//! Playing a recorded run back through the rig port: every tick's command (and the pull or
+//! twist on the object, where the run set one) written again at the recorded period, with the recorded phase.
 //! On the simulated rig built as the recorded one was, a simulated run's replay is the run
 //! again, to the bit (`tests/compare.rs`).
 
@@ -15,6 +15,8 @@ pub struct RecordedTick {
     pub command: JointCommand,
     /// The pull on the object for the tick, if any.
     pub pull: Option<Point>,
+    /// The twist on the object for the tick, N·m, if any.
+    pub twist: Option<f64>,
     /// The phase the recorded run was in.
     pub phase: Phase,
 }
@@ -66,7 +68,15 @@ pub fn replay(
                         .map_err(|source| ExperimentError::Rig { phase, source })?;
                 }
             }
+            if t.twist.is_some() || d.twist.is_some() {
+                if let Some(actuator) = d.rig.pull() {
+                    actuator
+                        .set_twist(t.twist.unwrap_or(0.0))
+                        .map_err(|source| ExperimentError::Rig { phase, source })?;
+                }
+            }
             d.pull = t.pull;
+            d.twist = t.twist;
             d.command.clone_from(&t.command);
             d.tick()?;
             if d.ticks % every == 0 {

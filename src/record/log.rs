@@ -61,6 +61,9 @@ pub struct RigStateMsg {
     /// The pull set on the object for the tick, `[x, y]` N, world frame (absent when none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pull: Option<Point>,
+    /// The torque set about the object's axis for the tick, N·m (absent when none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub twist: Option<f64>,
 }
 
 /// `/control_points`: every robot's control points, world frame.
@@ -343,6 +346,7 @@ impl Recorder for RunLogWriter {
             saturated: s.joints.iter().map(|j| j.saturated).collect(),
             fault: s.joints.iter().map(|j| j.fault).collect(),
             pull: t.pull,
+            twist: t.twist,
         };
         match serde_json::to_vec(&flags) {
             Ok(bytes) => self.write("/rig_state", s.host_time, s.rig_time, &bytes),

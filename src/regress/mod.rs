@@ -398,6 +398,7 @@ pub fn replay_log(
         .map(|(c, f)| RecordedTick {
             command: crate::rig::JointCommand::positions(c.message.position.clone()),
             pull: f.pull,
+            twist: f.twist,
             phase: f.phase,
         })
         .collect();

@@ -24,15 +24,25 @@ pub enum Disturbance {
     Oblique,
     /// The tangential pull with the object started 5 mm to the side (+x) of the robots' axis.
     OffCentre,
+    /// A tangential shake at [`SHAKE_HZ`]: the pull swings through ±its amplitude.
+    Shake,
+    /// A torque about the object's axis (counter-clockwise), reported as the torque over the
+    /// object's half-height.
+    Twist,
 }
+
+/// The shake's frequency, Hz: half the spring part's lowest mode (about 9 Hz), a hand's shake.
+pub const SHAKE_HZ: f64 = 4.0;
 
 impl Disturbance {
     /// Every disturbance of the study, in its table's order.
-    pub const ALL: [Disturbance; 4] = [
+    pub const ALL: [Disturbance; 6] = [
         Disturbance::Tangential,
         Disturbance::Normal,
         Disturbance::Oblique,
         Disturbance::OffCentre,
+        Disturbance::Shake,
+        Disturbance::Twist,
     ];
 
     /// Its name in tables.
@@ -42,6 +52,8 @@ impl Disturbance {
             Disturbance::Normal => "normal pull",
             Disturbance::Oblique => "oblique pull (45°)",
             Disturbance::OffCentre => "tangential, object 5 mm off-centre",
+            Disturbance::Shake => "tangential shake (4 Hz)",
+            Disturbance::Twist => "twist about the axis (torque / half-height)",
         }
     }
 
@@ -58,6 +70,11 @@ impl Disturbance {
                 out.pull_direction = Point::new(1.0, 0.0);
                 out.object_offset += Point::new(0.005, 0.0);
             }
+            Disturbance::Shake => {
+                out.pull_direction = Point::new(1.0, 0.0);
+                out.pull_shake_hz = SHAKE_HZ;
+            }
+            Disturbance::Twist => out.pull_twist = true,
         }
         out
     }

@@ -503,6 +503,9 @@ pub trait ForceGauge {
 pub trait PullActuator {
     /// Sets the pull force, world frame, N.
     fn set_pull(&mut self, force: Point) -> Result<(), RigError>;
+    /// Sets a torque about the object's axis (normal to the plane, counter-clockwise
+    /// positive), N·m, acting with the pull.
+    fn set_twist(&mut self, torque: f64) -> Result<(), RigError>;
     /// The force the load cell reads, N.
     fn load(&mut self) -> Result<f64, RigError>;
 }

@@ -114,6 +114,9 @@ pub trait WorldObserver {
     fn steps(&self) -> u64;
     /// Centre of the grasped object (a sponge's centroid), world frame, m.
     fn object_center(&self) -> Option<Point>;
+    /// The object's orientation, counter-clockwise, rad (a deformable object's best-fit
+    /// rotation from its rest shape): differences of it are the object's rotations.
+    fn object_angle(&self) -> Option<f64>;
     /// The object's extent along `direction` (a sponge's compressed size), m.
     fn object_extent(&self, direction: Point) -> Option<f64>;
     /// The object's undeformed extent (a sponge's side; 0 for rigid objects), m.

@@ -452,6 +452,8 @@ impl Context<'_> {
             pull_rate: g.pull_rate.0,
             pull_max: g.pull_max.0,
             slip_distance: g.slip_distance.0,
+            pull_shake_hz: g.pull_shake_hz.0,
+            pull_twist: g.pull_twist,
             protocol: GraspProtocol {
                 ceiling_offset: g.ceiling_offset.0,
                 settle_time: g.settle_time.0,

@@ -81,6 +81,14 @@ pub struct GraspSpecFile {
     pub pull_max: Positive,
     /// Slip (relative to the pads) that ends the grasp, m.
     pub slip_distance: Positive,
+    /// A shake instead of a steady pull: the pull oscillates at this frequency, Hz, its
+    /// amplitude ramping at `pull_rate` (0, the default: a steady pull).
+    #[serde(default)]
+    pub pull_shake_hz: NonNegative,
+    /// A twist instead of a pull: a torque about the object's axis of the pull force times
+    /// the object's half-height toward the robots (false, the default: a pull).
+    #[serde(default)]
+    pub pull_twist: bool,
     /// How far above the centre control point's planned height the rest of the spring part may
     /// rise, m (0.003).
     #[serde(default = "default_ceiling_offset")]

@@ -189,6 +189,11 @@ pub struct GraspSpec {
     pub pull_max: f64,
     /// Slip that ends the grasp, m.
     pub slip_distance: f64,
+    /// Shake frequency, Hz: the pull is `amplitude × sin(2π f t)`; 0 for a steady pull.
+    pub pull_shake_hz: f64,
+    /// A twist instead of a pull: the torque `pull × half_height()` about the object's axis,
+    /// counter-clockwise.
+    pub pull_twist: bool,
     /// Timing and thresholds of the protocol.
     pub protocol: GraspProtocol,
 }

@@ -92,6 +92,8 @@ pub struct Simulation {
     pub table_friction: Vec<(RigidBodyHandle, f64)>,
     /// External forces for the next step (body, force N), e.g. a pull.
     pub external: Vec<(RigidBodyHandle, crate::mechanism::Point)>,
+    /// External torques for the next step (body, torque N·m), e.g. a twist.
+    pub external_torques: Vec<(RigidBodyHandle, f64)>,
     /// The robots' link pairs kept from touching themselves (see [`SelfContactFilter`]).
     pub self_contact: SelfContactFilter,
     settings: SimSettings,
@@ -166,6 +168,7 @@ impl Simulation {
             sponges: Vec::new(),
             table_friction: Vec::new(),
             external: Vec::new(),
+            external_torques: Vec::new(),
             self_contact: SelfContactFilter::default(),
             settings,
         }
@@ -308,6 +311,7 @@ impl Simulation {
         }
         for (_, h) in &self.objects {
             self.world.bodies[*h].reset_forces(false);
+            self.world.bodies[*h].reset_torques(false);
         }
         for s in &self.sponges {
             s.apply_forces(&mut self.world);
@@ -322,6 +326,9 @@ impl Simulation {
         }
         for &(h, f) in &self.external {
             self.world.bodies[h].add_force(Vector::new(f.x, f.y), false);
+        }
+        for &(h, t) in &self.external_torques {
+            self.world.bodies[h].add_torque(t, false);
         }
     }
 

@@ -27,6 +27,7 @@ pub struct SimRig {
     gauge_spec: GaugeSpec,
     gauge: Option<EngagedGauge>,
     pull: Point,
+    twist: f64,
 }
 
 impl SimRig {
@@ -70,6 +71,7 @@ impl SimRig {
             gauge_spec: GaugeSpec::default(),
             gauge: None,
             pull: Point::zeros(),
+            twist: 0.0,
         })
     }
 
@@ -94,6 +96,31 @@ impl SimRig {
         match self.sim.sponges.first() {
             Some(s) => s.nodes.clone(),
             None => self.sim.objects.iter().take(1).map(|(_, h)| *h).collect(),
+        }
+    }
+
+    /// The pull and the twist as forces and torques on the object's bodies: the pull shared
+    /// equally, the twist a torque on a rigid object or, on a sponge (whose nodes cannot turn),
+    /// forces about its centroid taken at its present shape.
+    fn apply_disturbance(&mut self) {
+        let bodies = self.pulled_bodies();
+        let share = self.pull / bodies.len().max(1) as f64;
+        self.sim.external.clear();
+        self.sim.external_torques.clear();
+        if self.pull != Point::zeros() {
+            self.sim.external.extend(bodies.iter().map(|&h| (h, share)));
+        }
+        if self.twist != 0.0 {
+            match self.sim.sponges.first() {
+                Some(s) => {
+                    let forces = s.twist_forces(&self.sim.world, self.twist);
+                    self.sim.external.extend(forces);
+                }
+                None => self
+                    .sim
+                    .external_torques
+                    .extend(bodies.iter().map(|&h| (h, self.twist))),
+            }
         }
     }
 
@@ -262,14 +289,12 @@ impl ForceGauge for SimRig {
 impl PullActuator for SimRig {
     fn set_pull(&mut self, force: Point) -> Result<(), RigError> {
         self.pull = force;
-        let bodies = self.pulled_bodies();
-        let share = force / bodies.len().max(1) as f64;
-        self.sim.external.clear();
-        if force != Point::zeros() {
-            self.sim
-                .external
-                .extend(bodies.into_iter().map(|h| (h, share)));
-        }
+        self.apply_disturbance();
+        Ok(())
+    }
+    fn set_twist(&mut self, torque: f64) -> Result<(), RigError> {
+        self.twist = torque;
+        self.apply_disturbance();
         Ok(())
     }
     fn load(&mut self) -> Result<f64, RigError> {
@@ -340,6 +365,15 @@ impl WorldObserver for SimRig {
             let t = sim.world.bodies[*h].translation();
             Point::new(t.x, t.y)
         })
+    }
+    fn object_angle(&self) -> Option<f64> {
+        let sim = &self.sim;
+        if let Some(s) = sim.sponges.first() {
+            return Some(s.rotation(&sim.world));
+        }
+        sim.objects
+            .first()
+            .map(|(_, h)| sim.world.bodies[*h].rotation().angle())
     }
     fn object_extent(&self, direction: Point) -> Option<f64> {
         let sim = &self.sim;

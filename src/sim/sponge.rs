@@ -175,6 +175,53 @@ impl Sponge {
         c / self.nodes.len() as f64
     }
 
+    /// The block's best-fit rotation from its rest lattice, counter-clockwise, rad: the angle
+    /// `atan2(Σ r⁰ × r, Σ r⁰ · r)` over the nodes' offsets `r` from the centroid and their rest
+    /// offsets `r⁰`.
+    pub fn rotation(&self, world: &PhysicsWorld) -> f64 {
+        let c = self.centroid(world);
+        let (mut cross, mut dot) = (0.0, 0.0);
+        for (k, &h) in self.nodes.iter().enumerate() {
+            let t = world.bodies[h].translation();
+            let r = Point::new(t.x, t.y) - c;
+            let r0 = self.rest_offset(k);
+            cross += r0.x * r.y - r0.y * r.x;
+            dot += r0.dot(&r);
+        }
+        cross.atan2(dot)
+    }
+
+    /// Node `k`'s offset from the block's centre in the rest lattice, m.
+    fn rest_offset(&self, k: usize) -> Point {
+        let n = self.spec.nodes;
+        let spacing = self.spec.side / n as f64;
+        let at = |i: usize| (i as f64 + 0.5) * spacing - 0.5 * self.spec.side;
+        Point::new(at(k % n), at(k / n))
+    }
+
+    /// Forces on the nodes that make a torque `torque` N·m about the centroid and no net force:
+    /// `F_k = τ ⊥r_k / Σ |r|²` (the nodes cannot take torques: their rotation is locked).
+    pub fn twist_forces(&self, world: &PhysicsWorld, torque: f64) -> Vec<(RigidBodyHandle, Point)> {
+        let c = self.centroid(world);
+        let offsets: Vec<Point> = self
+            .nodes
+            .iter()
+            .map(|&h| {
+                let t = world.bodies[h].translation();
+                Point::new(t.x, t.y) - c
+            })
+            .collect();
+        let polar: f64 = offsets.iter().map(|r| r.norm_squared()).sum();
+        if polar <= 0.0 {
+            return Vec::new();
+        }
+        self.nodes
+            .iter()
+            .zip(&offsets)
+            .map(|(&h, r)| (h, Point::new(-r.y, r.x) * (torque / polar)))
+            .collect()
+    }
+
     /// Outer extent of the block along a unit direction (node spread plus the node diameter), m.
     pub fn extent(&self, world: &PhysicsWorld, direction: Point) -> f64 {
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
