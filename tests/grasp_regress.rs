@@ -521,3 +521,69 @@ fn a_control_rate_that_is_no_whole_number_of_steps_is_refused() {
         "{err}"
     );
 }
+
+#[test]
+fn the_squeeze_is_the_centres_secant_stiffness_not_its_planned_k3() {
+    // The octagon (i) grasp's centre point, on the analytic model alone: pushed back along the
+    // squeeze axis by a small load it gives back the plan's K₃ (the secant tends to the tangent:
+    // within 0.5 % at 1 mN, a finite-difference check of the probe stiffness), but the hold's
+    // 1.82 N bends it 3.9 mm, where the arch has softened to less than half of K₃. That is why
+    // a grasp's squeeze is not K₃ times the planned 4 mm, and the simulated hold says the same
+    // (its centre_stiffness_ratio, measured 0.446; its centre_deflection_ratio is checked by
+    // the scene's [expect]).
+    use flexloop::experiment::grasp::GraspPlan;
+    use flexloop::mechanism::{LoopGeometry, Point};
+    use flexloop::statics::{
+        control_point_stiffness, solve, PointLoad, SolveOptions, Start, StiffnessMethod,
+    };
+    let scene = flexloop::scene::load(crate_path("scenes/grasp-octagon-i.toml")).unwrap();
+    let spec = scene.grasp.clone().unwrap();
+    let plan = GraspPlan::new(&scene, &spec).unwrap();
+    let mech = &scene.mechanism;
+    let main = spec.main_point;
+    let options = SolveOptions::default();
+    let free = solve(mech, &plan.q_grasp, Start::Scratch, &[], &options).unwrap();
+    let k3 = control_point_stiffness(mech, &free, StiffnessMethod::Exact).unwrap()[main]
+        .probe(nalgebra::Vector2::new(0.0, 1.0))
+        .unwrap();
+    let height = |eq: &flexloop::statics::Equilibrium| {
+        LoopGeometry::new(&mech.spring, eq.tips, &eq.theta)
+            .point_position(mech.control_points[main])
+            .y
+    };
+    let secant = |load: f64| {
+        let loads = [PointLoad {
+            point: main,
+            force: Point::new(0.0, -load),
+        }];
+        let bent = solve(
+            mech,
+            &plan.q_grasp,
+            Start::Warm(&free.theta),
+            &loads,
+            &options,
+        )
+        .unwrap();
+        let deflection = height(&free) - height(&bent);
+        (load / deflection, deflection)
+    };
+    let (small, _) = secant(1e-3);
+    let (held, deflection) = secant(1.82);
+    println!(
+        "K3 {k3:.1} N/m; secant at 1 mN {small:.1} N/m; at 1.82 N {held:.1} N/m over {:.2} mm ({:.3} of K3)",
+        1e3 * deflection,
+        held / k3
+    );
+    assert!(
+        (small / k3 - 1.0).abs() < 5e-3,
+        "secant {small} against K3 {k3}"
+    );
+    assert!(
+        held < 0.5 * k3,
+        "the held secant {held} N/m against K3 {k3} N/m"
+    );
+    assert!(
+        (deflection - 3.9e-3).abs() < 0.2e-3,
+        "deflection {deflection} m"
+    );
+}

@@ -18,6 +18,7 @@
 //! force at the two faces together, so that margin/squeeze compares with 2μ as for a pull). The pull needs the rig's pull actuator and the slip the observer's object
 //! pose; without them the run ends after the hold.
 
+use super::contact_load::{centre_load, CentreLoad};
 use super::{Driver, Event, ExperimentError, Outcome, Phase, Recorder, RunKind, SeriesRow};
 use crate::control::{Plan, PlanRequest, Planner, PlannerLimits, StiffnessTarget};
 use crate::mechanism::{Point, LINK_RADIUS};
@@ -134,6 +135,11 @@ pub struct GraspMetrics {
     pub touching: usize,
     /// Contact per control point at the end of the hold.
     pub contacts: Vec<PointContact>,
+    /// Per robot, its centre control point under the hold's contact forces, simulated against
+    /// the model (`None` where it touched nothing, touched with an actuator link, or the model
+    /// could not solve the loaded shape).
+    #[serde(default)]
+    pub centre_loads: Vec<Option<CentreLoad>>,
     /// Control ticks in which some servo was at its torque limit (the motors then give way).
     #[serde(default)]
     pub saturated_ticks: u64,
@@ -149,6 +155,35 @@ impl GraspMetrics {
     pub fn coulomb_ratio(&self) -> Option<f64> {
         let (onset, bound) = (self.slide_onset_n?, self.coulomb_bound_n?);
         (bound > 0.0).then(|| onset / bound)
+    }
+
+    /// The centre point's simulated deflection under the hold's contacts over the model's, the
+    /// robot furthest from 1 (`None` unless both robots' checks are defined).
+    pub fn centre_deflection_ratio(&self) -> Option<f64> {
+        let ratios: Option<Vec<f64>> = self
+            .centre_loads
+            .iter()
+            .map(|c| c.and_then(|c| c.deflection_ratio()))
+            .collect();
+        let ratios = ratios.filter(|r| !r.is_empty())?;
+        ratios
+            .into_iter()
+            .max_by(|a, b| (a - 1.0).abs().total_cmp(&(b - 1.0).abs()))
+    }
+
+    /// The centre's contact stiffness in the grasp (normal force over deflection) over the
+    /// plan's `K₃` at the same actuator angles, averaged over the robots (`None` unless both are
+    /// defined).
+    pub fn centre_stiffness_ratio(&self) -> Option<f64> {
+        let ratios: Option<Vec<f64>> = self
+            .centre_loads
+            .iter()
+            .map(|c| {
+                c.and_then(|c| Some(c.contact_stiffness_n_per_m()? / c.planned_stiffness_n_per_m))
+            })
+            .collect();
+        let ratios = ratios.filter(|r| !r.is_empty())?;
+        Some(ratios.iter().sum::<f64>() / ratios.len() as f64)
     }
 
     /// The margin over the hold's squeeze: above 2μ the grasp holds by more than friction of
@@ -200,7 +235,13 @@ pub fn run_grasp(
         Some(spec.main_point),
         both(&plan.q_start),
     )?;
-    let result = protocol(&mut d, spec, plan, scene.simulation.link_friction);
+    let result = protocol(
+        &mut d,
+        &scene.mechanism,
+        spec,
+        plan,
+        scene.simulation.link_friction,
+    );
     let result = d.end(result);
     if let Ok(run) = &result {
         d.rec.finish(&Outcome::Grasp(run));
@@ -210,6 +251,7 @@ pub fn run_grasp(
 
 fn protocol(
     d: &mut Driver<'_>,
+    mechanism: &crate::mechanism::Mechanism,
     spec: &GraspSpec,
     plan: &GraspPlan,
     link_friction: f64,
@@ -345,6 +387,19 @@ fn protocol(
     };
     let contacts = observer.point_contacts();
     let hold_snapshot = observer.snapshot();
+    // The centre points under the hold's contact forces, simulated against the model (a
+    // loaded shape the model cannot solve leaves that robot's check undefined).
+    let link_forces = observer.contacts();
+    let centre_loads: Vec<Option<CentreLoad>> = hold_snapshot
+        .robots
+        .iter()
+        .enumerate()
+        .map(|(r, robot)| {
+            centre_load(mechanism, spec.main_point, r, robot, &link_forces)
+                .ok()
+                .flatten()
+        })
+        .collect();
     let touching = [0, 1].map(|r| observer.contact_force(r) > threshold);
     let held = touching[0] && touching[1] && hold_slip < spec.slip_distance;
     let squeeze_force = observer.contact_force(0);
@@ -483,6 +538,7 @@ fn protocol(
             contact_points: contacts.iter().filter(|c| c.force_n > threshold).count(),
             touching: touching.iter().filter(|t| **t).count(),
             contacts,
+            centre_loads,
             saturated_ticks: d.saturated_ticks,
             sim_time_s: d.rig.now(),
             steps,

@@ -10,6 +10,7 @@
 //! phase changes and other events, and the outcome. The run log and the Rerun stream are
 //! recorders; so is [`Recorders`], which passes everything to several.
 
+pub mod contact_load;
 pub mod grasp;
 pub mod learning;
 pub mod probe;

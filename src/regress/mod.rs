@@ -53,6 +53,13 @@ pub enum Expectation {
     AtLeast(f64),
     /// `got ≤ max`.
     AtMost(f64),
+    /// `min ≤ got ≤ max`.
+    Within {
+        /// Least allowed value.
+        min: f64,
+        /// Largest allowed value.
+        max: f64,
+    },
     /// `got` above the same metric of the named scene of the suite.
     Above(String),
     /// `got` below the same metric of the named scene of the suite.
@@ -66,13 +73,14 @@ impl std::fmt::Display for Expectation {
             Expectation::Near { value, tolerance } => write!(f, "{value} ± {tolerance}"),
             Expectation::AtLeast(v) => write!(f, "≥ {v}"),
             Expectation::AtMost(v) => write!(f, "≤ {v}"),
+            Expectation::Within { min, max } => write!(f, "{min} … {max}"),
             Expectation::Above(scene) => write!(f, "> {scene}'s"),
             Expectation::Below(scene) => write!(f, "< {scene}'s"),
         }
     }
 }
 
-const METRICS: [&str; 12] = [
+const METRICS: [&str; 14] = [
     "held",
     "grasp_margin_n",
     "margin_capped",
@@ -85,6 +93,8 @@ const METRICS: [&str; 12] = [
     "penetration_m",
     "compression_m",
     "contact_points",
+    "centre_deflection_ratio",
+    "centre_stiffness_ratio",
 ];
 
 enum Value {
@@ -106,6 +116,8 @@ fn metric(m: &GraspMetrics, name: &str) -> Option<Value> {
         "penetration_m" => Value::Number(m.penetration_m),
         "compression_m" => Value::Number(m.compression_m),
         "contact_points" => Value::Number(m.contact_points as f64),
+        "centre_deflection_ratio" => Value::Number(m.centre_deflection_ratio()?),
+        "centre_stiffness_ratio" => Value::Number(m.centre_stiffness_ratio()?),
         _ => return None,
     })
 }
@@ -125,7 +137,7 @@ pub fn parse_expectations(
             ));
         }
         let bad = || {
-            format!("{}: [expect] {key}: write `true`/`false`, {{ value = X, tolerance = T }}, {{ min = X }}, {{ max = X }}, {{ above = \"SCENE\" }} or {{ below = \"SCENE\" }}, or an array of these", path.display())
+            format!("{}: [expect] {key}: write `true`/`false`, {{ value = X, tolerance = T }}, {{ min = X }}, {{ max = X }}, {{ min = X, max = Y }}, {{ above = \"SCENE\" }} or {{ below = \"SCENE\" }}, or an array of these", path.display())
         };
         let scene_name =
             |t: &toml::Table, k: &str| t.get(k).and_then(|v| v.as_str()).map(String::from);
@@ -153,6 +165,9 @@ pub fn parse_expectations(
                     }
                     (None, None, Some(min), None) => Expectation::AtLeast(min),
                     (None, None, None, Some(max)) => Expectation::AtMost(max),
+                    (None, None, Some(min), Some(max)) if min <= max => {
+                        Expectation::Within { min, max }
+                    }
                     _ => return Err(bad()),
                 },
                 _ => return Err(bad()),
@@ -520,7 +535,7 @@ fn run_scene(
                     metric: name.clone(),
                     expected: e.to_string(),
                     got:
-                        "undefined for this run (the object did not slide, or there was no squeeze)"
+                        "undefined for this run (the object did not slide, there was no squeeze, or a robot touched nothing or touched with an actuator link)"
                             .into(),
                     pass: false,
                 };
@@ -532,6 +547,9 @@ fn run_scene(
                 }
                 (Value::Number(g), Expectation::AtLeast(v)) => (g >= v, format!("{g:.4}")),
                 (Value::Number(g), Expectation::AtMost(v)) => (g <= v, format!("{g:.4}")),
+                (Value::Number(g), Expectation::Within { min, max }) => {
+                    ((min..=max).contains(&g), format!("{g:.4}"))
+                }
                 (Value::Bool(g), _) => (false, g.to_string()),
                 (Value::Number(g), _) => (false, format!("{g:.4}")),
             };
