@@ -26,6 +26,7 @@ fn a_thick_line_and_a_disc_land_on_their_pixels() {
             radius_px: 6.0,
             colour: blue,
         }],
+        caption: None,
     };
     // 1000 px per metre, centred at the origin: the line spans x = 100..300 at y = 150.
     let view = View {
@@ -108,4 +109,57 @@ fn render_cli_writes_a_png_and_refuses_bad_sizes() {
     assert_eq!(code, 2);
     assert!(err.contains("--width"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_captioned_picture_carries_its_title_scale_bar_and_legend() {
+    // A spring-part-coloured line 0.2 m long with a caption, at 800 × 600: the drawing fits the
+    // part the caption leaves free (left of the 250 px legend, between 40 px bands); the legend
+    // names the one colour used with a swatch of it at the right; the scale bar is a round
+    // length (at most a quarter of the free width: 0.05 m here) drawn at the view's own scale;
+    // the title is set in dark cells at the top left.
+    use flexloop::viz::frame::SPRING_COLOUR;
+    use flexloop::viz::Caption;
+    let renderer = Renderer::new().expect("a graphics adapter (mesa-vulkan-drivers on CI)");
+    let frame = Frame {
+        lines: vec![Polyline {
+            points: vec![Point::new(-0.1, 0.0), Point::new(0.1, 0.0)],
+            closed: false,
+            width_px: 6.0,
+            colour: SPRING_COLOUR,
+        }],
+        discs: Vec::new(),
+        caption: Some(Caption {
+            title: "scene".into(),
+            time_s: Some(1.5),
+        }),
+    };
+    let view = View::fit(&frame, 800, 600).unwrap();
+    // 550 free pixels for 0.2 m, 90 % of them used.
+    assert!(
+        (view.scale - 0.9 * 550.0 / 0.2).abs() < 1e-9,
+        "{}",
+        view.scale
+    );
+    let img = renderer.render_view(&frame, &view).unwrap();
+    let dark = |p: [u8; 4]| p[0] < 100 && p[1] < 100 && p[2] < 100;
+    // The line's ends are inside the free part.
+    let (left, _) = view.to_pixel(Point::new(-0.1, 0.0));
+    let (right, _) = view.to_pixel(Point::new(0.1, 0.0));
+    assert!(left > 0.0 && right < 800.0 - 250.0, "{left}..{right}");
+    assert_eq!(img.pixel(((left + right) / 2.0) as u32, 300), SPRING_COLOUR);
+    // The legend's swatch: 8 × 14 px at (560, 40).
+    assert_eq!(img.pixel(564, 47), SPRING_COLOUR);
+    // The scale bar: 0.05 m at the view's scale, from x = 10 along y = 600 − 10 − 14 + 4 .. +10.
+    let bar = 0.05 * view.scale;
+    let y = 600 - 10 - 14 + 6;
+    assert!(dark(img.pixel(12, y)));
+    assert!(dark(img.pixel((10.0 + bar - 3.0) as u32, y)));
+    assert!(!dark(img.pixel((10.0 + bar + 4.0) as u32, y)));
+    // Some of the title's cells are lit.
+    let lit = (10..80)
+        .flat_map(|x| (10..24).map(move |y| (x, y)))
+        .filter(|&(x, y)| dark(img.pixel(x, y)))
+        .count();
+    assert!(lit > 50, "{lit} title pixels");
 }

@@ -6,7 +6,7 @@ use clap::Args;
 use flexloop::experiment::NoRecorder;
 use flexloop::rig::WorldObserver;
 use flexloop::sim::{SimRig, Simulation};
-use flexloop::viz::{Frame, Renderer};
+use flexloop::viz::{Caption, Frame, Renderer};
 use std::path::PathBuf;
 
 #[derive(Debug, Args)]
@@ -47,19 +47,30 @@ pub fn run(a: &RenderArgs) -> Result<()> {
             let (Some(snapshot), Some(m)) = (&run.hold_snapshot, &run.metrics) else {
                 anyhow::bail!("{}: the run has no picture of its hold", a.scene.display());
             };
-            Frame::at_hold(
+            let mut frame = Frame::at_hold(
                 snapshot,
                 &scene.mechanism,
                 &m.contacts,
                 g.protocol.contact_threshold,
-            )
+            );
+            frame.caption = Some(Caption {
+                title: scene.name.clone(),
+                time_s: Some(snapshot.time),
+            });
+            frame
         }
         None => {
             let mut sim = Simulation::from_scene(&scene)?;
             sim.run_for(a.at)?;
             let names: Vec<&str> = scene.robots.iter().map(|r| r.name.as_str()).collect();
             let rig = SimRig::new(sim, &names, sim_period(&scene))?;
-            Frame::from_snapshot(&rig.snapshot())
+            let snapshot = rig.snapshot();
+            let mut frame = Frame::from_snapshot(&snapshot);
+            frame.caption = Some(Caption {
+                title: scene.name.clone(),
+                time_s: Some(snapshot.time),
+            });
+            frame
         }
     };
     let renderer = Renderer::new()?;

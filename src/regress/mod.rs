@@ -512,12 +512,16 @@ fn run_scene(
         }
         if let Some(snapshot) = &run.hold_snapshot {
             let png = dir.join(format!("{}.png", scene.name));
-            let frame = crate::viz::Frame::at_hold(
+            let mut frame = crate::viz::Frame::at_hold(
                 snapshot,
                 &scene.mechanism,
                 &metrics.contacts,
                 grasp.protocol.contact_threshold,
             );
+            frame.caption = Some(crate::viz::Caption {
+                title: scene.name.clone(),
+                time_s: Some(snapshot.time),
+            });
             let drawn = crate::viz::Renderer::new()
                 .and_then(|r| r.render(&frame, 800, 600))
                 .and_then(|img| img.save_png(&png));

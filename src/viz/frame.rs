@@ -23,6 +23,9 @@ pub const OBJECT_COLOUR: Rgba = [60, 150, 70, 255];
 pub const CONTACT_COLOUR: Rgba = [230, 170, 0, 255];
 /// Colour of stiffness ellipses.
 pub const ELLIPSE_COLOUR: Rgba = [130, 50, 170, 255];
+/// Semi-axis of a stiffness ellipse per decade of its principal stiffness in N/m, m: an axis
+/// is `0.004 log10(k)` m long (12 mm for 1000 N/m).
+pub const ELLIPSE_M_PER_DECADE: f64 = 0.004;
 /// Length of a contact-force arrow per newton, m.
 pub const CONTACT_ARROW_M_PER_N: f64 = 0.04;
 /// Length of the probe's force arrow per newton, m.
@@ -62,6 +65,8 @@ pub struct Frame {
     pub lines: Vec<Polyline>,
     /// Discs, drawn on top.
     pub discs: Vec<Disc>,
+    /// The title, time, scale bar and legend drawn around it, if any.
+    pub caption: Option<super::caption::Caption>,
 }
 
 impl Frame {
@@ -287,7 +292,7 @@ pub fn ellipses_of(
             let axis = |i: usize| {
                 let v = eig.eigenvectors.column(i);
                 robot.placement.rotate_to_world(Point::new(v[0], v[1]))
-                    * (0.004 * eig.eigenvalues[i].max(1.0).log10())
+                    * (ELLIPSE_M_PER_DECADE * eig.eigenvalues[i].max(1.0).log10())
             };
             let (a, b) = (axis(0), axis(1));
             let centre = *robot.control_points.get(p.index)?;

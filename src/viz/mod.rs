@@ -1,6 +1,7 @@
 //! Pictures of runs, made from their snapshots and logs only: frames of plain geometry, the
 //! offscreen wgpu renderer, the HTML report, and Rerun streaming (feature `rerun`).
 
+pub mod caption;
 pub mod frame;
 #[cfg(feature = "rerun")]
 mod live_sink;
@@ -9,6 +10,7 @@ pub mod report;
 #[cfg(feature = "rerun")]
 pub mod stream;
 
+pub use caption::Caption;
 pub use frame::{
     ellipses_of, model_at_targets, stiffness_ellipses, Disc, Frame, Polyline, Rgba,
     StiffnessEllipse,

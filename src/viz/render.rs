@@ -123,14 +123,25 @@ pub struct View {
 }
 
 impl View {
-    /// The view that fits the frame.
+    /// The view that fits the frame (with a caption: into the part of the picture its title,
+    /// scale bar and legend leave free).
     pub fn fit(frame: &Frame, width: u32, height: u32) -> Option<View> {
         let (lo, hi) = frame.bounds()?;
         let size = (hi - lo).sup(&Point::new(1e-3, 1e-3));
-        let scale = 0.9 * (width as f64 / size.x).min(height as f64 / size.y);
+        let (w, h) = (width as f64, height as f64);
+        let (free_w, free_h) = match frame.caption {
+            Some(_) => (
+                (w - super::caption::LEGEND_WIDTH).max(0.25 * w),
+                (h - 2.0 * super::caption::BAND_HEIGHT).max(0.25 * h),
+            ),
+            None => (w, h),
+        };
+        let scale = 0.9 * (free_w / size.x).min(free_h / size.y);
+        // The drawing's centre sits at the free part's centre.
+        let shift = Point::new(0.5 * (w - free_w), 0.0) / scale;
         Some(View {
             scale,
-            center: 0.5 * (lo + hi),
+            center: 0.5 * (lo + hi) + shift,
             width,
             height,
         })
@@ -224,6 +235,22 @@ fn triangles(frame: &Frame, view: &View) -> Vec<Vertex> {
             d.colour,
             &mut out,
         );
+    }
+    if let Some(caption) = &frame.caption {
+        for r in super::caption::overlay(caption, frame, view.scale, view.width, view.height) {
+            let q = [
+                (r.x, r.y),
+                (r.x + r.w, r.y),
+                (r.x + r.w, r.y + r.h),
+                (r.x, r.y + r.h),
+            ];
+            for i in [0, 1, 2, 0, 2, 3] {
+                out.push(Vertex {
+                    pos: clip(q[i].0, q[i].1),
+                    colour: r.colour,
+                });
+            }
+        }
     }
     out
 }
