@@ -2,8 +2,8 @@
 //! substep) and one step of two prototypes with a free box (`scenes/bench-two-robots-box.toml`,
 //! 1 ms, one substep, contacts on); and one step of the sponge scene's block alone, as
 //! flexloop's lattice and as rapier's own soft body, at 4 and 8 nodes per side (the cost side
-//! of the comparison in `src/sim/sponge.rs`): 0.25 ms, but 0.05 ms for the 8 × 8 lattice,
-//! whose explicit springs need it.
+//! of the comparison in `src/sim/sponge.rs`): 0.25 ms, but 0.125 ms for the 6 × 6 lattice of
+//! the grasp scenes and 0.05 ms for the 8 × 8 one, whose explicit springs need them.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use flexloop::scene::{self, GraspObject};
@@ -28,7 +28,7 @@ fn sponge_block(c: &mut Criterion) {
         panic!("the sponge scene's object is a sponge");
     };
     let mut group = c.benchmark_group("sponge_block_step");
-    for (nodes, lattice_step) in [(4, 2.5e-4), (8, 5e-5)] {
+    for (nodes, lattice_step) in [(4, 2.5e-4), (6, 1.25e-4), (8, 5e-5)] {
         let spec = flexloop::sim::SpongeSpec { nodes, ..spec };
         let mut lattice = Simulation::new(SimSettings {
             timestep: lattice_step,

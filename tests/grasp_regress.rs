@@ -77,8 +77,8 @@ fn sponge_text() -> String {
     std::fs::read_to_string(crate_path("scenes/grasp-sponge-i.toml"))
         .unwrap()
         .replace(
-            "[{ value = 2.7215, tolerance = 0.272 }, { above = \"grasp-sponge-ii\" }]",
-            "{ value = 2.7215, tolerance = 0.272 }",
+            "[{ value = 2.6937, tolerance = 0.269 }, { above = \"grasp-sponge-ii\" }]",
+            "{ value = 2.6937, tolerance = 0.269 }",
         )
 }
 
@@ -124,8 +124,8 @@ fn bad_scenes_end_with_a_clear_error_and_the_others_still_run() {
         "e-blows-up.toml",
         &good
             .replace("name = \"grasp-sponge-i\"", "name = \"blows-up\"")
-            .replace("timestep = 0.00025", "timestep = 0.01")
-            .replace("rate_hz = 4000", "rate_hz = 100"),
+            .replace("timestep = 0.000125", "timestep = 0.01")
+            .replace("rate_hz = 8000", "rate_hz = 100"),
     );
     write(&dir, "f-truncated.toml", &good[..good.len() / 2]);
     let out = dir.join("out");

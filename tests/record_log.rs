@@ -117,7 +117,7 @@ fn a_grasp_run_logs_every_joint_at_every_control_tick() {
     }
     // Times increase by the control period.
     for w in log.rig_state.windows(2) {
-        assert!((w[1].host_time - w[0].host_time - 2.5e-4).abs() < 1e-9);
+        assert!((w[1].host_time - w[0].host_time - 1.25e-4).abs() < 1e-9);
     }
     // The commands ramp from the start to the grasp while the phase is `close`.
     let close: Vec<_> = log
@@ -137,9 +137,9 @@ fn a_grasp_run_logs_every_joint_at_every_control_tick() {
     // The outcome carries the same metrics as SCENE.json.
     let outcome = log.outcome.as_ref().unwrap();
     assert_eq!(outcome["metrics"], summary["metrics"]);
-    // The series, a snapshot every 10 ms.
+    // The series, a snapshot every 10 ms (80 steps of 0.125 ms).
     assert_eq!(log.grasp.len(), log.snapshots.len());
-    assert!(log.grasp.len() >= steps / 40);
+    assert!(log.grasp.len() >= steps / 80);
 
     // The CSV export: one row per joint per tick.
     let csv = dir.join("csv");

@@ -90,16 +90,28 @@ fn squeeze(nodes: usize, timestep: f64, strain: f64) -> (f64, f64, f64) {
 
 #[test]
 fn a_squeezed_sponge_gives_back_its_youngs_modulus_and_poisson_ratio() {
-    // The grasp scenes' 4 × 4 lattice at their 0.25 ms step, at 1 % and 2 % strain: E within
-    // 10 % of the material's and ν within 0.1 of the material's 0.3 (the scene loader's bound on
-    // a material for the lattice). Refined to 8 × 8 (at 0.05 ms: the lattice's highest
-    // frequency doubles) the block gives back E within 5 % and ν within 10 % (0.03) of 0.3. The
-    // 4 × 4 lattice's ν (0.27) is low because of its outline: its edge springs count fully,
-    // though each belongs to one cell; with them halved (and k1 = 3 E d / 4) the 4 × 4 block
-    // measured ν 0.339 (the bulk lattice's 1/3) and E −6 %, but that lattice lost the sponge
-    // grasp (margin 2.72 → 0.28 N), so it was not kept.
+    // The grasp scenes' lattice (6 × 6 at their 0.125 ms step), at 1 % and 2 % strain: E and ν
+    // within 10 % of the material's 30 kPa and 0.3 (measured −3.6 % and 0.290). Refined to
+    // 8 × 8 (at 0.05 ms: the lattice's highest frequency goes as the node count) E is within
+    // 5 % and ν within 10 %; the coarser 4 × 4 lattice the scenes used before keeps E within
+    // 10 % but its ν, 0.266, only within the scene loader's 0.1 of the material's. The coarse
+    // lattices' ν is low because of their outline: its edge springs count fully though each
+    // belongs to one cell, which matters less the more cells there are. (Halving them, with
+    // k1 = 3 E d / 4, gave the 4 × 4 block ν 0.339 and E −6 % but lost the sponge grasp,
+    // margin 2.72 → 0.28 N; so did the 5 × 5 lattice, ν 0.281, margin 1.0 N; the 6 × 6 and
+    // 8 × 8 ones hold 2.69 and 2.89 N.)
     const MATERIAL_NU: f64 = 0.3;
-    for (nodes, timestep, e_bound, nu_bound) in [(4, 2.5e-4, 0.10, 0.1), (8, 5e-5, 0.05, 0.03)] {
+    let scene = flexloop::scene::load(crate_path("scenes/grasp-sponge-i.toml")).unwrap();
+    let GraspObject::Sponge(spec) = scene.grasp.unwrap().object else {
+        panic!("the sponge scene's object is a sponge");
+    };
+    let scenes = (spec.nodes, scene.simulation.timestep);
+    assert_eq!(scenes, (6, 1.25e-4), "the grasp scenes' lattice and step");
+    for (nodes, timestep, e_bound, nu_bound) in [
+        (scenes.0, scenes.1, 0.10, 0.03),
+        (8, 5e-5, 0.05, 0.03),
+        (4, 2.5e-4, 0.10, 0.1),
+    ] {
         for strain in [0.01, 0.02] {
             let (youngs, poisson, material) = squeeze(nodes, timestep, strain);
             println!(

@@ -7,15 +7,15 @@
 //! the lattice spacing. A block of depth `d` of a material of modulus `E` has `E_2D = E d`, so
 //! `k1 = 3 E d / 4`. The lattice's ν is fixed at 1/3, close to the 0.2-0.35 of flexible PU foam;
 //! a scene's Poisson ratio is checked against it. Measured (`tests/sponge_elasticity.rs`, the
-//! block squeezed between frictionless plates): the 4 × 4 lattice of the grasp scenes gives
-//! back E within 6 % but ν 0.27, because its outline's edge springs count fully though each
-//! belongs to one cell; at 8 × 8 E is within 3 % and ν 0.30.
+//! block squeezed between frictionless plates): the grasp scenes' 6 × 6 lattice gives back E
+//! within 3.6 % and ν 0.290; 4 × 4 gives E within 6 % but ν 0.266, because its outline's edge
+//! springs count fully though each belongs to one cell; 8 × 8 gives E within 3 % and ν 0.30.
 //!
 //! A lattice rather than rapier's soft bodies: its elastic constants map in closed form, its
 //! contacts with the robot's links are ordinary rigid contacts whose forces flexloop reads per
 //! collider pair, and its springs are applied once per step like the coil springs (symplectic,
-//! stable while `ω dt < 2`; `ω ≈ 5 400 rad/s` for the 4 × 4 lattice of a 50 mm cube, 1.35 at the
-//! grasp scenes' 0.25 ms).
+//! stable while `ω dt < 2`; `ω` grows with the node count: about 5 400 rad/s for a 4 × 4 lattice
+//! of a 50 mm cube, 1.35 at 0.25 ms, and 8 100 rad/s at 6 × 6, 1.0 at the grasp scenes' 0.125 ms).
 //!
 //! rapier 0.36's own soft bodies ([`rapier_soft_block`]: linear triangles, corotational) were
 //! measured the same way and are the better elastic block: E within 3.3 % and ν 0.305 at 4 × 4
