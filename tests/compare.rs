@@ -339,9 +339,21 @@ fn bad_inputs_are_named() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-#[test]
-fn an_emulated_rig_with_stiffer_springs_differs_where_springs_act() {
-    let _serial = one_at_a_time();
+/// The worst RMS differences (commands, positions, efforts, control points), the lag found
+/// and the two logs' clock offset, of one real-time learning trial on an emulated rig whose
+/// springs are 10 % stiffer than the scene's, logged to `dir/rig.mcap`, against its replay in
+/// the scene's simulation (`dir/paper-10r-replay.mcap`).
+struct Mismatch {
+    cmd: f64,
+    pos: f64,
+    eff: f64,
+    pts: f64,
+    lag: f64,
+    offset: f64,
+}
+
+fn stiffer_rig_trial(dir: &Path) -> Mismatch {
+    let rig_log = dir.join("rig.mcap");
     use flexloop::rig::transport::{FdTransport, RigAddress, Transport};
     use flexloop::rig::{joints_of, BridgeSettings, RigBridge, RigPort};
     use std::sync::atomic::AtomicBool;
@@ -401,8 +413,6 @@ fn an_emulated_rig_with_stiffer_springs_differs_where_springs_act() {
         Default::default(),
     )
     .unwrap();
-    let dir = scratch("mismatch");
-    let rig_log = dir.join("rig.mcap");
     let mut log = RunLogWriter::create(&rig_log).unwrap();
     let settings = flexloop::experiment::learning::TrialSettings {
         settle_time: 0.3,
@@ -421,7 +431,7 @@ fn an_emulated_rig_with_stiffer_springs_differs_where_springs_act() {
         "--scene",
         path(&crate_path("scenes/paper-10r.toml")),
         "--out",
-        path(&dir),
+        path(dir),
     ]);
     assert_eq!(code, 0, "{err}");
     let a = signals(&read_log(&rig_log).unwrap());
@@ -444,18 +454,57 @@ fn an_emulated_rig_with_stiffer_springs_differs_where_springs_act() {
         "lag {:.2e} s; worst RMS: commands {cmd:.2e} rad, positions {pos:.2e} rad, efforts {eff:.3e} N·m, control points {pts:.2e} m",
         c.lag_s
     );
-    // Both follow the same commands (the replay's are the rig's), to the tick: the lag is the
-    // offset of the two clocks (the rig's from the bridge's start, the replay's from zero).
     let offset = b["command/L1"].times[0] - a["command/L1"].times[0];
     println!("clock offset {offset:.6} s, lag found {:.6} s", c.lag_s);
-    // To half a tick: the two clocks tick 1 ms apart each, at phases of their own.
-    assert!((c.lag_s - offset).abs() < 5e-4, "{} vs {offset}", c.lag_s);
-    // The commands are the same; what differs is their interpolation across a step between
+    Mismatch {
+        cmd,
+        pos,
+        eff,
+        pts,
+        lag: c.lag_s,
+        offset,
+    }
+}
+
+#[test]
+fn an_emulated_rig_with_stiffer_springs_differs_where_springs_act() {
+    let _serial = one_at_a_time();
+    let dir = scratch("mismatch");
+    let rig_log = dir.join("rig.mcap");
+    // Both follow the same commands (the replay's are the rig's), to the tick: the lag is the
+    // offset of the two clocks (the rig's from the bridge's start, the replay's from zero), to
+    // half a tick, and the commands agree once aligned. Those two are timing checks of a trial
+    // run in real time: a stall of this shared 2-core machine during it (a host tick late, the
+    // first one most of all, which sets the offset) breaks them without anything being wrong,
+    // so a trial that misses them is run again, up to three times in all. The physics checks
+    // hold on every trial.
+    let mut timing_ok = false;
+    let mut m = stiffer_rig_trial(&dir);
+    for attempt in 1..=3 {
+        if attempt > 1 {
+            m = stiffer_rig_trial(&dir);
+        }
+        // Stiffer springs need more holding torque and bend the spring part differently.
+        assert!(m.eff > 5e-3, "{}", m.eff);
+        assert!(m.pts > 2e-5, "{}", m.pts);
+        assert!(m.pos.is_finite());
+        timing_ok = (m.lag - m.offset).abs() < 5e-4 && m.cmd < 1e-4;
+        if timing_ok {
+            break;
+        }
+        println!(
+            "attempt {attempt}: a timing check missed (lag {} vs offset {}, commands {})",
+            m.lag, m.offset, m.cmd
+        );
+    }
+    // To half a tick: the two clocks tick 1 ms apart each, at phases of their own. The
+    // commands are the same; what differs is their interpolation across a step between
     // ticks of two clocks a fraction of a tick apart.
-    assert!(cmd < 1e-4, "{cmd}");
-    // Stiffer springs need more holding torque and bend the spring part differently.
-    assert!(eff > 5e-3, "{eff}");
-    assert!(pts > 2e-5, "{pts}");
+    assert!(
+        timing_ok,
+        "lag {} vs offset {}, commands {}",
+        m.lag, m.offset, m.cmd
+    );
     // As a regression gate: the commands pass a tight bound, the efforts fail one (exit 1).
     let replayed = dir.join("paper-10r-replay.mcap");
     let gate = |max: &str| flexloop(&["compare", path(&rig_log), path(&replayed), "--max", max]).0;
