@@ -265,30 +265,27 @@ fn protocol(
     let q_grasp = both(&plan.q_grasp);
     let mut series = Vec::new();
 
-    // The object's centre relative to the pads, the midpoint of the two centre control points.
-    let relative = |d: &mut Driver<'_>| -> Result<Option<Point>, ExperimentError> {
-        let Some(center) = d.rig.observer().and_then(|o| o.object_center()) else {
-            return Ok(None);
-        };
+    // The pads: the two robots' centre control points (lower, upper), where the rig tracks them.
+    let main = spec.main_point;
+    let pads = |d: &mut Driver<'_>| -> Result<Option<(Point, Point)>, ExperimentError> {
         let points = d.control_points(2)?;
-        if points.len() < 2 {
-            return Ok(None);
-        }
-        let pads = 0.5 * (points[0][spec.main_point] + points[1][spec.main_point]);
-        Ok(Some(center - pads))
+        Ok((points.len() >= 2).then(|| (points[0][main], points[1][main])))
+    };
+    // The object's centre relative to the pads' midpoint.
+    let relative = |d: &mut Driver<'_>| -> Result<Option<Point>, ExperimentError> {
+        let center = d.rig.observer().and_then(|o| o.object_center());
+        Ok(center
+            .zip(pads(d)?)
+            .map(|(c, (lower, upper))| c - 0.5 * (lower + upper)))
     };
     // The object's turn relative to the pads: its orientation less that of the line from the
-    // lower robot's centre control point to the upper one's, rad.
+    // lower pad to the upper one, rad.
     let turned = |d: &mut Driver<'_>| -> Result<Option<f64>, ExperimentError> {
-        let Some(angle) = d.rig.observer().and_then(|o| o.object_angle()) else {
-            return Ok(None);
-        };
-        let points = d.control_points(2)?;
-        if points.len() < 2 {
-            return Ok(None);
-        }
-        let across = points[1][spec.main_point] - points[0][spec.main_point];
-        Ok(Some(angle - across.y.atan2(across.x)))
+        let angle = d.rig.observer().and_then(|o| o.object_angle());
+        Ok(angle.zip(pads(d)?).map(|(a, (lower, upper))| {
+            let across = upper - lower;
+            a - across.y.atan2(across.x)
+        }))
     };
     let record = |d: &mut Driver<'_>,
                   pull: f64,
