@@ -309,3 +309,73 @@ fn impossible_requests_are_refused() {
         );
     }
 }
+
+#[test]
+fn the_obstacle_rule_matches_finite_differences_and_keeps_links_outside() {
+    // The clearance of every spring link from an object's outline, d − r, and its gradient in
+    // q against central differences (h = 1e-6 rad: the clearance is smooth while the closest
+    // points stay on one feature of each; agreement within 1e-6 of the largest gradient entry,
+    // the differences' own truncation and round-off). The octagon of the grasp scenes, placed
+    // 10 mm above the arch's centre point and turned 0.3 rad, so that no face lies parallel to
+    // a link (where the closest point jumps between the link's ends and the clearance has a
+    // kink).
+    use flexloop::control::constraints::slacks;
+    use flexloop::control::Obstacle;
+    let scene = paper_scene();
+    let mech = &scene.mechanism;
+    let q = deg(&[90.0, -30.0, 90.0, 30.0]);
+    let at = |q: &[f64]| solve(mech, q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
+    let eq = at(&q);
+    let geo = LoopGeometry::new(&mech.spring, eq.tips, &eq.theta);
+    let p3 = geo.point_position(mech.control_points[2]);
+    let r = 0.03;
+    let apothem = r * (std::f64::consts::PI / 8.0).cos();
+    let limits = PlannerLimits {
+        obstacle: Some(Obstacle {
+            center: p3 + Point::new(0.0, 0.004 + 0.010 + apothem),
+            circumradius: r,
+            sides: 8,
+            angle: std::f64::consts::PI / 8.0 + 0.3,
+            exempt_link: None,
+        }),
+        ..scene.planner_limits
+    };
+    let rules = |q: &[f64]| {
+        let eq = at(q);
+        let sens = flexloop::statics::sensitivity_for(mech, &eq, &[]).unwrap();
+        slacks(mech, &limits, &eq, &sens)
+            .into_iter()
+            .filter(|s| s.name.contains("outside the object"))
+            .collect::<Vec<_>>()
+    };
+    let here = rules(&q);
+    assert_eq!(here.len(), mech.spring.link_lengths.len());
+    // The centre link is 10 mm below where a flat face would be; the turned octagon's nearest
+    // corner comes no closer than 10 mm less the corner's rise above the apothem.
+    let rise = r - apothem;
+    assert!(
+        here[2].value > 0.010 - rise && here[2].value < 0.010 + 1e-4,
+        "{}",
+        here[2].value
+    );
+    for rule in &here {
+        assert!(rule.value > 0.0, "{} is {}", rule.name, rule.value);
+        let big = rule.gradient.amax();
+        for j in 0..q.len() {
+            let h = 1e-6;
+            let (mut up, mut down) = (q.clone(), q.clone());
+            up[j] += h;
+            down[j] -= h;
+            let find = |v: &[flexloop::control::constraints::Slack]| {
+                v.iter().find(|s| s.name == rule.name).unwrap().value
+            };
+            let fd = (find(&rules(&up)) - find(&rules(&down))) / (2.0 * h);
+            assert!(
+                (fd - rule.gradient[j]).abs() < 1e-6 * big.max(1e-3),
+                "{} d/dq{j}: {} against {fd}",
+                rule.name,
+                rule.gradient[j]
+            );
+        }
+    }
+}

@@ -587,3 +587,33 @@ fn the_squeeze_is_the_centres_secant_stiffness_not_its_planned_k3() {
         "deflection {deflection} m"
     );
 }
+
+#[test]
+fn planning_around_the_object_gives_the_ceilings_plans() {
+    // Planned around the object's outline (every spring link but the centre's kept outside it,
+    // moved in by the squeeze for the grasp) instead of under the 3 mm ceiling, the bundled
+    // scenes' grasps come out the same to within 1e-6 rad of every actuator angle (measured
+    // under 1e-7: what is left is the two rules' barrier terms, whose weight ends at 1e-6):
+    // neither rule binds, and what keeps the spring part flat is the stiffness targets, not
+    // the ceiling.
+    use flexloop::experiment::grasp::GraspPlan;
+    for name in [
+        "grasp-octagon-i",
+        "grasp-octagon-ii",
+        "grasp-sponge-i",
+        "grasp-sponge-ii",
+    ] {
+        let scene = flexloop::scene::load(crate_path(&format!("scenes/{name}.toml"))).unwrap();
+        let mut spec = scene.grasp.clone().unwrap();
+        let under = GraspPlan::new(&scene, &spec).unwrap();
+        spec.protocol.plan_around_object = true;
+        let around = GraspPlan::new(&scene, &spec).unwrap();
+        let diff = common::max_abs_diff(&under.q_grasp, &around.q_grasp);
+        let start = common::max_abs_diff(&under.q_start, &around.q_start);
+        println!("{name}: grasp {diff:.2e} rad, start {start:.2e} rad apart");
+        assert!(
+            diff < 1e-6 && start < 1e-6,
+            "{name}: {diff} and {start} rad apart"
+        );
+    }
+}

@@ -3,9 +3,10 @@
 //! the right tip, a closable loop, a stable equilibrium with a margin, and no two links crossing.
 //!
 //! The smooth rules are slacks `h(q) ≥ 0` with exact gradients, for the planner's barrier; link
-//! crossing is checked directly.
+//! crossing is checked directly. A grasp may add an obstacle: the object's outline, which every
+//! spring link (a capsule of radius [`LINK_RADIUS`]) must stay outside.
 
-use crate::mechanism::{LoopGeometry, Mechanism, Point};
+use crate::mechanism::{LoopGeometry, Mechanism, Point, LINK_RADIUS};
 use crate::statics::{Equilibrium, Sensitivity};
 use nalgebra::DVector;
 
@@ -23,6 +24,115 @@ pub struct PlannerLimits {
     /// Largest torque an actuated joint may have to hold, N·m (the drive's limit: a plan the
     /// motors cannot hold is not a plan). `None`: unlimited.
     pub actuator_torque: Option<f64>,
+    /// An object's outline the spring links must stay outside (robot frame). `None`: none.
+    pub obstacle: Option<Obstacle>,
+}
+
+/// A regular polygon in the robot's frame: an object's outline (the octagon, the square
+/// sponge), which the planner keeps the spring links outside.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Obstacle {
+    /// Centre, m.
+    pub center: Point,
+    /// Distance from the centre to a vertex, m.
+    pub circumradius: f64,
+    /// Number of sides (at least 3).
+    pub sides: usize,
+    /// Direction of the first vertex from the centre, rad.
+    pub angle: f64,
+    /// A spring link the rule leaves out: the one whose contact with the object the main
+    /// target itself places (0-based).
+    pub exempt_link: Option<usize>,
+}
+
+impl Obstacle {
+    /// The vertices, counter-clockwise.
+    pub fn vertices(&self) -> Vec<Point> {
+        (0..self.sides)
+            .map(|k| {
+                let a = self.angle + std::f64::consts::TAU * k as f64 / self.sides as f64;
+                self.center + Point::new(a.cos(), a.sin()) * self.circumradius
+            })
+            .collect()
+    }
+
+    /// The same outline with its faces moved in by `depth` m (out where negative).
+    pub fn inset(&self, depth: f64) -> Obstacle {
+        let apothem = self.circumradius * (std::f64::consts::PI / self.sides as f64).cos();
+        Obstacle {
+            circumradius: self.circumradius * (apothem - depth) / apothem,
+            ..*self
+        }
+    }
+
+    /// Whether `p` lies inside the outline.
+    fn contains(&self, p: Point) -> bool {
+        let v = self.vertices();
+        (0..v.len()).all(|i| {
+            let (a, b) = (v[i], v[(i + 1) % v.len()]);
+            (b - a).perp(&(p - a)) > 0.0
+        })
+    }
+
+    /// The distance from segment `p q` to the outline and the closest point's parameter `t`
+    /// along the segment and the unit direction from the outline to it; `None` if the segment
+    /// touches or enters the outline.
+    fn distance(&self, p: Point, q: Point) -> Option<(f64, f64, Point)> {
+        if self.contains(p) || self.contains(q) {
+            return None;
+        }
+        let v = self.vertices();
+        let mut best: Option<(f64, f64, Point)> = None;
+        for i in 0..v.len() {
+            let (a, b) = (v[i], v[(i + 1) % v.len()]);
+            let (d, t, on_segment, on_edge) = segment_distance(p, q, a, b);
+            if d <= 1e-12 {
+                return None;
+            }
+            if best.is_none_or(|(bd, _, _)| d < bd) {
+                best = Some((d, t, (on_segment - on_edge) / d));
+            }
+        }
+        best
+    }
+}
+
+/// The distance between segments `p q` and `a b`: (distance, parameter along `p q`, the closest
+/// points on each).
+fn segment_distance(p: Point, q: Point, a: Point, b: Point) -> (f64, f64, Point, Point) {
+    let closest_on = |x: Point, y: Point, z: Point| -> f64 {
+        let d = y - x;
+        let l2 = d.norm_squared();
+        if l2 == 0.0 {
+            0.0
+        } else {
+            ((z - x).dot(&d) / l2).clamp(0.0, 1.0)
+        }
+    };
+    // A segment pair's closest points: the closest of the four end-to-segment distances, unless
+    // the segments cross.
+    let crosses = {
+        let side = |x: Point, y: Point, z: Point| (y - x).perp(&(z - x));
+        side(p, q, a) * side(p, q, b) < 0.0 && side(a, b, p) * side(a, b, q) < 0.0
+    };
+    if crosses {
+        return (0.0, 0.0, p, p);
+    }
+    let mut best = (f64::INFINITY, 0.0, p, a);
+    for (t, s) in [
+        (0.0, closest_on(a, b, p)),
+        (1.0, closest_on(a, b, q)),
+        (closest_on(p, q, a), 0.0),
+        (closest_on(p, q, b), 1.0),
+    ] {
+        let x = p + (q - p) * t;
+        let y = a + (b - a) * s;
+        let d = (x - y).norm();
+        if d < best.0 {
+            best = (d, t, x, y);
+        }
+    }
+    best
 }
 
 impl Default for PlannerLimits {
@@ -32,6 +142,7 @@ impl Default for PlannerLimits {
             ground_clearance: 0.0,
             ceiling: None,
             actuator_torque: None,
+            obstacle: None,
         }
     }
 }
@@ -131,6 +242,9 @@ pub fn slacks(
             gradient: g,
         });
     }
+    if let Some(obstacle) = &limits.obstacle {
+        out.extend(obstacle_slacks(mech, obstacle, eq, sens, &joints, psi));
+    }
     let chord = eq.tips.b - eq.tips.a;
     out.push(Slack {
         name: "left tip left of right tip".into(),
@@ -176,6 +290,61 @@ pub fn slacks(
         }
     }
     out
+}
+
+/// Every spring link's clearance from the obstacle, `d − r ≥ 0` (`d` the distance from the
+/// link's centre line to the outline, `r` the link's radius), with its gradient
+/// `n · dx/dq`: `n` the unit direction from the outline to the link's closest point `x`, which
+/// moves with the link's two joints, `x = (1 − t) J_k + t J_(k+1)`. A link already touching or
+/// inside gives a slack of −r (infeasible).
+fn obstacle_slacks(
+    mech: &Mechanism,
+    obstacle: &Obstacle,
+    eq: &Equilibrium,
+    sens: &Sensitivity,
+    joints: &[Point],
+    psi: &[f64],
+) -> Vec<Slack> {
+    let nq = eq.q.len();
+    // dJ_i/dq for every elastic joint: J_1 = A, J_(i+1) = J_i + s_i (cos ψ_i, sin ψ_i).
+    let mut grads: Vec<(DVector<f64>, DVector<f64>)> = Vec::with_capacity(joints.len());
+    let mut gx = DVector::from_fn(nq, |j, _| sens.tip_a[(0, j)]);
+    let mut gy = DVector::from_fn(nq, |j, _| sens.tip_a[(1, j)]);
+    grads.push((gx.clone(), gy.clone()));
+    for (k, (s, p)) in mech.spring.link_lengths.iter().zip(psi).enumerate() {
+        for j in 0..nq {
+            let dpsi = sens.link_directions[(k, j)];
+            gx[j] -= s * p.sin() * dpsi;
+            gy[j] += s * p.cos() * dpsi;
+        }
+        grads.push((gx.clone(), gy.clone()));
+    }
+    (0..mech.spring.link_lengths.len())
+        .filter(|&k| obstacle.exempt_link != Some(k))
+        .map(|k| {
+            let name = format!("spring link S{} outside the object", k + 1);
+            match obstacle.distance(joints[k], joints[k + 1]) {
+                Some((d, t, n)) => {
+                    let (ax, ay) = &grads[k];
+                    let (bx, by) = &grads[k + 1];
+                    let gradient =
+                        (ax * (1.0 - t) + bx * t) * n.x + (ay * (1.0 - t) + by * t) * n.y;
+                    Slack {
+                        name,
+                        value: d - LINK_RADIUS,
+                        scale: 0.01,
+                        gradient,
+                    }
+                }
+                None => Slack {
+                    name,
+                    value: -LINK_RADIUS,
+                    scale: 0.01,
+                    gradient: DVector::zeros(nq),
+                },
+            }
+        })
+        .collect()
 }
 
 /// The torques the actuated joints hold at the equilibrium ([`crate::statics::actuator_torques`])

@@ -8,7 +8,7 @@ pub mod planner;
 pub mod report;
 pub mod targets;
 
-pub use constraints::PlannerLimits;
+pub use constraints::{Obstacle, PlannerLimits};
 pub use online::{ControlError, LearningGains, OnlineController, StiffnessStep, TrialRecord};
 pub use planner::{Plan, PlanError, PlanRequest, Planner, TargetOutcome};
 pub use report::PlanReport;

@@ -20,7 +20,7 @@
 
 use super::contact_load::{centre_load, CentreLoad};
 use super::{Driver, Event, ExperimentError, Outcome, Phase, Recorder, RunKind, SeriesRow};
-use crate::control::{Plan, PlanRequest, Planner, PlannerLimits, StiffnessTarget};
+use crate::control::{Obstacle, Plan, PlanRequest, Planner, PlannerLimits, StiffnessTarget};
 use crate::mechanism::{Point, LINK_RADIUS};
 use crate::rig::{PointContact, RigPort, SensorKind, Snapshot};
 use crate::scene::{GraspSpec, Scene};
@@ -48,17 +48,35 @@ pub struct GraspPlan {
     pub planned_stiffness: Vec<PlannedStiffness>,
 }
 
+/// The clearance a plan around the object keeps between the spring links and the outline
+/// (moved in by the squeeze for the grasp), m: the centre link touches at exactly zero, which the
+/// planner's barrier cannot hold.
+pub const CONTACT_CLEARANCE: f64 = 5e-4;
+
 impl GraspPlan {
     /// Plans the grasp and its start for the scene's distribution.
     pub fn new(scene: &Scene, spec: &GraspSpec) -> Result<Self, ExperimentError> {
         let mech = &scene.mechanism;
         let hold_height = 0.5 * spec.gap - spec.half_height() - LINK_RADIUS;
-        let plan_at = |y: f64, what: &'static str| -> Result<Plan, ExperimentError> {
-            // The spring part stays within the ceiling offset of the centre's height: it closes
-            // on the object from below instead of folding through it.
-            let limits = PlannerLimits {
-                ceiling: Some(y + spec.protocol.ceiling_offset),
-                ..scene.planner_limits
+        // Planned around the object: every spring link but the centre's (whose contact the
+        // main target sets) outside its outline moved in by `depth` (0 at the start, the
+        // squeeze for the grasp) and a clearance of CONTACT_CLEARANCE.
+        // Otherwise the spring part stays within the ceiling offset of the centre's height: it
+        // closes on the object from below instead of folding through it.
+        let plan_at = |y: f64, depth: f64, what: &'static str| -> Result<Plan, ExperimentError> {
+            let limits = if spec.protocol.plan_around_object {
+                PlannerLimits {
+                    obstacle: Some(Obstacle {
+                        exempt_link: Some(mech.control_points[spec.main_point].link),
+                        ..spec.obstacle().inset(depth + CONTACT_CLEARANCE)
+                    }),
+                    ..scene.planner_limits
+                }
+            } else {
+                PlannerLimits {
+                    ceiling: Some(y + spec.protocol.ceiling_offset),
+                    ..scene.planner_limits
+                }
             };
             let planner = Planner::new(mech, limits);
             let req = PlanRequest {
@@ -71,7 +89,7 @@ impl GraspPlan {
                 .plan(&req)
                 .map_err(|source| ExperimentError::Plan { what, source })
         };
-        let grasp = plan_at(hold_height + spec.squeeze, "grasp")?;
+        let grasp = plan_at(hold_height + spec.squeeze, spec.squeeze, "grasp")?;
         let planned_stiffness = grasp
             .outcomes
             .iter()
@@ -86,7 +104,7 @@ impl GraspPlan {
                 StiffnessTarget::Matrix { .. } => None,
             })
             .collect();
-        let q_start = plan_at(hold_height - spec.approach, "grasp's start")?.q;
+        let q_start = plan_at(hold_height - spec.approach, 0.0, "grasp's start")?.q;
         Ok(GraspPlan {
             q_start,
             q_grasp: grasp.q,

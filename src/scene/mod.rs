@@ -283,6 +283,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
             ground_clearance: c.ground_clearance.0,
             ceiling: None,
             actuator_torque: Some(c.torque_share.0 * drive.joint_torque_limit()),
+            obstacle: None,
         },
         tolerance,
         distributions,
@@ -456,6 +457,7 @@ impl Context<'_> {
             pull_twist: g.pull_twist,
             protocol: GraspProtocol {
                 ceiling_offset: g.ceiling_offset.0,
+                plan_around_object: g.plan_around_object,
                 settle_time: g.settle_time.0,
                 overshoot_time: g.overshoot_time.0,
                 sample_period: g.sample_period.0,

@@ -93,6 +93,11 @@ pub struct GraspSpecFile {
     /// rise, m (0.003).
     #[serde(default = "default_ceiling_offset")]
     pub ceiling_offset: NonNegative,
+    /// Plan around the object's outline instead of under a ceiling: every spring link outside
+    /// the outline at first contact, and outside it moved in by `squeeze` for the grasp
+    /// (false, the default: the ceiling).
+    #[serde(default)]
+    pub plan_around_object: bool,
     /// Time at the start configuration before closing, s (0.3).
     #[serde(default = "default_settle_time")]
     pub settle_time: NonNegative,

@@ -204,6 +204,8 @@ pub struct GraspProtocol {
     /// Height above the centre control point's planned height that the rest of the spring part
     /// must stay below, so it closes on the object from below, m (default 0.003).
     pub ceiling_offset: f64,
+    /// Plan around the object's outline instead of under the ceiling (default false).
+    pub plan_around_object: bool,
     /// Time at the start configuration before closing, s (default 0.3).
     pub settle_time: f64,
     /// Time the pull goes on at its maximum before the margin counts as capped, s (default 0.5).
@@ -218,6 +220,7 @@ impl Default for GraspProtocol {
     fn default() -> Self {
         GraspProtocol {
             ceiling_offset: 0.003,
+            plan_around_object: false,
             settle_time: 0.3,
             overshoot_time: 0.5,
             sample_period: 0.01,
@@ -261,6 +264,24 @@ impl GraspSpec {
         match self.setting {
             Setting::Table => self.table_friction * self.object.mass() * STANDARD_GRAVITY,
             Setting::Vertical => 0.0,
+        }
+    }
+
+    /// The object's outline in a robot's frame, where the plan holds it: centred between the
+    /// two robots' ground lines, flats toward the robots.
+    pub fn obstacle(&self) -> crate::control::Obstacle {
+        let center = Point::new(0.0, 0.5 * self.gap);
+        let (circumradius, sides) = match self.object {
+            GraspObject::Sponge(s) => (s.side * std::f64::consts::FRAC_1_SQRT_2, 4),
+            GraspObject::Octagon { circumradius, .. } => (circumradius, 8),
+        };
+        crate::control::Obstacle {
+            center,
+            circumradius,
+            sides,
+            // A vertex half a side's turn from +x puts a flat at ±y.
+            angle: std::f64::consts::PI / sides as f64,
+            exempt_link: None,
         }
     }
 
