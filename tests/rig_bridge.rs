@@ -82,13 +82,16 @@ fn bridge(
     .unwrap()
 }
 
-/// The bridge's settings for the tests that are not about its watchdog: this 2-core machine,
+/// The bridge's settings for the tests that are not about its watchdogs: this 2-core machine,
 /// running the emulator's physics in a test build beside the host, can miss three answers in a
 /// row now and then (the soak benchmark counts how often); fifty (50 ms) keep those tests
-/// about what they test. The watchdog's own test uses the default three.
+/// about what they test. For the same reason the rig's own watchdog waits 250 ms instead of
+/// 10 ms before it zeroes the outputs: a stall of the host thread of tens of ms (seen in a
+/// full test run) must not end a learning trial. The watchdogs' own test uses the defaults.
 fn tolerant(scene: &Scene) -> BridgeSettings {
     BridgeSettings {
         missed_replies: 50,
+        rig_watchdog_ms: 250,
         ..BridgeSettings::for_drive(&scene.drive)
     }
 }
