@@ -617,3 +617,34 @@ fn planning_around_the_object_gives_the_ceilings_plans() {
         );
     }
 }
+
+#[test]
+fn closing_by_force_reaches_the_asked_squeeze() {
+    // Octagon (i) closed to 1.5 N instead of by the 4 mm push: the model finds the push at
+    // which its centre point, loaded by 1.5 N, comes back to the face; in the simulation the
+    // hold then squeezes within 3 % of 1.5 N (measured 1.481 N, 1.3 % short: the 2.67 mm push
+    // also sinks the link about 0.1 mm into the stiffened contact, which the model leaves out;
+    // the arch's tangent stiffness there is below its secant, so that costs less than 0.1/2.67
+    // of the force).
+    use flexloop::experiment::grasp::GraspPlan;
+    let scene = flexloop::scene::load(crate_path("scenes/grasp-octagon-i.toml")).unwrap();
+    let mut spec = scene.grasp.clone().unwrap();
+    let by_position = GraspPlan::new(&scene, &spec).unwrap();
+    spec.squeeze_force = Some(1.5);
+    let by_force = GraspPlan::new(&scene, &spec).unwrap();
+    println!(
+        "push {:.3} mm by position, {:.3} mm for 1.5 N",
+        1e3 * by_position.depth,
+        1e3 * by_force.depth
+    );
+    assert!(
+        by_force.depth < by_position.depth,
+        "1.5 N asks less than the 1.82 N of 4 mm"
+    );
+    let run =
+        flexloop::regress::simulate_grasp(&scene, &spec, &mut flexloop::experiment::NoRecorder)
+            .unwrap();
+    let squeeze = run.metrics.unwrap().squeeze_force_n;
+    println!("squeeze {squeeze:.4} N");
+    assert!((squeeze / 1.5 - 1.0).abs() < 0.03, "squeeze {squeeze} N");
+}

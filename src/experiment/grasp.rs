@@ -44,8 +44,38 @@ pub struct GraspPlan {
     pub q_start: Vec<f64>,
     /// The grasp, rad.
     pub q_grasp: Vec<f64>,
+    /// How far the grasp pushes the centre point past first contact, m (the scene's squeeze,
+    /// or the push that closes by its squeeze force).
+    pub depth: f64,
     /// The grasp plan's probe-stiffness targets and achieved values.
     pub planned_stiffness: Vec<PlannedStiffness>,
+}
+
+/// Iterations allowed to find the push that closes by force.
+const MAX_FORCE_ITERATIONS: usize = 12;
+
+/// How far the model's control point `main` moves back (toward the robot's −y) under a load of
+/// `force` N pushing it so, at actuator angles `q`, m.
+fn centre_deflection(
+    mech: &crate::mechanism::Mechanism,
+    main: usize,
+    q: &[f64],
+    force: f64,
+) -> Result<f64, ExperimentError> {
+    use crate::statics::{solve, PointLoad, SolveOptions, Start};
+    let options = SolveOptions::default();
+    let free = solve(mech, q, Start::Scratch, &[], &options)?;
+    let load = [PointLoad {
+        point: main,
+        force: Point::new(0.0, -force),
+    }];
+    let bent = solve(mech, q, Start::Warm(&free.theta), &load, &options)?;
+    let height = |eq: &crate::statics::Equilibrium| {
+        crate::mechanism::LoopGeometry::new(&mech.spring, eq.tips, &eq.theta)
+            .point_position(mech.control_points[main])
+            .y
+    };
+    Ok(height(&free) - height(&bent))
 }
 
 /// The clearance a plan around the object keeps between the spring links and the outline
@@ -89,7 +119,32 @@ impl GraspPlan {
                 .plan(&req)
                 .map_err(|source| ExperimentError::Plan { what, source })
         };
-        let grasp = plan_at(hold_height + spec.squeeze, spec.squeeze, "grasp")?;
+        // Closing by force: the push δ past first contact at which the model's centre point,
+        // loaded by the squeeze N along the squeeze axis, comes back to the face, the object
+        // giving N × its compliance: δ = d(δ) + c N, `d` the centre's deflection under N at
+        // the plan for δ. Fixed-point iteration from the scene's squeeze (d changes little
+        // with δ); to 1 µm.
+        let mut depth = spec.squeeze;
+        let mut grasp = plan_at(hold_height + depth, depth, "grasp")?;
+        if let Some(force) = spec.squeeze_force {
+            let mut converged = false;
+            for _ in 0..MAX_FORCE_ITERATIONS {
+                let next = centre_deflection(mech, spec.main_point, &grasp.q, force)?
+                    + spec.object_compliance() * force;
+                if (next - depth).abs() < 1e-6 {
+                    converged = true;
+                    break;
+                }
+                depth = next;
+                grasp = plan_at(hold_height + depth, depth, "grasp")?;
+            }
+            if !converged {
+                return Err(ExperimentError::Invalid(format!(
+                    "a squeeze of {force} N: no push past first contact found within {MAX_FORCE_ITERATIONS} iterations (last {:.3} mm); ask for less squeeze_force or close by position",
+                    1e3 * depth
+                )));
+            }
+        }
         let planned_stiffness = grasp
             .outcomes
             .iter()
@@ -108,6 +163,7 @@ impl GraspPlan {
         Ok(GraspPlan {
             q_start,
             q_grasp: grasp.q,
+            depth,
             planned_stiffness,
         })
     }

@@ -29,20 +29,28 @@ pub enum Disturbance {
     /// A torque about the object's axis (counter-clockwise), reported as the torque over the
     /// object's half-height.
     Twist,
+    /// The tangential pull with both distributions closed by force to [`EQUAL_SQUEEZE_N`]
+    /// instead of by the scene's 4 mm push: the comparison at equal squeeze.
+    EqualSqueeze,
 }
+
+/// The squeeze both distributions are closed to for [`Disturbance::EqualSqueeze`], N: about
+/// the softer distribution's (ii) position-closed squeeze (1.45-1.55 N in the bundled scenes).
+pub const EQUAL_SQUEEZE_N: f64 = 1.5;
 
 /// The shake's frequency, Hz: half the spring part's lowest mode (about 9 Hz), a hand's shake.
 pub const SHAKE_HZ: f64 = 4.0;
 
 impl Disturbance {
     /// Every disturbance of the study, in its table's order.
-    pub const ALL: [Disturbance; 6] = [
+    pub const ALL: [Disturbance; 7] = [
         Disturbance::Tangential,
         Disturbance::Normal,
         Disturbance::Oblique,
         Disturbance::OffCentre,
         Disturbance::Shake,
         Disturbance::Twist,
+        Disturbance::EqualSqueeze,
     ];
 
     /// Its name in tables.
@@ -54,6 +62,7 @@ impl Disturbance {
             Disturbance::OffCentre => "tangential, object 5 mm off-centre",
             Disturbance::Shake => "tangential shake (4 Hz)",
             Disturbance::Twist => "twist about the axis (torque / half-height)",
+            Disturbance::EqualSqueeze => "tangential, both closed to 1.5 N squeeze",
         }
     }
 
@@ -75,6 +84,10 @@ impl Disturbance {
                 out.pull_shake_hz = SHAKE_HZ;
             }
             Disturbance::Twist => out.pull_twist = true,
+            Disturbance::EqualSqueeze => {
+                out.pull_direction = Point::new(1.0, 0.0);
+                out.squeeze_force = Some(EQUAL_SQUEEZE_N);
+            }
         }
         out
     }

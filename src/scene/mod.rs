@@ -446,6 +446,7 @@ impl Context<'_> {
             gap: g.gap.0,
             object_offset: Point::new(g.object_offset[0].0, g.object_offset[1].0),
             squeeze: g.squeeze.0,
+            squeeze_force: g.squeeze_force.map(|f| f.0),
             approach: g.approach.0,
             close_time: g.close_time.0,
             hold_time: g.hold_time.0,

@@ -67,6 +67,10 @@ pub struct GraspSpecFile {
     pub object_offset: [Finite; 2],
     /// How far each robot's centre pushes past first contact, m.
     pub squeeze: NonNegative,
+    /// Close by force instead: the squeeze each robot's centre should press with, N; the push
+    /// past first contact is then found from the model (and `squeeze` is its first guess).
+    #[serde(default)]
+    pub squeeze_force: Option<Positive>,
     /// How far back from the grasp each robot starts, m.
     pub approach: NonNegative,
     /// Duration of closing, s.

@@ -175,6 +175,8 @@ pub struct GraspSpec {
     pub object_offset: Point,
     /// Push past first contact, m.
     pub squeeze: f64,
+    /// Close by force: the squeeze to press with, N (the push is found from the model).
+    pub squeeze_force: Option<f64>,
     /// Start distance back from the grasp, m.
     pub approach: f64,
     /// Closing time, s.
@@ -282,6 +284,16 @@ impl GraspSpec {
             // A vertex half a side's turn from +x puts a flat at ±y.
             angle: std::f64::consts::PI / sides as f64,
             exempt_link: None,
+        }
+    }
+
+    /// How far the object gives under each robot's push per newton, m/N: half the block's
+    /// compression between the two pads, `1 / (2 E d)` for the sponge (its compressive
+    /// stiffness `E A / side = E d`); 0 for the rigid octagon.
+    pub fn object_compliance(&self) -> f64 {
+        match self.object {
+            GraspObject::Sponge(s) => 1.0 / (2.0 * s.youngs_modulus * s.depth),
+            GraspObject::Octagon { .. } => 0.0,
         }
     }
 
