@@ -13,11 +13,11 @@ pub mod experiment; // grasp, probe and learning protocols, written against the 
 pub mod mechanism; // geometry, kinematics, closure and Jacobians of the elastic closed loop
 pub mod record; // run logs (MCAP), their reader and CSV export, run and suite summaries
 #[cfg(all(feature = "sim", feature = "rerun"))]
-pub mod regress;
+pub mod regress; // headless grasp regression: expectations, parallel runs, studies, summary
 pub mod rig; // the rig port: lifecycle, joint commands and states, sensors, observer; the model rig
 pub mod scene; // scene files (TOML) and their validation, as plain data
 #[cfg(feature = "sim")]
 pub mod sim; // rapier2d world: robots, springs, servos, objects, gauge; the simulated rig
 pub mod statics; // equilibrium, internal force, compliance and stiffness, sensitivities
 #[cfg(feature = "viz")]
-pub mod viz; // pictures, the HTML report and Rerun streaming, from snapshots and logs // headless grasp regression: expectations, parallel runs, summary
+pub mod viz; // pictures with captions, the HTML report and Rerun streaming, from snapshots and logs
