@@ -56,25 +56,7 @@ fn squeeze(nodes: usize, timestep: f64, strain: f64) -> (f64, f64, f64) {
     s.center = flexloop::mechanism::Point::new(0.0, 0.0);
     s.nodes = nodes;
     let sponge = Sponge::build(&mut sim.world, s).unwrap();
-    let plate = || {
-        ColliderBuilder::cuboid(side, 0.005)
-            .friction(0.0)
-            .friction_combine_rule(CoefficientCombineRule::Min)
-    };
-    sim.world.insert_collider(
-        plate().translation(Vector::new(0.0, -0.5 * side - 0.005 - 1e-4)),
-        None,
-    );
-    let top = sim
-        .world
-        .insert(
-            RigidBodyBuilder::dynamic()
-                .translation(Vector::new(0.0, 0.5 * side + 0.005 + 1e-4))
-                .locked_axes(LockedAxes::ROTATION_LOCKED | LockedAxes::TRANSLATION_LOCKED_X)
-                .additional_mass(0.01),
-            plate().density(0.0),
-        )
-        .0;
+    let top = common::squeezing_plates(&mut sim.world, side, side);
     sim.sponges.push(sponge);
     // A free object of the world: its applied force is reset every step.
     sim.objects.push(("plate".into(), top));

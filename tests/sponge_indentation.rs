@@ -207,26 +207,8 @@ fn lattice_indentation_stiffness(
         ..SimSettings::default()
     });
     let sponge = Sponge::build(&mut sim.world, spec).unwrap();
-    let plate = |half_width: f64| {
-        ColliderBuilder::cuboid(half_width, 0.005)
-            .friction(0.0)
-            .friction_combine_rule(CoefficientCombineRule::Min)
-    };
-    sim.world.insert_collider(
-        plate(side).translation(Vector::new(0.0, -0.5 * side - 0.005 - 1e-4)),
-        None,
-    );
     // A hair narrower than its cells, so that it does not catch the neighbours' corners.
-    let pad = sim
-        .world
-        .insert(
-            RigidBodyBuilder::dynamic()
-                .translation(Vector::new(0.0, 0.5 * side + 0.005 + 1e-4))
-                .locked_axes(LockedAxes::ROTATION_LOCKED | LockedAxes::TRANSLATION_LOCKED_X)
-                .additional_mass(0.01),
-            plate(0.5 * cells as f64 * cell * 0.98).density(0.0),
-        )
-        .0;
+    let pad = common::squeezing_plates(&mut sim.world, side, 0.5 * cells as f64 * cell * 0.98);
     let pressed: Vec<RigidBodyHandle> = (0..nodes)
         .filter(|&i| ((i as f64 + 0.5) * cell - 0.5 * side).abs() < 0.5 * cells as f64 * cell)
         .map(|i| sponge.nodes[(nodes - 1) * nodes + i])

@@ -119,3 +119,32 @@ pub fn trajectory_from(
         .map(|i| start + span * (i as f64 / (n.max(2) - 1) as f64))
         .collect()
 }
+
+/// Frictionless plates for squeezing a block of side `side` centred at the origin: a fixed one
+/// under it and, over it, one of half-width `top_half_width` free to move only vertically
+/// (0.1 mm clear of the block each). Returns the top plate's body.
+pub fn squeezing_plates(
+    world: &mut rapier2d_f64::prelude::PhysicsWorld,
+    side: f64,
+    top_half_width: f64,
+) -> rapier2d_f64::prelude::RigidBodyHandle {
+    use rapier2d_f64::prelude::*;
+    let plate = |half_width: f64| {
+        ColliderBuilder::cuboid(half_width, 0.005)
+            .friction(0.0)
+            .friction_combine_rule(CoefficientCombineRule::Min)
+    };
+    world.insert_collider(
+        plate(side).translation(Vector::new(0.0, -0.5 * side - 0.005 - 1e-4)),
+        None,
+    );
+    world
+        .insert(
+            RigidBodyBuilder::dynamic()
+                .translation(Vector::new(0.0, 0.5 * side + 0.005 + 1e-4))
+                .locked_axes(LockedAxes::ROTATION_LOCKED | LockedAxes::TRANSLATION_LOCKED_X)
+                .additional_mass(0.01),
+            plate(top_half_width).density(0.0),
+        )
+        .0
+}
