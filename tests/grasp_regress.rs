@@ -76,10 +76,7 @@ fn temp_dir(tag: &str) -> PathBuf {
 fn sponge_text() -> String {
     std::fs::read_to_string(crate_path("scenes/grasp-sponge-i.toml"))
         .unwrap()
-        .replace(
-            "[{ value = 2.6937, tolerance = 0.269 }, { above = \"grasp-sponge-ii\" }]",
-            "{ value = 2.6937, tolerance = 0.269 }",
-        )
+        .replace("grasp_margin_n = { above = \"grasp-sponge-ii\" }\n", "")
 }
 
 fn write(dir: &Path, name: &str, text: &str) {
@@ -201,7 +198,7 @@ fn regress_cli_prints_the_table_and_exits_1_on_a_failure() {
     ]);
     assert_eq!(code, 0, "{out} {err}");
     assert!(
-        out.contains("grasp_margin_n") && out.contains("1 of 1 scenes pass"),
+        out.contains("margin_over_squeeze") && out.contains("1 of 1 scenes pass"),
         "{out}"
     );
     write(
@@ -222,7 +219,9 @@ fn regress_cli_prints_the_table_and_exits_1_on_a_failure() {
     assert!(dir.join("out/summary.json").exists());
     // The report: the table, the picture at the hold and the SVG plots of each scene that ran.
     let report = std::fs::read_to_string(dir.join("out/report.html")).unwrap();
-    assert!(report.contains("1 of 2 scenes pass") && report.contains("<td>grasp_margin_n</td>"));
+    assert!(
+        report.contains("1 of 2 scenes pass") && report.contains("<td>margin_over_squeeze</td>")
+    );
     assert!(report.contains("<img src=\"grasp-sponge-i.png\""));
     assert!(
         report.matches("<svg").count() >= 3,
@@ -367,8 +366,8 @@ fn expectations_may_compare_scenes_and_name_a_missing_one() {
         &dir,
         "grasp-octagon-ii.toml",
         &text("grasp-octagon-ii").replace(
-            "grasp_margin_n = { value = 1.003, tolerance = 0.100 }",
-            "grasp_margin_n = [{ value = 1.003, tolerance = 0.100 }, { above = \"grasp-octagon-i\" }]",
+            "contact_points = { min = 2 }",
+            "contact_points = { min = 2 }\ngrasp_margin_n = [{ min = 0.5 }, { above = \"grasp-octagon-i\" }]",
         ),
     );
     let files = discover(&dir.join("scenes")).unwrap();
@@ -394,8 +393,8 @@ fn expectations_may_compare_scenes_and_name_a_missing_one() {
     );
     let ordering = check("grasp-octagon-ii", "grasp_margin_n", "grasp-octagon-i");
     assert!(!ordering.pass, "{ordering:?}");
-    // The stored value still holds, and a failing relation fails the scene.
-    assert!(check("grasp-octagon-ii", "grasp_margin_n", "±").pass);
+    // The bound still holds, and a failing relation fails the scene.
+    assert!(check("grasp-octagon-ii", "grasp_margin_n", "≥").pass);
     for s in &summary.scenes {
         assert!(!s.pass, "{}", s.scene);
     }
