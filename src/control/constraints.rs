@@ -65,9 +65,8 @@ impl Obstacle {
         }
     }
 
-    /// Whether `p` lies inside the outline.
-    fn contains(&self, p: Point) -> bool {
-        let v = self.vertices();
+    /// Whether `p` lies inside the outline of vertices `v`.
+    fn contains(v: &[Point], p: Point) -> bool {
         (0..v.len()).all(|i| {
             let (a, b) = (v[i], v[(i + 1) % v.len()]);
             (b - a).perp(&(p - a)) > 0.0
@@ -78,10 +77,10 @@ impl Obstacle {
     /// along the segment and the unit direction from the outline to it; `None` if the segment
     /// touches or enters the outline.
     fn distance(&self, p: Point, q: Point) -> Option<(f64, f64, Point)> {
-        if self.contains(p) || self.contains(q) {
+        let v = self.vertices();
+        if Self::contains(&v, p) || Self::contains(&v, q) {
             return None;
         }
-        let v = self.vertices();
         let mut best: Option<(f64, f64, Point)> = None;
         for i in 0..v.len() {
             let (a, b) = (v[i], v[(i + 1) % v.len()]);

@@ -53,6 +53,8 @@ pub(crate) struct LoopInertia {
     inertias: Vec<f64>,
     /// The links the closing joint joins (the last spring link and the right tip link).
     ends: (usize, usize),
+    /// The links children first (deepest paths first), for the composite bodies' sums.
+    upward: Vec<usize>,
     ndofs: usize,
 }
 
@@ -104,6 +106,9 @@ impl LoopInertia {
         }
         let find = |h| out.bodies.iter().position(|&b| b == h);
         out.ends = (find(last)?, find(tip)?);
+        out.upward = (0..out.bodies.len()).collect();
+        out.upward
+            .sort_by_key(|&i| std::cmp::Reverse(out.paths[i].len()));
         Some(out)
     }
 
@@ -237,10 +242,7 @@ impl LoopInertia {
             s1[i] = self.masses[i] * p;
             s2[i] = self.masses[i] * p.length_squared() + self.inertias[i];
         }
-        // Children before parents: deepest paths first.
-        let mut order: Vec<usize> = (0..links).collect();
-        order.sort_by_key(|&i| std::cmp::Reverse(self.paths[i].len()));
-        for &i in &order {
+        for &i in &self.upward {
             if let Some(parent) = self.parents[i] {
                 s0[parent] += s0[i];
                 let moment = s1[i];
