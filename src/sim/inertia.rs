@@ -197,22 +197,16 @@ impl LoopInertia {
         let mut c = vec![0.0; self.ndofs];
         for (i, path) in self.paths.iter().enumerate() {
             let p = pose.centres[i];
-            // Ω_j for the joints on the path, root first.
-            let mut omega = 0.0;
-            let omegas: Vec<f64> = path
-                .iter()
-                .map(|&(_, d)| {
-                    omega += u[d];
-                    omega
-                })
-                .collect();
-            // Σ_{k after j} u_k (p_i − o_k), accumulated from the link back to the root.
+            // Ω_j = Σ_{k up to j} u_k, and Σ_{k after j} u_k (p_i − o_k), both taken from the
+            // link back to the root.
+            let mut omega: f64 = path.iter().map(|&(_, d)| u[d]).sum();
             let mut after = Vector::ZERO;
             let mut acc = Vector::ZERO;
-            for (&(j, d), &w) in path.iter().zip(&omegas).rev() {
+            for &(j, d) in path.iter().rev() {
                 let r = p - pose.joints[j];
-                acc -= u[d] * (w * r + after);
+                acc -= u[d] * (omega * r + after);
                 after += u[d] * r;
+                omega -= u[d];
             }
             let weighted = self.masses[i] * acc;
             for &(m, d) in path {
