@@ -32,6 +32,8 @@ pub enum Disturbance {
     /// The tangential pull with both distributions closed by force to [`EQUAL_SQUEEZE_N`]
     /// instead of by the scene's 4 mm push: the comparison at equal squeeze.
     EqualSqueeze,
+    /// The twist with both distributions closed to [`EQUAL_SQUEEZE_N`].
+    TwistEqualSqueeze,
 }
 
 /// The squeeze both distributions are closed to for [`Disturbance::EqualSqueeze`], N: about
@@ -43,7 +45,7 @@ pub const SHAKE_HZ: f64 = 4.0;
 
 impl Disturbance {
     /// Every disturbance of the study, in its table's order.
-    pub const ALL: [Disturbance; 7] = [
+    pub const ALL: [Disturbance; 8] = [
         Disturbance::Tangential,
         Disturbance::Normal,
         Disturbance::Oblique,
@@ -51,6 +53,7 @@ impl Disturbance {
         Disturbance::Shake,
         Disturbance::Twist,
         Disturbance::EqualSqueeze,
+        Disturbance::TwistEqualSqueeze,
     ];
 
     /// Its name in tables.
@@ -63,6 +66,7 @@ impl Disturbance {
             Disturbance::Shake => "tangential shake (4 Hz)",
             Disturbance::Twist => "twist about the axis (torque / half-height)",
             Disturbance::EqualSqueeze => "tangential, both closed to 1.5 N squeeze",
+            Disturbance::TwistEqualSqueeze => "twist, both closed to 1.5 N squeeze",
         }
     }
 
@@ -86,6 +90,10 @@ impl Disturbance {
             Disturbance::Twist => out.pull_twist = true,
             Disturbance::EqualSqueeze => {
                 out.pull_direction = Point::new(1.0, 0.0);
+                out.squeeze_force = Some(EQUAL_SQUEEZE_N);
+            }
+            Disturbance::TwistEqualSqueeze => {
+                out.pull_twist = true;
                 out.squeeze_force = Some(EQUAL_SQUEEZE_N);
             }
         }
