@@ -6,7 +6,7 @@
 //! crossing is checked directly. A grasp may add an obstacle: the object's outline, which every
 //! spring link (a capsule of radius [`LINK_RADIUS`]) must stay outside.
 
-use crate::mechanism::{LoopGeometry, Mechanism, Point, LINK_RADIUS};
+use crate::mechanism::{closest_on_segment, LoopGeometry, Mechanism, Point, LINK_RADIUS};
 use crate::statics::{Equilibrium, Sensitivity};
 use nalgebra::DVector;
 
@@ -99,15 +99,6 @@ impl Obstacle {
 /// The distance between segments `p q` and `a b`: (distance, parameter along `p q`, the closest
 /// points on each).
 fn segment_distance(p: Point, q: Point, a: Point, b: Point) -> (f64, f64, Point, Point) {
-    let closest_on = |x: Point, y: Point, z: Point| -> f64 {
-        let d = y - x;
-        let l2 = d.norm_squared();
-        if l2 == 0.0 {
-            0.0
-        } else {
-            ((z - x).dot(&d) / l2).clamp(0.0, 1.0)
-        }
-    };
     // A segment pair's closest points: the closest of the four end-to-segment distances, unless
     // the segments cross.
     let crosses = {
@@ -119,10 +110,10 @@ fn segment_distance(p: Point, q: Point, a: Point, b: Point) -> (f64, f64, Point,
     }
     let mut best = (f64::INFINITY, 0.0, p, a);
     for (t, s) in [
-        (0.0, closest_on(a, b, p)),
-        (1.0, closest_on(a, b, q)),
-        (closest_on(p, q, a), 0.0),
-        (closest_on(p, q, b), 1.0),
+        (0.0, closest_on_segment(a, b, p)),
+        (1.0, closest_on_segment(a, b, q)),
+        (closest_on_segment(p, q, a), 0.0),
+        (closest_on_segment(p, q, b), 1.0),
     ] {
         let x = p + (q - p) * t;
         let y = a + (b - a) * s;

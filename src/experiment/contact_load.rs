@@ -10,10 +10,11 @@
 //! the centre point's displacement from the unloaded shape along the squeeze axis (the robot's
 //! +y), in the simulation (tracked point) and in the model (loaded shape).
 
-use crate::mechanism::{ControlPoint, LoopGeometry, Mechanism, Point};
+use crate::mechanism::{closest_on_segment, ControlPoint, LoopGeometry, Mechanism, Point};
 use crate::rig::{ContactForce, RobotSnapshot};
 use crate::statics::{
-    control_point_stiffness, solve, PointLoad, SolveOptions, Start, StaticsError, StiffnessMethod,
+    control_point_stiffness, solve, Equilibrium, PointLoad, SolveOptions, Start, StaticsError,
+    StiffnessMethod,
 };
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
@@ -52,9 +53,8 @@ fn on_spring_link(robot: &RobotSnapshot, at: Point) -> Option<(usize, f64, f64)>
     (0..joints.len().saturating_sub(1))
         .map(|k| {
             let (a, b) = (joints[k], joints[k + 1]);
-            let ab = b - a;
-            let t = ((at - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
-            (k, t, (at - (a + ab * t)).norm())
+            let t = closest_on_segment(a, b, at);
+            (k, t, (at - (a + (b - a) * t)).norm())
         })
         .min_by(|x, y| x.2.total_cmp(&y.2))
 }
@@ -65,11 +65,31 @@ fn from_actuator_links(robot: &RobotSnapshot, at: Point) -> f64 {
         .iter()
         .flat_map(|chain| chain.windows(2))
         .map(|w| {
-            let ab = w[1] - w[0];
-            let t = ((at - w[0]).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
-            (at - (w[0] + ab * t)).norm()
+            let t = closest_on_segment(w[0], w[1], at);
+            (at - (w[0] + (w[1] - w[0]) * t)).norm()
         })
         .fold(f64::INFINITY, f64::min)
+}
+
+/// The model `mech` at actuator angles `q`, unloaded and under `loads` (at `mech`'s control
+/// points): the unloaded equilibrium, and how far the loads move control point `centre` toward
+/// the robot's −y (the squeeze axis reversed), m.
+pub fn deflection_under(
+    mech: &Mechanism,
+    centre: ControlPoint,
+    q: &[f64],
+    loads: &[PointLoad],
+) -> Result<(Equilibrium, f64), StaticsError> {
+    let options = SolveOptions::default();
+    let free = solve(mech, q, Start::Scratch, &[], &options)?;
+    let bent = solve(mech, q, Start::Warm(&free.theta), loads, &options)?;
+    let height = |eq: &Equilibrium| {
+        LoopGeometry::new(&mech.spring, eq.tips, &eq.theta)
+            .point_position(centre)
+            .y
+    };
+    let deflection = height(&free) - height(&bent);
+    Ok((free, deflection))
 }
 
 /// Robot `robot`'s centre point `main` (0-based) under `contacts` (forces on the object, world
@@ -103,15 +123,10 @@ pub fn centre_load(
         });
         loaded.control_points.push(ControlPoint { link, fraction });
     }
-    let q = &snapshot.actuator_angles;
-    let options = SolveOptions::default();
-    let free = solve(mech, q, Start::Scratch, &[], &options)?;
-    let bent = solve(&loaded, q, Start::Warm(&free.theta), &loads, &options)?;
     let centre = mech.control_points[main];
-    let at = |eq: &crate::statics::Equilibrium| {
-        LoopGeometry::new(&mech.spring, eq.tips, &eq.theta).point_position(centre)
-    };
-    let (unloaded, model) = (at(&free), at(&bent));
+    let (free, model_deflection_m) =
+        deflection_under(&loaded, centre, &snapshot.actuator_angles, &loads)?;
+    let unloaded = LoopGeometry::new(&mech.spring, free.tips, &free.theta).point_position(centre);
     let tracked = place.to_local(snapshot.control_points[main]);
     // The squeeze axis is the robot's +y; a deflection is a displacement toward −y.
     let normal_force_n = loads.iter().map(|l| -l.force.y).sum();
@@ -121,7 +136,7 @@ pub fn centre_load(
         .unwrap_or(f64::INFINITY);
     Ok(Some(CentreLoad {
         deflection_m: unloaded.y - tracked.y,
-        model_deflection_m: unloaded.y - model.y,
+        model_deflection_m,
         normal_force_n,
         planned_stiffness_n_per_m,
     }))

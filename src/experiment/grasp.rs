@@ -18,7 +18,7 @@
 //! force at the two faces together, so that margin/squeeze compares with 2μ as for a pull). The pull needs the rig's pull actuator and the slip the observer's object
 //! pose; without them the run ends after the hold.
 
-use super::contact_load::{centre_load, CentreLoad};
+use super::contact_load::{centre_load, deflection_under, CentreLoad};
 use super::{Driver, Event, ExperimentError, Outcome, Phase, Recorder, RunKind, SeriesRow};
 use crate::control::{Obstacle, Plan, PlanRequest, Planner, PlannerLimits, StiffnessTarget};
 use crate::mechanism::{Point, LINK_RADIUS};
@@ -62,20 +62,11 @@ fn centre_deflection(
     q: &[f64],
     force: f64,
 ) -> Result<f64, ExperimentError> {
-    use crate::statics::{solve, PointLoad, SolveOptions, Start};
-    let options = SolveOptions::default();
-    let free = solve(mech, q, Start::Scratch, &[], &options)?;
-    let load = [PointLoad {
+    let load = [crate::statics::PointLoad {
         point: main,
         force: Point::new(0.0, -force),
     }];
-    let bent = solve(mech, q, Start::Warm(&free.theta), &load, &options)?;
-    let height = |eq: &crate::statics::Equilibrium| {
-        crate::mechanism::LoopGeometry::new(&mech.spring, eq.tips, &eq.theta)
-            .point_position(mech.control_points[main])
-            .y
-    };
-    Ok(height(&free) - height(&bent))
+    Ok(deflection_under(mech, mech.control_points[main], q, &load)?.1)
 }
 
 /// The clearance a plan around the object keeps between the spring links and the outline

@@ -253,6 +253,18 @@ impl Mechanism {
     }
 }
 
+/// The parameter `t ∈ [0, 1]` of the point of segment `a b` closest to `p` (0 for a segment of
+/// no length).
+pub fn closest_on_segment(a: Point, b: Point, p: Point) -> f64 {
+    let d = b - a;
+    let l2 = d.norm_squared();
+    if l2 == 0.0 {
+        0.0
+    } else {
+        ((p - a).dot(&d) / l2).clamp(0.0, 1.0)
+    }
+}
+
 /// Wraps an angle into (−π, π].
 pub fn wrap_angle(a: f64) -> f64 {
     use std::f64::consts::{PI, TAU};
