@@ -2,9 +2,9 @@
 //! on-line control update (stiffness gradient step with its equilibrium and sensitivities).
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use flexloop::control::{LearningGains, OnlineController, Planner, StiffnessStep};
-use flexloop::scene;
-use flexloop::statics::{solve, SolveOptions, Start};
+use flexloop_control::{LearningGains, OnlineController, Planner, StiffnessStep};
+use flexloop_model::statics::{solve, SolveOptions, Start};
+use flexloop_scene as scene;
 use std::hint::black_box;
 
 fn control(c: &mut Criterion) {

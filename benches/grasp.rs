@@ -3,10 +3,11 @@
 //! streamed to an in-memory Rerun recording (the cost of streaming, every 10 ms of the run).
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use flexloop::experiment::NoRecorder;
-use flexloop::regress::{run_suite, simulate_grasp};
-use flexloop::scene;
-use flexloop::viz::{RerunRecorder, RerunStream};
+use flexloop_experiment::NoRecorder;
+use flexloop_regress::run_suite;
+use flexloop_run::simulate_grasp;
+use flexloop_scene as scene;
+use flexloop_viz::{RerunRecorder, RerunStream};
 use std::path::PathBuf;
 
 fn grasp(c: &mut Criterion) {

@@ -10,9 +10,11 @@
 //!
 //! `cargo bench --bench rig` runs all three; `cargo bench --bench rig -- exchange` one of them.
 
-use flexloop::rig::protocol::{decode, encode, FrameSplitter, Message, Mode, WireJoint};
-use flexloop::rig::transport::{precise_timers, sleep_until, FdTransport, RigAddress, Transport};
-use flexloop::rig::{joints_of, BridgeSettings, JointCommand, RigBridge, RigPort};
+use flexloop_rig::protocol::{
+    decode, encode, FrameSplitter, Message, Mode, PerJoint, PerRobot, WireJoint, MAX_WIRE,
+};
+use flexloop_rig::transport::{precise_timers, sleep_until, FdTransport, RigAddress, Transport};
+use flexloop_rig::{joints_of, BridgeSettings, JointCommand, RigBridge, RigPort};
 use std::net::{TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -32,7 +34,7 @@ fn exchange() {
         let mut link = FdTransport::new(s);
         let mut splitter = FrameSplitter::default();
         let mut buf = [0u8; 2048];
-        let mut out = Vec::new();
+        let mut out = [0u8; MAX_WIRE];
         loop {
             let n = match link.recv(&mut buf, Duration::from_millis(200)) {
                 Ok(n) => n,
@@ -45,25 +47,22 @@ fn exchange() {
                 }
             });
             for (seq, targets) in answers {
-                out.clear();
                 let state = Message::State {
                     answers: seq,
                     rig_time_us: 0,
                     mode: Mode::Enabled,
-                    joints: targets
-                        .iter()
-                        .map(|&position| WireJoint {
-                            position,
-                            velocity: 0,
-                            current_ma: 100,
-                            saturated: false,
-                            fault: None,
-                        })
-                        .collect(),
-                    tracked: Vec::new(),
+                    joints: PerJoint::try_from_iter(targets.iter().map(|&position| WireJoint {
+                        position,
+                        velocity: 0,
+                        current_ma: 100,
+                        saturated: false,
+                        fault: None,
+                    }))
+                    .unwrap(),
+                    tracked: PerRobot::new(),
                 };
-                encode(seq, &state, &mut out);
-                if link.send(&out).is_err() {
+                let n = encode(seq, &state, &mut out).unwrap();
+                if link.send(&out[..n]).is_err() {
                     return;
                 }
             }
@@ -75,18 +74,17 @@ fn exchange() {
     let mut link = FdTransport::new(s);
     let mut splitter = FrameSplitter::default();
     let mut buf = [0u8; 2048];
-    let mut frame = Vec::new();
+    let mut frame = [0u8; MAX_WIRE];
     let mut times = Vec::new();
     for i in 0..22_000u32 {
-        frame.clear();
         let cmd = Message::Command {
-            targets: vec![1000, -2000, 3000, -4000],
+            targets: PerJoint::from_slice(&[1000, -2000, 3000, -4000]).unwrap(),
             velocities: None,
             torques: None,
         };
         let t0 = Instant::now();
-        encode(i, &cmd, &mut frame);
-        link.send(&frame).unwrap();
+        let n = encode(i, &cmd, &mut frame).unwrap();
+        link.send(&frame[..n]).unwrap();
         let mut got = false;
         while !got {
             let n = link.recv(&mut buf, Duration::from_millis(100)).unwrap();
@@ -123,13 +121,13 @@ fn fuzz() {
     };
     let (mut accepted_bad, mut decoded_ok, mut frames) = (0u64, 0u64, 0u64);
     let t0 = Instant::now();
-    let mut wire = Vec::new();
+    let mut encoded = [0u8; MAX_WIRE];
     let total = 10_000_000u64;
     for i in 0..total {
         let n = (rand() % 9) as usize;
         let msg = match i % 3 {
             0 => Message::Command {
-                targets: (0..n).map(|_| rand() as i32).collect(),
+                targets: PerJoint::try_from_iter((0..n).map(|_| rand() as i32)).unwrap(),
                 velocities: None,
                 torques: None,
             },
@@ -137,22 +135,21 @@ fn fuzz() {
                 answers: rand() as u32,
                 rig_time_us: rand(),
                 mode: Mode::Enabled,
-                joints: (0..n)
-                    .map(|_| WireJoint {
-                        position: rand() as i32,
-                        velocity: rand() as i32,
-                        current_ma: rand() as i16,
-                        saturated: rand() % 2 == 0,
-                        fault: None,
-                    })
-                    .collect(),
-                tracked: Vec::new(),
+                joints: PerJoint::try_from_iter((0..n).map(|_| WireJoint {
+                    position: rand() as i32,
+                    velocity: rand() as i32,
+                    current_ma: rand() as i16,
+                    saturated: rand() % 2 == 0,
+                    fault: None,
+                }))
+                .unwrap(),
+                tracked: PerRobot::new(),
             },
             _ => Message::Heartbeat,
         };
         let seq = rand() as u32;
-        wire.clear();
-        encode(seq, &msg, &mut wire);
+        let len = encode(seq, &msg, &mut encoded).unwrap();
+        let mut wire = encoded[..len].to_vec();
         let body = wire.len() - 1;
         // Corrupt it: flip 1-8 bits, replace a byte, or cut it short.
         match rand() % 3 {
@@ -196,19 +193,19 @@ fn soak() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(60.0);
     let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let scene = flexloop::scene::load(root.join("scenes/paper-10r.toml")).unwrap();
+    let scene = flexloop_scene::load(root.join("scenes/paper-10r.toml")).unwrap();
     let listener = TcpListener::bind("127.0.0.1:0").unwrap();
     let address = RigAddress::Tcp(listener.local_addr().unwrap().to_string());
     let stop = Arc::new(AtomicBool::new(false));
-    let world = flexloop::regress::emulated_world(&scene).unwrap();
+    let world = flexloop_run::emulated_world(&scene).unwrap();
     let settings =
-        flexloop::sim::emulator::EmulatorSettings::new(scene.drive.joint_torque_per_amp());
+        flexloop_sim::emulator::EmulatorSettings::new(scene.drive.joint_torque_per_amp());
     let s = stop.clone();
     let emulator = std::thread::spawn(move || {
         let (stream, _) = listener.accept().unwrap();
         stream.set_nodelay(true).unwrap();
         let mut link = FdTransport::new(stream);
-        flexloop::sim::emulator::emulate(world, settings, &mut link as &mut dyn Transport, &s)
+        flexloop_sim::emulator::emulate(world, settings, &mut link as &mut dyn Transport, &s)
             .unwrap()
     });
     // The soak counts unanswered periods instead of ending at the third in a row.
@@ -244,7 +241,7 @@ fn soak() {
         rig.write(&cmd).unwrap();
         match rig.tick() {
             Ok(()) => {}
-            Err(flexloop::rig::RigError::Refused { .. }) => {
+            Err(flexloop_rig::RigError::Refused { .. }) => {
                 rig_watchdog_trips += 1;
                 rig.deactivate().unwrap();
                 rig.activate().unwrap();

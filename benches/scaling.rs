@@ -8,11 +8,13 @@
 //! every refinement (at (90, −30, 90, 30)° the 48-joint loop needs more than their limit).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use flexloop::control::Planner;
-use flexloop::mechanism::{ControlPoint, Mechanism, Placement, Point};
-use flexloop::scene::{self, Scene};
-use flexloop::sim::{SimSettings, Simulation};
-use flexloop::statics::{control_point_stiffness, solve, SolveOptions, Start, StiffnessMethod};
+use flexloop_control::Planner;
+use flexloop_model::mechanism::{ControlPoint, Mechanism, Placement, Point};
+use flexloop_model::statics::{
+    control_point_stiffness, solve, SolveOptions, Start, StiffnessMethod,
+};
+use flexloop_scene::{self as scene, Scene};
+use flexloop_sim::{SimSettings, Simulation};
 use std::hint::black_box;
 
 const ELASTIC_JOINTS: [usize; 4] = [6, 12, 24, 48];

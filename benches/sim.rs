@@ -6,8 +6,8 @@
 //! the grasp scenes and 0.05 ms for the 8 × 8 one, whose explicit springs need them.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use flexloop::scene::{self, GraspObject};
-use flexloop::sim::{rapier_soft_block, SimSettings, Simulation, Sponge};
+use flexloop_scene::{self as scene, GraspObject};
+use flexloop_sim::{rapier_soft_block, SimSettings, Simulation, Sponge};
 
 fn sim(c: &mut Criterion) {
     for name in ["paper-10r", "bench-two-robots-box"] {
@@ -29,7 +29,7 @@ fn sponge_block(c: &mut Criterion) {
     };
     let mut group = c.benchmark_group("sponge_block_step");
     for (nodes, lattice_step) in [(4, 2.5e-4), (6, 1.25e-4), (8, 5e-5)] {
-        let spec = flexloop::sim::SpongeSpec { nodes, ..spec };
+        let spec = flexloop_sim::SpongeSpec { nodes, ..spec };
         let mut lattice = Simulation::new(SimSettings {
             timestep: lattice_step,
             ..SimSettings::default()

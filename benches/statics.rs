@@ -3,8 +3,10 @@
 //! projection to the same tolerance (1e-12 rad reduced gradient).
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use flexloop::scene;
-use flexloop::statics::{control_point_stiffness, solve, SolveOptions, Start, StiffnessMethod};
+use flexloop_model::statics::{
+    control_point_stiffness, solve, SolveOptions, Start, StiffnessMethod,
+};
+use flexloop_scene as scene;
 use std::hint::black_box;
 
 fn deg(q: &[f64]) -> Vec<f64> {

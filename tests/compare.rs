@@ -8,8 +8,8 @@
 mod common;
 
 use common::{crate_path, flexloop};
-use flexloop::record::compare::{compare, read_bag, signals, CompareError, Trace};
-use flexloop::record::{read_log, RunLogWriter};
+use flexloop_log::compare::{compare, read_bag, signals, CompareError, Trace};
+use flexloop_log::{read_log, RunLogWriter};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -227,7 +227,7 @@ fn a_ros2_joint_state_bag_is_read_and_compared() {
         .add_schema(
             "sensor_msgs/msg/JointState",
             "ros2msg",
-            flexloop::record::cdr::joint_state_schema().as_bytes(),
+            flexloop_log::cdr::joint_state_schema().as_bytes(),
         )
         .unwrap();
     let ch = w
@@ -247,7 +247,7 @@ fn a_ros2_joint_state_bag_is_read_and_compared() {
                 log_time: t,
                 publish_time: t,
             },
-            &flexloop::record::cdr::encode_joint_state(&m),
+            &flexloop_log::cdr::encode_joint_state(&m),
         )
         .unwrap();
     }
@@ -354,11 +354,11 @@ struct Mismatch {
 
 fn stiffer_rig_trial(dir: &Path) -> Mismatch {
     let rig_log = dir.join("rig.mcap");
-    use flexloop::rig::transport::{FdTransport, RigAddress, Transport};
-    use flexloop::rig::{joints_of, BridgeSettings, RigBridge, RigPort};
+    use flexloop_rig::transport::{FdTransport, RigAddress, Transport};
+    use flexloop_rig::{joints_of, BridgeSettings, RigBridge, RigPort};
     use std::sync::atomic::AtomicBool;
     // The rig as built: every spring 10 % stiffer than the scene says.
-    let scene = flexloop::scene::load(crate_path("scenes/paper-10r.toml")).unwrap();
+    let scene = flexloop_scene::load(crate_path("scenes/paper-10r.toml")).unwrap();
     let mut built = scene.clone();
     built
         .mechanism
@@ -368,15 +368,15 @@ fn stiffer_rig_trial(dir: &Path) -> Mismatch {
         .for_each(|k| *k *= 1.1);
     let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let address = RigAddress::Tcp(listener.local_addr().unwrap().to_string());
-    let world = flexloop::regress::emulated_world(&built).unwrap();
+    let world = flexloop_run::emulated_world(&built).unwrap();
     let settings =
-        flexloop::sim::emulator::EmulatorSettings::new(scene.drive.joint_torque_per_amp());
+        flexloop_sim::emulator::EmulatorSettings::new(scene.drive.joint_torque_per_amp());
     let emulator = std::thread::spawn(move || {
         let (stream, _) = listener.accept().unwrap();
         stream.set_nodelay(true).unwrap();
         let mut link = FdTransport::new(stream);
         let stop = AtomicBool::new(false);
-        flexloop::sim::emulator::emulate(world, settings, &mut link as &mut dyn Transport, &stop)
+        flexloop_sim::emulator::emulate(world, settings, &mut link as &mut dyn Transport, &stop)
             .unwrap()
     });
     let mut rig = RigBridge::connect(
@@ -400,10 +400,10 @@ fn stiffer_rig_trial(dir: &Path) -> Mismatch {
         &scene.mechanism,
         &q0,
         2,
-        flexloop::mechanism::Point::new(0.004, 0.002),
+        flexloop_model::mechanism::Point::new(0.004, 0.002),
         4,
     );
-    let mut ctl = flexloop::control::OnlineController::new(
+    let mut ctl = flexloop_control::OnlineController::new(
         &scene.mechanism,
         2,
         dist.request.targets.clone(),
@@ -414,11 +414,11 @@ fn stiffer_rig_trial(dir: &Path) -> Mismatch {
     )
     .unwrap();
     let mut log = RunLogWriter::create(&rig_log).unwrap();
-    let settings = flexloop::experiment::learning::TrialSettings {
+    let settings = flexloop_experiment::learning::TrialSettings {
         settle_time: 0.3,
         ..Default::default()
     };
-    flexloop::experiment::learning::run_trial(&scene, &mut ctl, &settings, &mut rig, &mut log)
+    flexloop_experiment::learning::run_trial(&scene, &mut ctl, &settings, &mut rig, &mut log)
         .unwrap();
     log.close().unwrap();
     rig.shutdown().unwrap();

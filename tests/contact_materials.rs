@@ -5,9 +5,9 @@
 mod common;
 
 use common::crate_path;
-use flexloop::experiment::grasp::GraspPlan;
-use flexloop::scene;
-use flexloop::sim::build_grasp_world;
+use flexloop_experiment::grasp::GraspPlan;
+use flexloop_scene as scene;
+use flexloop_sim::build_grasp_world;
 use rapier2d_f64::prelude::*;
 
 /// `friction_on_links` of a material, read from the materials file itself.

@@ -6,23 +6,23 @@ mod common;
 
 use common::as_built;
 use common::paper_scene;
-use flexloop::control::{
+use flexloop_control::{
     ControlError, LearningGains, OnlineController, Planner, PlannerLimits, StiffnessStep,
     TrialRecord,
 };
-use flexloop::experiment::learning::{run_trial, TrialSettings};
-use flexloop::experiment::{ExperimentError, NoRecorder};
-use flexloop::mechanism::Point;
-use flexloop::rig::{
+use flexloop_experiment::learning::{run_trial, TrialSettings};
+use flexloop_experiment::{ExperimentError, NoRecorder};
+use flexloop_model::mechanism::Point;
+use flexloop_rig::{
     Backend, Clock, ClockKind, ForceGauge, JointCommand, JointInfo, JointState, Lifecycle,
     ModelRig, PointTracker, PullActuator, RigError, RigPort, WorldObserver,
 };
-use flexloop::scene::Scene;
+use flexloop_scene::Scene;
 
 /// The quasi-static model rig settles at once: a short settle keeps the trials cheap.
 const SETTLE: TrialSettings = TrialSettings {
     robot: 0,
-    placement: flexloop::mechanism::Placement {
+    placement: flexloop_model::mechanism::Placement {
         origin: Point::new(0.0, 0.0),
         angle: 0.0,
     },
@@ -37,7 +37,7 @@ fn trial(
 ) -> Result<TrialRecord, ExperimentError> {
     run_trial(scene, ctl, &SETTLE, rig, &mut NoRecorder)
 }
-use flexloop::statics::{solve, SolveOptions, Start};
+use flexloop_model::statics::{solve, SolveOptions, Start};
 
 /// A short trajectory of the main point: 6 points over 10 mm to the right and 5 mm up.
 fn trajectory() -> Vec<Point> {
@@ -49,7 +49,7 @@ fn trajectory() -> Vec<Point> {
 /// Distribution (ii) planned with `torque_share` of the drive's limit, a controller along
 /// [`trajectory`] from it, and the as-built model rig.
 fn distribution_ii_on_the_as_built_plant(
-    scene: &flexloop::scene::Scene,
+    scene: &flexloop_scene::Scene,
     torque_share: f64,
 ) -> (OnlineController<'_>, ModelRig) {
     let mech = &scene.mechanism;
@@ -163,8 +163,8 @@ fn stiffness_step_descends_the_objective_and_holds_the_main_point() {
     .unwrap();
     let (_, after) = ctl.stiffness_update(&eq1).unwrap();
     assert!(after < before, "objective {before} -> {after}");
-    let p = |e: &flexloop::statics::Equilibrium| {
-        flexloop::mechanism::LoopGeometry::new(&mech.spring, e.tips, &e.theta)
+    let p = |e: &flexloop_model::statics::Equilibrium| {
+        flexloop_model::mechanism::LoopGeometry::new(&mech.spring, e.tips, &e.theta)
             .point_position(mech.control_points[2])
     };
     // First order only: the main point moves by O(step²).

@@ -4,10 +4,10 @@
 mod common;
 
 use common::{deg, paper_scene};
-use flexloop::control::constraints::crossing_links;
-use flexloop::control::{PlanError, PlanRequest, Planner, PlannerLimits, StiffnessTarget};
-use flexloop::mechanism::{LoopGeometry, Point};
-use flexloop::statics::{
+use flexloop_control::constraints::crossing_links;
+use flexloop_control::{PlanError, PlanRequest, Planner, PlannerLimits, StiffnessTarget};
+use flexloop_model::mechanism::{LoopGeometry, Point};
+use flexloop_model::statics::{
     actuator_torques, control_point_stiffness, solve, SolveOptions, Start, StiffnessMethod,
 };
 use nalgebra::Vector2;
@@ -22,7 +22,7 @@ fn probe(point: usize, stiffness: f64, weight: f64) -> StiffnessTarget {
 }
 
 /// Re-solves the plan's q from scratch, as `flexloop stiffness` would, and checks every rule.
-fn check_plan_is_valid(plan: &flexloop::control::Plan, req: &PlanRequest, limits: &PlannerLimits) {
+fn check_plan_is_valid(plan: &flexloop_control::Plan, req: &PlanRequest, limits: &PlannerLimits) {
     let scene = paper_scene();
     let mech = &scene.mechanism;
     mech.check_joint_limits(&plan.q)
@@ -319,8 +319,8 @@ fn the_obstacle_rule_matches_finite_differences_and_keeps_links_outside() {
     // 10 mm above the arch's centre point and turned 0.3 rad, so that no face lies parallel to
     // a link (where the closest point jumps between the link's ends and the clearance has a
     // kink).
-    use flexloop::control::constraints::slacks;
-    use flexloop::control::Obstacle;
+    use flexloop_control::constraints::slacks;
+    use flexloop_control::Obstacle;
     let scene = paper_scene();
     let mech = &scene.mechanism;
     let q = deg(&[90.0, -30.0, 90.0, 30.0]);
@@ -342,7 +342,7 @@ fn the_obstacle_rule_matches_finite_differences_and_keeps_links_outside() {
     };
     let rules = |q: &[f64]| {
         let eq = at(q);
-        let sens = flexloop::statics::sensitivity_for(mech, &eq, &[]).unwrap();
+        let sens = flexloop_model::statics::sensitivity_for(mech, &eq, &[]).unwrap();
         slacks(mech, &limits, &eq, &sens)
             .into_iter()
             .filter(|s| s.name.contains("outside the object"))
@@ -366,7 +366,7 @@ fn the_obstacle_rule_matches_finite_differences_and_keeps_links_outside() {
             let (mut up, mut down) = (q.clone(), q.clone());
             up[j] += h;
             down[j] -= h;
-            let find = |v: &[flexloop::control::constraints::Slack]| {
+            let find = |v: &[flexloop_control::constraints::Slack]| {
                 v.iter().find(|s| s.name == rule.name).unwrap().value
             };
             let fd = (find(&rules(&up)) - find(&rules(&down))) / (2.0 * h);

@@ -4,8 +4,8 @@
 mod common;
 
 use common::{crate_path, flexloop};
-use flexloop::experiment::{Event, Outcome, Phase, Recorder, RunInfo, Sample, TickRecord};
-use flexloop::regress::{discover, run_suite};
+use flexloop_experiment::{Event, Outcome, Phase, Recorder, RunInfo, Sample, TickRecord};
+use flexloop_regress::{discover, run_suite};
 use std::path::{Path, PathBuf};
 
 fn paper_scenes() -> Vec<PathBuf> {
@@ -20,7 +20,7 @@ fn paper_scenes() -> Vec<PathBuf> {
     .collect()
 }
 
-fn margin(summary: &flexloop::regress::Summary, scene: &str) -> f64 {
+fn margin(summary: &flexloop_regress::Summary, scene: &str) -> f64 {
     let s = summary.scenes.iter().find(|s| s.scene == scene).unwrap();
     s.metrics.as_ref().unwrap().grasp_margin_n
 }
@@ -245,7 +245,7 @@ fn contact_points_add_up_to_the_contact_forces_and_balance_on_the_held_octagon()
     // are equal and opposite, less the table's sliding friction on a 2.5 g object (at most
     // 0.3 × 2.5e-3 kg × 9.81 m/s² = 7.4 mN; the scene's table friction is lower). Each contact
     // point's force, summed per robot, is the robot's total contact force to rounding.
-    let scene = flexloop::scene::load(crate_path("scenes/grasp-octagon-i.toml")).unwrap();
+    let scene = flexloop_scene::load(crate_path("scenes/grasp-octagon-i.toml")).unwrap();
     let grasp = scene.grasp.clone().unwrap();
     /// Checks every sample's contacts against its series row.
     struct Balance {
@@ -260,7 +260,7 @@ fn contact_points_add_up_to_the_contact_forces_and_balance_on_the_held_octagon()
             let (Some(snapshot), Some(row)) = (s.snapshot, s.grasp) else {
                 panic!("the simulated rig observes every sample");
             };
-            let per_robot = |r: usize| -> flexloop::mechanism::Point {
+            let per_robot = |r: usize| -> flexloop_model::mechanism::Point {
                 snapshot
                     .contacts
                     .iter()
@@ -281,7 +281,7 @@ fn contact_points_add_up_to_the_contact_forces_and_balance_on_the_held_octagon()
         }
     }
     let mut balance = Balance { held_rows: 0 };
-    flexloop::regress::simulate_grasp(&scene, &grasp, &mut balance).unwrap();
+    flexloop_run::simulate_grasp(&scene, &grasp, &mut balance).unwrap();
     let held_rows = balance.held_rows;
     assert!(held_rows > 10, "{held_rows} rows of hold with contact");
 }
@@ -291,8 +291,8 @@ fn a_grasp_without_the_observer_runs_to_the_hold_and_says_what_it_skipped() {
     // What a real rig measures: joints and control points, no contacts and no object pose. The
     // protocol runs the same phases up to the hold, records every tick, and reports the pull as
     // skipped for want of the observer.
-    use flexloop::experiment::grasp::{run_grasp, GraspPlan};
-    use flexloop::rig::{RigPort, SensorKind, WithoutObserver};
+    use flexloop_experiment::grasp::{run_grasp, GraspPlan};
+    use flexloop_rig::{RigPort, SensorKind, WithoutObserver};
     struct Events(Vec<Event>, usize);
     impl Recorder for Events {
         fn start(&mut self, _: &RunInfo<'_>) {}
@@ -308,16 +308,13 @@ fn a_grasp_without_the_observer_runs_to_the_hold_and_says_what_it_skipped() {
         }
         fn finish(&mut self, _: &Outcome<'_>) {}
     }
-    let scene = flexloop::scene::load(crate_path("scenes/grasp-octagon-i.toml")).unwrap();
+    let scene = flexloop_scene::load(crate_path("scenes/grasp-octagon-i.toml")).unwrap();
     let grasp = scene.grasp.clone().unwrap();
     let plan = GraspPlan::new(&scene, &grasp).unwrap();
-    let world = flexloop::sim::build_grasp_world(&scene, &grasp, &plan.q_start).unwrap();
-    let rig = flexloop::sim::SimRig::new(
-        world,
-        &flexloop::sim::GRASP_ROBOTS,
-        1.0 / scene.control_rate,
-    )
-    .unwrap();
+    let world = flexloop_sim::build_grasp_world(&scene, &grasp, &plan.q_start).unwrap();
+    let rig =
+        flexloop_sim::SimRig::new(world, &flexloop_sim::GRASP_ROBOTS, 1.0 / scene.control_rate)
+            .unwrap();
     let mut blind = WithoutObserver(rig);
     let mut rec = Events(Vec::new(), 0);
     let run = run_grasp(&scene, &grasp, &plan, &mut blind, &mut rec).unwrap();
@@ -343,7 +340,7 @@ fn a_grasp_without_the_observer_runs_to_the_hold_and_says_what_it_skipped() {
         }
     )));
     // The rig is left inactive.
-    assert_eq!(blind.lifecycle(), flexloop::rig::Lifecycle::Inactive);
+    assert_eq!(blind.lifecycle(), flexloop_rig::Lifecycle::Inactive);
 }
 
 #[test]
@@ -405,7 +402,7 @@ fn the_disturbance_study_keeps_coulomb_and_heads_the_report() {
     // The octagon scenes under the study's four disturbances: the tangential row is the scene's
     // own regression run (the same margin), every run that slid stays within Coulomb's bound
     // where it started to slide, and the report opens with the paper's-finding table.
-    use flexloop::regress::study::{disturbance_study, orderings, Disturbance};
+    use flexloop_regress::study::{disturbance_study, orderings, Disturbance};
     let files: Vec<PathBuf> = ["grasp-octagon-i", "grasp-octagon-ii"]
         .iter()
         .map(|n| crate_path(&format!("scenes/{n}.toml")))
@@ -436,7 +433,7 @@ fn the_disturbance_study_keeps_coulomb_and_heads_the_report() {
         .iter()
         .all(|o| o.margins.len() == 2 && o.paper == "ii"));
     let html =
-        flexloop::viz::report::report_html_with_studies(&summary, Some((&rows, &order)), None);
+        flexloop_regress::report::report_html_with_studies(&summary, Some((&rows, &order)), None);
     let study = html.find("The paper's finding under disturbances").unwrap();
     let suite = html.find("scenes pass").unwrap();
     assert!(study < suite, "the study's table comes first");
@@ -444,12 +441,12 @@ fn the_disturbance_study_keeps_coulomb_and_heads_the_report() {
 
 #[test]
 fn the_size_study_scales_the_object_and_keeps_its_faces_where_the_plan_holds() {
-    use flexloop::regress::study::{orderings, resized, size_in_links, size_study, SIZES_IN_LINKS};
+    use flexloop_regress::study::{orderings, resized, size_in_links, size_study, SIZES_IN_LINKS};
     for name in ["grasp-octagon-i", "grasp-sponge-i"] {
-        let scene = flexloop::scene::load(crate_path(&format!("scenes/{name}.toml"))).unwrap();
+        let scene = flexloop_scene::load(crate_path(&format!("scenes/{name}.toml"))).unwrap();
         let spec = scene.grasp.clone().unwrap();
         let link = scene.mechanism.spring.link_lengths[0];
-        let face = |s: &flexloop::scene::GraspSpec| 0.5 * s.gap - s.half_height();
+        let face = |s: &flexloop_scene::GraspSpec| 0.5 * s.gap - s.half_height();
         for size in SIZES_IN_LINKS {
             let r = resized(&spec, size, link);
             assert!(
@@ -479,7 +476,7 @@ fn the_size_study_scales_the_object_and_keeps_its_faces_where_the_plan_holds() {
 
 #[test]
 fn a_malformed_relation_names_the_file_and_the_forms() {
-    use flexloop::regress::{parse_expectations, Expectation};
+    use flexloop_regress::{parse_expectations, Expectation};
     let path = Path::new("scenes/x.toml");
     for bad in [
         "grasp_margin_n = { above = 3 }",
@@ -508,13 +505,12 @@ fn a_malformed_relation_names_the_file_and_the_forms() {
 #[test]
 fn a_control_rate_that_is_no_whole_number_of_steps_is_refused() {
     // The octagon scenes step at 0.5 ms: a 4 kHz control loop would tick every half step.
-    let mut scene = flexloop::scene::load(crate_path("scenes/grasp-octagon-i.toml")).unwrap();
+    let mut scene = flexloop_scene::load(crate_path("scenes/grasp-octagon-i.toml")).unwrap();
     scene.control_rate = 4000.0;
     let grasp = scene.grasp.clone().unwrap();
-    let err =
-        flexloop::regress::simulate_grasp(&scene, &grasp, &mut flexloop::experiment::NoRecorder)
-            .unwrap_err()
-            .to_string();
+    let err = flexloop_run::simulate_grasp(&scene, &grasp, &mut flexloop_experiment::NoRecorder)
+        .unwrap_err()
+        .to_string();
     assert!(
         err.contains("rate_hz") && err.contains("2000.0 Hz"),
         "{err}"
@@ -530,12 +526,12 @@ fn the_squeeze_is_the_centres_secant_stiffness_not_its_planned_k3() {
     // a grasp's squeeze is not K₃ times the planned 4 mm, and the simulated hold says the same
     // (its centre_stiffness_ratio, measured 0.446; its centre_deflection_ratio is checked by
     // the scene's [expect]).
-    use flexloop::experiment::grasp::GraspPlan;
-    use flexloop::mechanism::{LoopGeometry, Point};
-    use flexloop::statics::{
+    use flexloop_experiment::grasp::GraspPlan;
+    use flexloop_model::mechanism::{LoopGeometry, Point};
+    use flexloop_model::statics::{
         control_point_stiffness, solve, PointLoad, SolveOptions, Start, StiffnessMethod,
     };
-    let scene = flexloop::scene::load(crate_path("scenes/grasp-octagon-i.toml")).unwrap();
+    let scene = flexloop_scene::load(crate_path("scenes/grasp-octagon-i.toml")).unwrap();
     let spec = scene.grasp.clone().unwrap();
     let plan = GraspPlan::new(&scene, &spec).unwrap();
     let mech = &scene.mechanism;
@@ -545,7 +541,7 @@ fn the_squeeze_is_the_centres_secant_stiffness_not_its_planned_k3() {
     let k3 = control_point_stiffness(mech, &free, StiffnessMethod::Exact).unwrap()[main]
         .probe(nalgebra::Vector2::new(0.0, 1.0))
         .unwrap();
-    let height = |eq: &flexloop::statics::Equilibrium| {
+    let height = |eq: &flexloop_model::statics::Equilibrium| {
         LoopGeometry::new(&mech.spring, eq.tips, &eq.theta)
             .point_position(mech.control_points[main])
             .y
@@ -595,14 +591,14 @@ fn planning_around_the_object_gives_the_ceilings_plans() {
     // under 1e-7: what is left is the two rules' barrier terms, whose weight ends at 1e-6):
     // neither rule binds, and what keeps the spring part flat is the stiffness targets, not
     // the ceiling.
-    use flexloop::experiment::grasp::GraspPlan;
+    use flexloop_experiment::grasp::GraspPlan;
     for name in [
         "grasp-octagon-i",
         "grasp-octagon-ii",
         "grasp-sponge-i",
         "grasp-sponge-ii",
     ] {
-        let scene = flexloop::scene::load(crate_path(&format!("scenes/{name}.toml"))).unwrap();
+        let scene = flexloop_scene::load(crate_path(&format!("scenes/{name}.toml"))).unwrap();
         let mut spec = scene.grasp.clone().unwrap();
         let under = GraspPlan::new(&scene, &spec).unwrap();
         spec.protocol.plan_around_object = true;
@@ -625,8 +621,8 @@ fn closing_by_force_reaches_the_asked_squeeze() {
     // also sinks the link about 0.1 mm into the stiffened contact, which the model leaves out;
     // the arch's tangent stiffness there is below its secant, so that costs less than 0.1/2.67
     // of the force).
-    use flexloop::experiment::grasp::GraspPlan;
-    let scene = flexloop::scene::load(crate_path("scenes/grasp-octagon-i.toml")).unwrap();
+    use flexloop_experiment::grasp::GraspPlan;
+    let scene = flexloop_scene::load(crate_path("scenes/grasp-octagon-i.toml")).unwrap();
     let mut spec = scene.grasp.clone().unwrap();
     let by_position = GraspPlan::new(&scene, &spec).unwrap();
     spec.squeeze_force = Some(1.5);
@@ -641,8 +637,7 @@ fn closing_by_force_reaches_the_asked_squeeze() {
         "1.5 N asks less than the 1.82 N of 4 mm"
     );
     let run =
-        flexloop::regress::simulate_grasp(&scene, &spec, &mut flexloop::experiment::NoRecorder)
-            .unwrap();
+        flexloop_run::simulate_grasp(&scene, &spec, &mut flexloop_experiment::NoRecorder).unwrap();
     let squeeze = run.metrics.unwrap().squeeze_force_n;
     println!("squeeze {squeeze:.4} N");
     assert!((squeeze / 1.5 - 1.0).abs() < 0.03, "squeeze {squeeze} N");

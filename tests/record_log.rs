@@ -6,8 +6,8 @@
 mod common;
 
 use common::{crate_path, flexloop};
-use flexloop::record::cdr::{decode_joint_state, encode_joint_state, JointStateMsg};
-use flexloop::record::{read_log, LogReadError};
+use flexloop_log::cdr::{decode_joint_state, encode_joint_state, JointStateMsg};
+use flexloop_log::{read_log, LogReadError};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -124,7 +124,7 @@ fn a_grasp_run_logs_every_joint_at_every_control_tick() {
         .rig_state
         .iter()
         .zip(&log.commands)
-        .filter(|(f, _)| f.phase == flexloop::experiment::Phase::Close)
+        .filter(|(f, _)| f.phase == flexloop_experiment::Phase::Close)
         .map(|(_, c)| c.message.position[0])
         .collect();
     assert!(close.len() > 1000 && close.first() != close.last());
@@ -326,7 +326,7 @@ fn bad_logs_are_refused_with_the_file_and_the_reason() {
     let v2 = dir.join("v2.mcap");
     write_mcap(
         &v2,
-        &[("schema_version", "2"), ("units", flexloop::record::UNITS)],
+        &[("schema_version", "2"), ("units", flexloop_log::UNITS)],
     );
     let e = read_log(&v2).unwrap_err();
     assert!(matches!(e, LogReadError::Version { .. }), "{e}");

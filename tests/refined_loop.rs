@@ -5,9 +5,11 @@
 mod common;
 
 use common::{deg, max_abs_diff, paper_scene};
-use flexloop::mechanism::{LoopGeometry, MechanismError};
-use flexloop::sim::{Placement, SimSettings, Simulation};
-use flexloop::statics::{control_point_stiffness, solve, SolveOptions, Start, StiffnessMethod};
+use flexloop_model::mechanism::{LoopGeometry, MechanismError};
+use flexloop_model::statics::{
+    control_point_stiffness, solve, SolveOptions, Start, StiffnessMethod,
+};
+use flexloop_sim::{Placement, SimSettings, Simulation};
 
 #[test]
 fn six_joints_give_back_the_prototype() {
@@ -97,7 +99,7 @@ fn refined_loops_settle_in_simulation_at_the_analytic_shape() {
             .unwrap();
         sim.run_for(1.0).unwrap();
         let (eq, _) = sim.robots[r].model_at_targets().unwrap();
-        let holding = flexloop::statics::actuator_torques(&mech, &eq).unwrap();
+        let holding = flexloop_model::statics::actuator_torques(&mech, &eq).unwrap();
         assert!(
             holding.iter().all(|t| t.abs() < limit),
             "{ne} joints: holding torques {holding:?} N·m over the {limit} N·m limit"
@@ -131,7 +133,7 @@ fn links_closer_along_the_loop_than_a_u_turn_do_not_touch() {
         .unwrap();
     assert!(sim.self_contact.is_empty());
     assert!(sim.robots[0]
-        .close_link_pairs(flexloop::sim::SELF_CONTACT_ARC)
+        .close_link_pairs(flexloop_sim::SELF_CONTACT_ARC)
         .is_empty());
 
     let mech = scene.mechanism.with_elastic_joints(48).unwrap();
@@ -139,7 +141,7 @@ fn links_closer_along_the_loop_than_a_u_turn_do_not_touch() {
     sim.add_robot(&mech, &scene.drive, Placement::default(), &q)
         .unwrap();
     let robot = &sim.robots[0];
-    let pairs = robot.close_link_pairs(flexloop::sim::SELF_CONTACT_ARC);
+    let pairs = robot.close_link_pairs(flexloop_sim::SELF_CONTACT_ARC);
     // Positions around the loop: the left tip link is −1, the right tip link 47.
     let (left_tip, right_tip) = (robot.left_links[1], robot.right_links[1]);
     let around = |h| -> i64 {

@@ -6,16 +6,16 @@
 mod common;
 
 use common::crate_path;
-use flexloop::experiment::grasp::{run_grasp, GraspPlan};
-use flexloop::experiment::ExperimentError;
-use flexloop::record::{read_log, RunLogWriter};
-use flexloop::rig::protocol::{self, Message};
-use flexloop::rig::transport::{FdTransport, RigAddress, Transport};
-use flexloop::rig::{
+use flexloop_experiment::grasp::{run_grasp, GraspPlan};
+use flexloop_experiment::ExperimentError;
+use flexloop_log::{read_log, RunLogWriter};
+use flexloop_rig::protocol::{self, Message};
+use flexloop_rig::transport::{FdTransport, RigAddress, Transport};
+use flexloop_rig::{
     joints_of, BridgeSettings, FaultKind, JointCommand, LimitKind, RigBridge, RigError, RigPort,
 };
-use flexloop::scene::Scene;
-use flexloop::sim::emulator::{emulate, EmulatorReport, EmulatorSettings, FaultPlan};
+use flexloop_scene::Scene;
+use flexloop_sim::emulator::{emulate, EmulatorReport, EmulatorSettings, FaultPlan};
 use std::net::TcpListener;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -37,7 +37,7 @@ impl Emulator {
         let listener = TcpListener::bind("127.0.0.1:0").unwrap();
         let address = RigAddress::Tcp(listener.local_addr().unwrap().to_string());
         let stop = Arc::new(AtomicBool::new(false));
-        let rig = flexloop::regress::emulated_world(scene).unwrap();
+        let rig = flexloop_run::emulated_world(scene).unwrap();
         let mut settings = EmulatorSettings::new(scene.drive.joint_torque_per_amp());
         settings.faults = faults;
         let s = stop.clone();
@@ -62,7 +62,7 @@ impl Emulator {
 }
 
 fn scene(name: &str) -> Scene {
-    flexloop::scene::load(crate_path(&format!("scenes/{name}.toml"))).unwrap()
+    flexloop_scene::load(crate_path(&format!("scenes/{name}.toml"))).unwrap()
 }
 
 /// The bridge to `emulator` for `robots` robots of the scene.
@@ -125,7 +125,7 @@ fn a_grasp_through_the_emulator_completes_with_its_log() {
     let mut rig = bridge(
         &scene,
         &emulator,
-        &flexloop::sim::GRASP_ROBOTS,
+        &flexloop_sim::GRASP_ROBOTS,
         tolerant(&scene),
     );
     let dir = std::env::temp_dir().join(format!("flexloop-rig-grasp-{}", std::process::id()));
@@ -241,7 +241,7 @@ fn a_stalled_rig_trips_the_watchdogs_on_both_sides_in_time() {
             waited_s * 1e3
         );
         assert!((0.003..=0.0045).contains(&waited_s), "{waited_s}");
-        assert_eq!(rig.lifecycle(), flexloop::rig::Lifecycle::Inactive);
+        assert_eq!(rig.lifecycle(), flexloop_rig::Lifecycle::Inactive);
         // The rig's own watchdog zeroes its outputs within 10 ms of the last valid frame (2 ms
         // more when the emulator itself overran a period meanwhile).
         std::thread::sleep(Duration::from_millis(30));
@@ -435,19 +435,21 @@ fn a_rig_that_does_not_match_the_scene_is_not_enabled() {
         let mut link = FdTransport::new(stream);
         let mut buf = [0u8; 256];
         while link.recv(&mut buf, Duration::from_millis(500)).unwrap_or(0) == 0 {}
-        let mut frame = Vec::new();
-        protocol::encode(
+        let mut frame = [0u8; protocol::MAX_WIRE];
+        let names = ["L1", "L2", "R1", "R2"].map(|n| protocol::JointName::new(n).unwrap());
+        let n = protocol::encode(
             1,
             &Message::HelloReply {
                 version: 2,
                 counts_per_rev: 204_800,
                 period_us: 1000,
                 capabilities: 0,
-                joints: ["L1", "L2", "R1", "R2"].map(String::from).to_vec(),
+                joints: protocol::PerJoint::from_slice(&names).unwrap(),
             },
             &mut frame,
-        );
-        link.send(&frame).unwrap();
+        )
+        .unwrap();
+        link.send(&frame[..n]).unwrap();
         std::thread::sleep(Duration::from_millis(200));
     });
     let mut rig = RigBridge::connect(
@@ -481,7 +483,7 @@ fn an_emergency_stop_latches_until_rearmed() {
     // What Ctrl-C does: the flag, then the next tick or command stops the rig.
     rig.stop_flag().store(true, Ordering::SeqCst);
     assert_eq!(hold(&mut rig, 10), Err(RigError::EmergencyStopped));
-    assert_eq!(rig.lifecycle(), flexloop::rig::Lifecycle::EmergencyStopped);
+    assert_eq!(rig.lifecycle(), flexloop_rig::Lifecycle::EmergencyStopped);
     // Latched: no command, no activation until re-armed.
     assert!(matches!(rig.activate(), Err(RigError::EmergencyStopped)));
     assert_eq!(hold(&mut rig, 1), Err(RigError::EmergencyStopped));
@@ -532,7 +534,7 @@ fn the_serial_transport_works_through_a_pseudo_terminal_pair() {
     let path = serialport::SerialPort::name(&slave).unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
-    let rig_world = flexloop::regress::emulated_world(&scene).unwrap();
+    let rig_world = flexloop_run::emulated_world(&scene).unwrap();
     let settings = EmulatorSettings::new(scene.drive.joint_torque_per_amp());
     let thread = std::thread::spawn(move || {
         let mut link = FdTransport::new(master);
@@ -571,8 +573,8 @@ fn learning_trials_run_on_the_emulated_rig() {
     // The same experiment code as on the model and the simulation: the tracker's main point
     // comes through the protocol; one trial of four points.
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    use flexloop::control::{LearningGains, OnlineController, StiffnessStep};
-    use flexloop::experiment::learning::{run_trial, TrialSettings};
+    use flexloop_control::{LearningGains, OnlineController, StiffnessStep};
+    use flexloop_experiment::learning::{run_trial, TrialSettings};
     let scene = scene("paper-10r");
     let emulator = Emulator::start(&scene, FaultPlan::default());
     let q0 = scene.robots[0].q.clone();
@@ -580,7 +582,7 @@ fn learning_trials_run_on_the_emulated_rig() {
         &scene.mechanism,
         &q0,
         2,
-        flexloop::mechanism::Point::new(0.002, 0.001),
+        flexloop_model::mechanism::Point::new(0.002, 0.001),
         3,
     );
     let mut ctl = OnlineController::new(
@@ -603,7 +605,7 @@ fn learning_trials_run_on_the_emulated_rig() {
         &mut ctl,
         &settings,
         &mut rig,
-        &mut flexloop::experiment::NoRecorder,
+        &mut flexloop_experiment::NoRecorder,
     )
     .map_err(|e: ExperimentError| e.to_string())
     .unwrap();

@@ -1,124 +1,138 @@
-//! The rooms of `src/` depend one way: each uses only the rooms below it in the order
-//! mechanism → statics → control → rig → scene → sim → experiment → record → viz → regress, and
-//! the experiments and the records do not use the simulation at all (they are written against
-//! the rig port, so a rig host builds them without rapier). This test reads every source file and
-//! fails on an upward or forbidden `crate::` path, naming the file and line.
+//! The workspace's crates depend one way. Cargo already refuses a path into a crate that is not a
+//! dependency, so what is left to check is the graph itself: `cargo metadata` lists every
+//! workspace crate and its normal dependencies, and this test holds them to the architecture:
+//!
+//! - every crate of `crates/` is in [`ORDER`] (a new crate must be placed, not slip past), and
+//!   every workspace dependency of a crate stands before it in the order;
+//! - the experiments and the run log know only the rig port, never the simulation;
+//! - the rig protocol depends on no other workspace crate and on no crate that needs `std`;
+//! - the binary depends on the libraries, and no library on the binary.
 
-use std::collections::BTreeSet;
-use std::path::{Path, PathBuf};
+use serde_json::Value;
+use std::collections::{BTreeMap, BTreeSet};
+use std::process::Command;
 
-const ORDER: [&str; 10] = [
-    "mechanism",
-    "statics",
-    "control",
-    "rig",
-    "scene",
-    "sim",
-    "experiment",
-    "record",
-    "viz",
-    "regress",
+/// The architecture, bottom to top: each crate may use only crates before it.
+const ORDER: [&str; 12] = [
+    "flexloop-model",
+    "flexloop-control",
+    "flexloop-rig-protocol",
+    "flexloop-rig",
+    "flexloop-scene",
+    "flexloop-experiment",
+    "flexloop-log",
+    "flexloop-sim",
+    "flexloop-viz",
+    "flexloop-run",
+    "flexloop-regress",
+    "flexloop",
 ];
 
-/// Rooms a room may not use although they are below it.
-fn forbidden(room: &str) -> &'static [&'static str] {
-    match room {
-        "experiment" | "record" => &["sim"],
-        _ => &[],
-    }
-}
+/// Edges the order would allow but the architecture forbids: (crate, must not use).
+const FORBIDDEN: [(&str, &str); 4] = [
+    ("flexloop-experiment", "flexloop-sim"),
+    ("flexloop-log", "flexloop-sim"),
+    ("flexloop-scene", "flexloop-rig"),
+    ("flexloop-control", "flexloop-rig"),
+];
 
-fn files(dir: &Path, out: &mut Vec<PathBuf>) {
-    for e in std::fs::read_dir(dir).unwrap() {
-        let p = e.unwrap().path();
-        if p.is_dir() {
-            files(&p, out);
-        } else if p.extension().is_some_and(|x| x == "rs") {
-            out.push(p);
-        }
-    }
-}
+/// The only crates the microcontroller's protocol crate may pull in (each `no_std`-capable).
+const PROTOCOL_DEPENDENCIES: [&str; 2] = ["crc32fast", "serde"];
 
-/// The rooms a line names through `crate::ROOM` or `crate::{ROOM, ..}`.
-fn rooms_named(line: &str) -> BTreeSet<String> {
-    let mut out = BTreeSet::new();
-    let mut rest = line;
-    while let Some(i) = rest.find("crate::") {
-        rest = &rest[i + "crate::".len()..];
-        if let Some(inner) = rest.strip_prefix('{') {
-            // First path segment of every top-level item of the group.
-            let mut depth = 0;
-            let mut item = String::new();
-            for c in inner.chars() {
-                match c {
-                    '{' => depth += 1,
-                    '}' if depth == 0 => break,
-                    '}' => depth -= 1,
-                    ',' if depth == 0 => {
-                        out.insert(first_segment(&item));
-                        item.clear();
-                        continue;
-                    }
-                    _ => {}
-                }
-                item.push(c);
-            }
-            out.insert(first_segment(&item));
-        } else {
-            out.insert(first_segment(rest));
-        }
-    }
-    out.retain(|r| !r.is_empty());
-    out
-}
-
-fn first_segment(s: &str) -> String {
-    s.trim()
-        .chars()
-        .take_while(|c| c.is_alphanumeric() || *c == '_')
-        .collect()
-}
-
-#[test]
-fn rooms_depend_only_on_the_rooms_below_them() {
-    let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("src");
-    let mut violations = Vec::new();
-    for (level, room) in ORDER.iter().enumerate() {
-        let mut list = Vec::new();
-        files(&src.join(room), &mut list);
-        assert!(!list.is_empty(), "room src/{room}/ has no files");
-        for file in list {
-            let text = std::fs::read_to_string(&file).unwrap();
-            for (n, line) in text.lines().enumerate() {
-                if line.trim_start().starts_with("//") {
-                    continue;
-                }
-                for used in rooms_named(line) {
-                    let Some(at) = ORDER.iter().position(|r| *r == used) else {
-                        continue;
-                    };
-                    if at > level || forbidden(room).contains(&used.as_str()) {
-                        violations.push(format!(
-                            "{}:{}: room `{room}` uses `{used}`: {}",
-                            file.strip_prefix(&src).unwrap().display(),
-                            n + 1,
-                            line.trim()
-                        ));
-                    }
-                }
-            }
-        }
-    }
+/// Each workspace crate with the names of its normal (not dev, not build) dependencies.
+fn workspace_graph() -> BTreeMap<String, BTreeSet<String>> {
+    let out = Command::new(env!("CARGO"))
+        .args([
+            "metadata",
+            "--format-version",
+            "1",
+            "--no-deps",
+            "--offline",
+        ])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("cargo metadata runs");
     assert!(
-        violations.is_empty(),
-        "upward imports:\n{}",
-        violations.join("\n")
+        out.status.success(),
+        "cargo metadata failed: {}",
+        String::from_utf8_lossy(&out.stderr)
     );
+    graph_of(&serde_json::from_slice(&out.stdout).expect("cargo metadata prints JSON"))
+}
+
+fn graph_of(meta: &Value) -> BTreeMap<String, BTreeSet<String>> {
+    let mut graph = BTreeMap::new();
+    for package in meta["packages"].as_array().expect("packages") {
+        let deps = package["dependencies"]
+            .as_array()
+            .expect("dependencies")
+            .iter()
+            .filter(|d| d["kind"].is_null())
+            .map(|d| d["name"].as_str().expect("a name").to_string())
+            .collect();
+        let name = package["name"].as_str().expect("a name").to_string();
+        graph.insert(name, deps);
+    }
+    graph
+}
+
+/// Every way `graph` breaks the architecture, one line each.
+fn violations(graph: &BTreeMap<String, BTreeSet<String>>) -> Vec<String> {
+    let level = |name: &str| ORDER.iter().position(|c| *c == name);
+    let mut found = Vec::new();
+    for (name, deps) in graph {
+        let Some(at) = level(name) else {
+            found.push(format!("`{name}` is not placed in tests/rooms.rs ORDER"));
+            continue;
+        };
+        for dep in deps {
+            match level(dep) {
+                Some(d) if d >= at => found.push(format!("`{name}` uses `{dep}`, above it")),
+                Some(_) if FORBIDDEN.contains(&(name.as_str(), dep.as_str())) => {
+                    found.push(format!("`{name}` uses `{dep}`, which it must not know"))
+                }
+                _ => {}
+            }
+        }
+    }
+    if let Some(deps) = graph.get("flexloop-rig-protocol") {
+        for dep in deps {
+            if !PROTOCOL_DEPENDENCIES.contains(&dep.as_str()) {
+                found.push(format!("`flexloop-rig-protocol` uses `{dep}`"));
+            }
+        }
+    }
+    found
 }
 
 #[test]
-fn the_checker_sees_grouped_and_plain_paths() {
-    let named = rooms_named("use crate::{rig::RigPort, scene::{Scene, GraspSpec}}; crate::sim::x");
-    let want: BTreeSet<String> = ["rig", "scene", "sim"].map(String::from).into();
-    assert_eq!(named, want);
+fn crates_depend_only_on_the_crates_below_them() {
+    let graph = workspace_graph();
+    for name in ORDER {
+        assert!(
+            graph.contains_key(name),
+            "workspace crate {name} is missing"
+        );
+    }
+    let found = violations(&graph);
+    assert!(found.is_empty(), "the crate graph:\n{}", found.join("\n"));
+}
+
+#[test]
+fn the_checker_names_an_upward_edge_an_unplaced_crate_and_a_forbidden_one() {
+    let graph: BTreeMap<String, BTreeSet<String>> = [
+        ("flexloop-model", vec!["flexloop-control"]),
+        ("flexloop-experiment", vec!["flexloop-sim"]),
+        ("flexloop-newcomer", vec![]),
+        ("flexloop-rig-protocol", vec!["std-only-crate"]),
+    ]
+    .into_iter()
+    .map(|(n, d)| (n.to_string(), d.into_iter().map(String::from).collect()))
+    .collect();
+    let found = violations(&graph);
+    assert_eq!(found.len(), 4, "{found:?}");
+    assert!(found[0].contains("flexloop-experiment` uses `flexloop-sim`, which it must not"));
+    assert!(found[1].contains("`flexloop-model` uses `flexloop-control`, above it"));
+    assert!(found[2].contains("`flexloop-newcomer` is not placed"));
+    assert!(found[3].contains("`flexloop-rig-protocol` uses `std-only-crate`"));
 }

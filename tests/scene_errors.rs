@@ -2,7 +2,7 @@
 
 mod common;
 
-use flexloop::scene::{self, SceneError};
+use flexloop_scene::{self as scene, SceneError};
 use std::path::Path;
 
 fn paper_text() -> String {

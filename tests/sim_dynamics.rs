@@ -6,12 +6,12 @@
 mod common;
 
 use common::{deg, paper_scene};
-use flexloop::mechanism::{LoopGeometry, Mechanism, Point};
-use flexloop::sim::{Placement, SimSettings, Simulation};
-use flexloop::statics::{
+use flexloop_model::mechanism::{LoopGeometry, Mechanism, Point};
+use flexloop_model::statics::{
     restore_closure, solve, spring_part_mass_matrix, spring_part_modes, Equilibrium, PointLoad,
     SolveOptions, Start,
 };
+use flexloop_sim::{Placement, SimSettings, Simulation};
 use nalgebra::DVector;
 
 /// Configurations the prototype's motors hold: a symmetric arch and two asymmetric ones.
@@ -271,7 +271,7 @@ fn a_finely_cut_loop_is_stabilised_and_keeps_its_modes_and_energy() {
         &SolveOptions::default(),
     )
     .unwrap();
-    assert!(!flexloop::sim::needs_stabilising(&prototype, &eq, 1e-3));
+    assert!(!flexloop_sim::needs_stabilising(&prototype, &eq, 1e-3));
 
     let mut mech = scene.mechanism.with_elastic_joints(24).unwrap();
     mech.spring.joint_damping = 0.0;

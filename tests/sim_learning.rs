@@ -6,13 +6,13 @@
 mod common;
 
 use common::{as_built, paper_scene};
-use flexloop::control::{LearningGains, OnlineController, StiffnessStep};
-use flexloop::experiment::learning::{run_trial, TrialSettings};
-use flexloop::experiment::NoRecorder;
-use flexloop::mechanism::{Mechanism, Point};
-use flexloop::rig::{Clock, JointCommand, RigError, RigPort};
-use flexloop::scene::Scene;
-use flexloop::sim::{Placement, SimRig, SimSettings, Simulation};
+use flexloop_control::{LearningGains, OnlineController, StiffnessStep};
+use flexloop_experiment::learning::{run_trial, TrialSettings};
+use flexloop_experiment::NoRecorder;
+use flexloop_model::mechanism::{Mechanism, Point};
+use flexloop_rig::{Clock, JointCommand, RigError, RigPort};
+use flexloop_scene::Scene;
+use flexloop_sim::{Placement, SimRig, SimSettings, Simulation};
 
 /// One simulated robot of `mech` at rest holding `q`, behind the rig port at the scene's rate.
 fn simulated_rig(scene: &Scene, mech: &Mechanism, q: &[f64]) -> SimRig {
@@ -31,15 +31,15 @@ fn learning_against_the_simulated_rig_cuts_the_error_tenfold() {
     // stiffer rig; (ii)'s own plan needs 0.383 of the 0.389 N·m and the rig's stiffer springs
     // would saturate it.
     let start = common::deg(&[120.0, -80.0, 70.0, 50.0]);
-    let eq = flexloop::statics::solve(
+    let eq = flexloop_model::statics::solve(
         mech,
         &start,
-        flexloop::statics::Start::Scratch,
+        flexloop_model::statics::Start::Scratch,
         &[],
         &Default::default(),
     )
     .unwrap();
-    let p3 = flexloop::mechanism::LoopGeometry::new(&mech.spring, eq.tips, &eq.theta)
+    let p3 = flexloop_model::mechanism::LoopGeometry::new(&mech.spring, eq.tips, &eq.theta)
         .point_position(mech.control_points[2]);
     let trajectory: Vec<Point> = (0..4)
         .map(|i| p3 + Point::new(0.006, 0.003) * (i as f64 / 3.0))
@@ -84,12 +84,12 @@ fn the_simulated_rig_reports_a_shape_its_motors_cannot_hold() {
     // the port says so instead of reporting where the point sagged to.
     let scene = paper_scene();
     let q = common::deg(&[90.0, -0.5, 90.0, 0.5]);
-    let torques = flexloop::statics::actuator_torques(
+    let torques = flexloop_model::statics::actuator_torques(
         &scene.mechanism,
-        &flexloop::statics::solve(
+        &flexloop_model::statics::solve(
             &scene.mechanism,
             &q,
-            flexloop::statics::Start::Scratch,
+            flexloop_model::statics::Start::Scratch,
             &[],
             &Default::default(),
         )

@@ -4,13 +4,13 @@
 mod common;
 
 use common::{deg, max_abs_diff, paper_scene};
-use flexloop::experiment::probe::{ProbeMeasurement, ProbeSettings};
-use flexloop::experiment::NoRecorder;
-use flexloop::mechanism::DriveModel;
-use flexloop::mechanism::Point;
-use flexloop::regress::simulate_probe;
-use flexloop::scene::Scene;
-use flexloop::sim::{Placement, SimSettings, Simulation};
+use flexloop_experiment::probe::{ProbeMeasurement, ProbeSettings};
+use flexloop_experiment::NoRecorder;
+use flexloop_model::mechanism::DriveModel;
+use flexloop_model::mechanism::Point;
+use flexloop_run::simulate_probe;
+use flexloop_scene::Scene;
+use flexloop_sim::{Placement, SimSettings, Simulation};
 
 /// The force-gauge probe of the scene's robot driven by `drive`, through the rig port.
 fn probe(
@@ -31,7 +31,7 @@ fn probe(
     )
     .unwrap()
 }
-use flexloop::statics::{actuator_torques, solve, PointLoad, SolveOptions, Start};
+use flexloop_model::statics::{actuator_torques, solve, PointLoad, SolveOptions, Start};
 
 /// Configurations the prototype's motors can hold (every holding torque below the 0.389 N·m
 /// limit): symmetric and asymmetric arches, and the paper's two planned distributions.

@@ -5,8 +5,8 @@
 mod common;
 
 use common::crate_path;
-use flexloop::scene::GraspObject;
-use flexloop::sim::{SimSettings, Simulation, Sponge};
+use flexloop_scene::GraspObject;
+use flexloop_sim::{SimSettings, Simulation, Sponge};
 use rapier2d_f64::prelude::*;
 
 /// Mean of the node centres' coordinate `axis` (0 = x, 1 = y) over the nodes `pick` selects.
@@ -42,7 +42,7 @@ fn spans(sim: &Simulation, s: &Sponge) -> (f64, f64) {
 /// measured between the node centres over the whole side (the nodes' radii are rigid), stress
 /// from the applied force.
 fn squeeze(nodes: usize, timestep: f64, strain: f64) -> (f64, f64, f64) {
-    let scene = flexloop::scene::load(crate_path("scenes/grasp-sponge-i.toml")).unwrap();
+    let scene = flexloop_scene::load(crate_path("scenes/grasp-sponge-i.toml")).unwrap();
     let GraspObject::Sponge(spec) = scene.grasp.unwrap().object else {
         panic!("the sponge scene's object is a sponge");
     };
@@ -53,7 +53,7 @@ fn squeeze(nodes: usize, timestep: f64, strain: f64) -> (f64, f64, f64) {
         ..SimSettings::default()
     });
     let mut s = spec;
-    s.center = flexloop::mechanism::Point::new(0.0, 0.0);
+    s.center = flexloop_model::mechanism::Point::new(0.0, 0.0);
     s.nodes = nodes;
     let sponge = Sponge::build(&mut sim.world, s).unwrap();
     let top = common::squeezing_plates(&mut sim.world, side, side);
@@ -62,7 +62,7 @@ fn squeeze(nodes: usize, timestep: f64, strain: f64) -> (f64, f64, f64) {
     sim.objects.push(("plate".into(), top));
     let (h0, w0) = spans(&sim, &sim.sponges[0]);
     let force = strain * spec.youngs_modulus * area;
-    sim.external = vec![(top, flexloop::mechanism::Point::new(0.0, -force))];
+    sim.external = vec![(top, flexloop_model::mechanism::Point::new(0.0, -force))];
     sim.run_for(1.0).unwrap();
     let (h, w) = spans(&sim, &sim.sponges[0]);
     let eps_y = (h0 - h) / side;
@@ -83,7 +83,7 @@ fn a_squeezed_sponge_gives_back_its_youngs_modulus_and_poisson_ratio() {
     // margin 2.72 → 0.28 N; so did the 5 × 5 lattice, ν 0.281, margin 1.0 N; the 6 × 6 and
     // 8 × 8 ones hold 2.69 and 2.89 N.)
     const MATERIAL_NU: f64 = 0.3;
-    let scene = flexloop::scene::load(crate_path("scenes/grasp-sponge-i.toml")).unwrap();
+    let scene = flexloop_scene::load(crate_path("scenes/grasp-sponge-i.toml")).unwrap();
     let GraspObject::Sponge(spec) = scene.grasp.unwrap().object else {
         panic!("the sponge scene's object is a sponge");
     };
@@ -124,18 +124,18 @@ fn squeeze_soft_body(
     on_multibody: bool,
 ) -> (f64, f64, f64, f64) {
     const MATERIAL_NU: f64 = 0.3;
-    let scene = flexloop::scene::load(crate_path("scenes/grasp-sponge-i.toml")).unwrap();
+    let scene = flexloop_scene::load(crate_path("scenes/grasp-sponge-i.toml")).unwrap();
     let GraspObject::Sponge(mut spec) = scene.grasp.unwrap().object else {
         panic!("the sponge scene's object is a sponge");
     };
-    spec.center = flexloop::mechanism::Point::new(0.0, 0.0);
+    spec.center = flexloop_model::mechanism::Point::new(0.0, 0.0);
     spec.nodes = nodes;
     let (side, e) = (spec.side, spec.youngs_modulus);
     let area = side * spec.depth;
     let mut world = PhysicsWorld::new();
     world.gravity = Vector::ZERO;
     world.integration_parameters.dt = timestep;
-    let soft = flexloop::sim::rapier_soft_block(&mut world, &spec, MATERIAL_NU);
+    let soft = flexloop_sim::rapier_soft_block(&mut world, &spec, MATERIAL_NU);
     let plate = || {
         ColliderBuilder::cuboid(side, 0.005)
             .friction(0.0)
@@ -227,11 +227,11 @@ fn a_twist_on_the_sponge_is_a_pure_torque_and_its_rotation_is_read_back() {
     // The lattice's nodes cannot turn, so a twist reaches the sponge as forces about its
     // centroid: they sum to no force and to exactly the torque asked. Turned rigidly by 0.1 rad,
     // the block's best-fit rotation reads 0.1 rad.
-    let scene = flexloop::scene::load(crate_path("scenes/grasp-sponge-i.toml")).unwrap();
+    let scene = flexloop_scene::load(crate_path("scenes/grasp-sponge-i.toml")).unwrap();
     let GraspObject::Sponge(mut spec) = scene.grasp.unwrap().object else {
         panic!("the sponge scene's object is a sponge");
     };
-    spec.center = flexloop::mechanism::Point::new(0.02, -0.01);
+    spec.center = flexloop_model::mechanism::Point::new(0.02, -0.01);
     let mut sim = Simulation::new(SimSettings::default());
     let sponge = Sponge::build(&mut sim.world, spec).unwrap();
     let c = sponge.centroid(&sim.world);
@@ -249,10 +249,10 @@ fn a_twist_on_the_sponge_is_a_pure_torque_and_its_rotation_is_read_back() {
     let torque = 0.05;
     let forces = sponge.twist_forces(&sim.world, torque);
     assert_eq!(forces.len(), sponge.nodes.len());
-    let (mut net, mut moment) = (flexloop::mechanism::Point::zeros(), 0.0);
+    let (mut net, mut moment) = (flexloop_model::mechanism::Point::zeros(), 0.0);
     for (h, f) in forces {
         let t = sim.world.bodies[h].translation();
-        let r = flexloop::mechanism::Point::new(t.x - c.x, t.y - c.y);
+        let r = flexloop_model::mechanism::Point::new(t.x - c.x, t.y - c.y);
         net += f;
         moment += r.x * f.y - r.y * f.x;
     }

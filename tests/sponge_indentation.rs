@@ -6,8 +6,8 @@
 mod common;
 
 use common::crate_path;
-use flexloop::scene::GraspObject;
-use flexloop::sim::{SimSettings, Simulation, Sponge};
+use flexloop_scene::GraspObject;
+use flexloop_sim::{SimSettings, Simulation, Sponge};
 use rapier2d_f64::prelude::*;
 
 /// Indentation stiffness (N/m) of an elastic square block of side `side`, depth `depth`, modulus
@@ -194,11 +194,11 @@ fn lattice_indentation_stiffness(
     timestep: f64,
     force: f64,
 ) -> (f64, f64) {
-    let scene = flexloop::scene::load(crate_path("scenes/grasp-sponge-i.toml")).unwrap();
+    let scene = flexloop_scene::load(crate_path("scenes/grasp-sponge-i.toml")).unwrap();
     let GraspObject::Sponge(mut spec) = scene.grasp.unwrap().object else {
         panic!("the sponge scene's object is a sponge");
     };
-    spec.center = flexloop::mechanism::Point::new(0.0, 0.0);
+    spec.center = flexloop_model::mechanism::Point::new(0.0, 0.0);
     spec.nodes = nodes;
     let side = spec.side;
     let cell = side / nodes as f64;
@@ -224,7 +224,7 @@ fn lattice_indentation_stiffness(
     sim.sponges.push(sponge);
     sim.objects.push(("pad".into(), pad));
     let before = mean_y(&sim, &pressed) - mean_y(&sim, &bottom);
-    sim.external = vec![(pad, flexloop::mechanism::Point::new(0.0, -force))];
+    sim.external = vec![(pad, flexloop_model::mechanism::Point::new(0.0, -force))];
     sim.run_for(1.0).unwrap();
     let after = mean_y(&sim, &pressed) - mean_y(&sim, &bottom);
     let depth = before - after;
@@ -239,7 +239,7 @@ fn a_narrow_pad_indents_the_lattice_as_an_elastic_block_predicts() {
     // bound set on the lattice's E and ν (measured −8.4 %, −1.8 % and −9.1 %: the lattice is
     // softer, as it is under the uniform squeeze, by 3.6 % and 2.7 %, and more so where the
     // pad's edges bend the surface, which its rigid node cells follow only cell by cell).
-    let scene = flexloop::scene::load(crate_path("scenes/grasp-sponge-i.toml")).unwrap();
+    let scene = flexloop_scene::load(crate_path("scenes/grasp-sponge-i.toml")).unwrap();
     let GraspObject::Sponge(spec) = scene.grasp.unwrap().object else {
         panic!("the sponge scene's object is a sponge");
     };

@@ -9,8 +9,8 @@
 mod common;
 
 use common::{deg, paper_scene, ASYMMETRIC_DEG};
-use flexloop::mechanism::{LoopGeometry, Point};
-use flexloop::statics::{
+use flexloop_model::mechanism::{LoopGeometry, Point};
+use flexloop_model::statics::{
     control_point_stiffness, solve, PointLoad, SolveOptions, Start, StiffnessMethod,
 };
 

@@ -4,8 +4,8 @@
 mod common;
 
 use common::{deg, paper_scene, ASYMMETRIC_DEG};
-use flexloop::mechanism::{LoopGeometry, Point};
-use flexloop::statics::{
+use flexloop_model::mechanism::{LoopGeometry, Point};
+use flexloop_model::statics::{
     control_point_stiffness, solve, SolveOptions, Start, StaticsError, StiffnessMethod, Target,
 };
 
@@ -106,7 +106,7 @@ fn solutions_satisfy_closure_and_stationarity() {
         // The last elastic angle closes the loop's angle: θE sum = ρ + π − φ (mod 2π).
         let sum: f64 = eq.theta_e.iter().sum();
         let expected = eq.tips.rho + std::f64::consts::PI - eq.tips.phi;
-        assert!(flexloop::mechanism::wrap_angle(sum - expected).abs() < 1e-12);
+        assert!(flexloop_model::mechanism::wrap_angle(sum - expected).abs() < 1e-12);
     }
 }
 

@@ -10,10 +10,12 @@
 mod common;
 
 use common::{deg, max_abs_diff, paper_scene, ASYMMETRIC_DEG};
-use flexloop::control::constraints::holding_torques;
-use flexloop::mechanism::LoopGeometry;
-use flexloop::mechanism::Mechanism;
-use flexloop::statics::{actuator_torques, sensitivity, solve, Equilibrium, SolveOptions, Start};
+use flexloop_control::constraints::holding_torques;
+use flexloop_model::mechanism::LoopGeometry;
+use flexloop_model::mechanism::Mechanism;
+use flexloop_model::statics::{
+    actuator_torques, sensitivity, solve, Equilibrium, SolveOptions, Start,
+};
 
 const STEP: f64 = 1e-5;
 const REL_TOL: f64 = 1e-5;

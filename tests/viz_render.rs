@@ -3,11 +3,11 @@
 
 mod common;
 
-use flexloop::mechanism::Point;
-use flexloop::rig::WorldObserver;
-use flexloop::sim::{SimRig, Simulation};
-use flexloop::viz::frame::{BACKGROUND, CHAIN_COLOUR, SPRING_COLOUR};
-use flexloop::viz::{Disc, Frame, Polyline, Renderer, View};
+use flexloop_model::mechanism::Point;
+use flexloop_rig::WorldObserver;
+use flexloop_sim::{SimRig, Simulation};
+use flexloop_viz::frame::{BACKGROUND, CHAIN_COLOUR, SPRING_COLOUR};
+use flexloop_viz::{Disc, Frame, Polyline, Renderer, View};
 
 #[test]
 fn a_thick_line_and_a_disc_land_on_their_pixels() {
@@ -118,8 +118,8 @@ fn a_captioned_picture_carries_its_title_scale_bar_and_legend() {
     // names the one colour used with a swatch of it at the right; the scale bar is a round
     // length (at most a quarter of the free width: 0.05 m here) drawn at the view's own scale;
     // the title is set in dark cells at the top left.
-    use flexloop::viz::frame::SPRING_COLOUR;
-    use flexloop::viz::Caption;
+    use flexloop_viz::frame::SPRING_COLOUR;
+    use flexloop_viz::Caption;
     let renderer = Renderer::new().expect("a graphics adapter (mesa-vulkan-drivers on CI)");
     let frame = Frame {
         lines: vec![Polyline {

@@ -6,7 +6,7 @@
 mod common;
 
 use common::crate_path;
-use flexloop::regress::run_suite;
+use flexloop_regress::run_suite;
 use std::process::Command;
 
 /// Pixels within 24 per channel of `colour` (antialiasing and scaling blend the edges; the

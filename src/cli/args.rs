@@ -2,9 +2,9 @@
 
 use super::{EXIT_FAILURE, EXIT_INVALID_INPUT};
 use anyhow::{bail, Context, Result};
-use flexloop::control::PlanError;
-use flexloop::scene::{self, Scene};
-use flexloop::statics::StaticsError;
+use flexloop_control::PlanError;
+use flexloop_model::statics::StaticsError;
+use flexloop_scene::{self as scene, Scene};
 use std::path::{Path, PathBuf};
 
 /// A scene and the actuator angles to hold, as `stiffness` and `probe` take them.
@@ -40,19 +40,42 @@ pub struct Rerun {
     /// Stream to the Rerun viewer: `spawn`, `connect`, `connect=URL` or `save=FILE.rrd`; repeat
     /// it to stream to several at once (e.g. watch live and save).
     #[arg(long = "rerun", value_name = "TARGET")]
-    pub targets: Vec<flexloop::viz::RerunTarget>,
+    #[cfg(feature = "rerun")]
+    pub targets: Vec<flexloop_viz::RerunTarget>,
+    /// Stream to the Rerun viewer (needs the `rerun` feature, which this build lacks).
+    #[arg(long = "rerun", value_name = "TARGET")]
+    #[cfg(not(feature = "rerun"))]
+    pub targets: Vec<String>,
 }
 
 impl Rerun {
     /// Opens the targets, if any were given.
-    pub fn open(&self) -> Result<Option<flexloop::viz::RerunSinks>> {
+    #[cfg(feature = "rerun")]
+    pub fn open(&self) -> Result<Option<flexloop_run::RerunSinks>> {
         if self.targets.is_empty() {
             return Ok(None);
         }
         Ok(Some(
-            flexloop::viz::RerunSinks::open(&self.targets).context("opening --rerun")?,
+            flexloop_viz::RerunSinks::open(&self.targets).context("opening --rerun")?,
         ))
     }
+
+    /// Refuses any target: this build has no Rerun SDK.
+    #[cfg(not(feature = "rerun"))]
+    pub fn open(&self) -> Result<Option<flexloop_run::RerunSinks>> {
+        match self.targets.first() {
+            None => Ok(None),
+            Some(t) => bail!("--rerun {t}: {}", missing_feature("rerun", "the Rerun SDK")),
+        }
+    }
+}
+
+/// What to say when a command needs a cargo feature the binary was built without.
+#[cfg_attr(all(feature = "rerun", feature = "render"), allow(dead_code))]
+pub fn missing_feature(feature: &str, what: &str) -> String {
+    format!(
+        "this flexloop was built without the `{feature}` feature ({what}); rebuild with `cargo build --release --features {feature}` (it is on by default)"
+    )
 }
 
 /// Parses a comma-separated list of numbers, naming the flag and the bad entry on error.
@@ -121,7 +144,7 @@ pub enum Backend {
     /// The quasi-static model.
     Model,
     /// A real rig (or `flexloop rig emulate`) through the bridge.
-    Rig(flexloop::rig::RigAddress),
+    Rig(flexloop_rig::RigAddress),
 }
 
 impl std::str::FromStr for Backend {
@@ -154,16 +177,16 @@ pub struct BackendArg {
 /// Ctrl-C then emergency-stops the rig (it latches until re-armed).
 pub fn connect_rig(
     scene: &Scene,
-    address: &flexloop::rig::RigAddress,
+    address: &flexloop_rig::RigAddress,
     robots: &[&str],
-) -> Result<flexloop::rig::RigBridge> {
+) -> Result<flexloop_rig::RigBridge> {
     let names: Vec<String> = robots.iter().map(|s| s.to_string()).collect();
-    let joints = flexloop::rig::joints_of(&scene.mechanism, &scene.drive, &names);
-    let bridge = flexloop::rig::RigBridge::connect(
+    let joints = flexloop_rig::joints_of(&scene.mechanism, &scene.drive, &names);
+    let bridge = flexloop_rig::RigBridge::connect(
         address,
         joints,
         &scene.drive,
-        flexloop::rig::BridgeSettings::for_drive(&scene.drive),
+        flexloop_rig::BridgeSettings::for_drive(&scene.drive),
     )?;
     let stop = bridge.stop_flag();
     // One handler per process; a second connection keeps the first's.

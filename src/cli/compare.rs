@@ -4,8 +4,8 @@
 use super::args;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use flexloop::record::compare::{compare, read_bag, signals, Comparison};
-use flexloop::record::{read_log, RunLog};
+use flexloop_log::compare::{compare, read_bag, signals, Comparison};
+use flexloop_log::{read_log, RunLog};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -32,7 +32,7 @@ pub fn replay(a: &ReplayArgs) -> Result<()> {
         );
     }
     let name = format!("{}-replay", scene.name);
-    let run = flexloop::regress::replay_log(&log, &scene, a.out.as_deref(), &name)?;
+    let run = flexloop_run::replay_log(&log, &scene, a.out.as_deref(), &name)?;
     println!(
         "replayed {} ticks of {} in {} ({:.3} s simulated){}",
         run.ticks,
@@ -82,7 +82,7 @@ pub struct CompareArgs {
 fn load(path: &Path, scene: Option<&PathBuf>, map: &BTreeMap<String, String>) -> Result<RunLog> {
     match read_log(path) {
         Ok(l) => Ok(l),
-        Err(flexloop::record::LogReadError::NoMetadata { .. }) => {
+        Err(flexloop_log::LogReadError::NoMetadata { .. }) => {
             let scene = scene.with_context(|| {
                 format!(
                     "{} is not a flexloop run log; to read it as a ROS 2 bag give --scene (and --map)",
@@ -95,7 +95,7 @@ fn load(path: &Path, scene: Option<&PathBuf>, map: &BTreeMap<String, String>) ->
                 None => scene.robots.iter().map(|r| r.name.clone()).collect(),
             };
             let joints: Vec<String> =
-                flexloop::rig::joints_of(&scene.mechanism, &scene.drive, &names)
+                flexloop_rig::joints_of(&scene.mechanism, &scene.drive, &names)
                     .into_iter()
                     .map(|j| j.name)
                     .collect();
@@ -157,10 +157,7 @@ pub fn compare_logs(a: &CompareArgs) -> Result<bool> {
         write_plots(dir, &a.a, &a.b, &sa, &sb, &cmp)?;
     }
     if let Some(sinks) = a.rerun.open()? {
-        sinks
-            .recording("comparison")?
-            .log_comparison(&sa, &sb, cmp.lag_s)
-            .context("streaming to --rerun")?;
+        stream_comparison(&sinks, &sa, &sb, cmp.lag_s)?;
     }
     let exceeded: Vec<String> = cmp
         .signals
@@ -216,17 +213,42 @@ pub fn compare_logs(a: &CompareArgs) -> Result<bool> {
     Ok(exceeded.is_empty())
 }
 
+/// Both runs' signals, aligned by the measured lag, as one Rerun recording `comparison`.
+#[cfg(feature = "rerun")]
+fn stream_comparison(
+    sinks: &flexloop_run::RerunSinks,
+    a: &BTreeMap<String, flexloop_log::compare::Trace>,
+    b: &BTreeMap<String, flexloop_log::compare::Trace>,
+    lag_s: f64,
+) -> Result<()> {
+    sinks
+        .recording("comparison")?
+        .log_comparison(a, b, lag_s)
+        .context("streaming to --rerun")
+}
+
+/// Without the `rerun` feature no sink can be opened, so this is never called.
+#[cfg(not(feature = "rerun"))]
+fn stream_comparison(
+    sinks: &flexloop_run::RerunSinks,
+    _: &BTreeMap<String, flexloop_log::compare::Trace>,
+    _: &BTreeMap<String, flexloop_log::compare::Trace>,
+    _: f64,
+) -> Result<()> {
+    match *sinks {}
+}
+
 /// Plots of both runs and their difference for every joint signal (SVG), with an HTML page.
 fn write_plots(
     dir: &Path,
     a_path: &Path,
     b_path: &Path,
-    a: &BTreeMap<String, flexloop::record::compare::Trace>,
-    b: &BTreeMap<String, flexloop::record::compare::Trace>,
+    a: &BTreeMap<String, flexloop_log::compare::Trace>,
+    b: &BTreeMap<String, flexloop_log::compare::Trace>,
     cmp: &Comparison,
 ) -> Result<()> {
-    use flexloop::record::compare::value_at;
-    use flexloop::viz::report::line_plot_svg;
+    use flexloop_log::compare::value_at;
+    use flexloop_viz::plot::line_plot_svg;
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut html = format!(
         "<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>flexloop compare</title></head><body><h1>{} vs {}</h1><p>lag {:.4} s (B later than A, aligned on {}); common span {:.3}..{:.3} s of A</p><table><tr><th>signal</th><th>RMS</th><th>max</th></tr>",

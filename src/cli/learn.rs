@@ -4,12 +4,12 @@
 use super::args;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use flexloop::control::{LearningGains, OnlineController, Planner, StiffnessStep};
-use flexloop::experiment::learning::{run_trial, TrialSettings};
-use flexloop::mechanism::{Placement, Point};
-use flexloop::regress::with_recorders;
-use flexloop::rig::{ModelRig, RigPort};
-use flexloop::sim::{SimRig, Simulation};
+use flexloop_control::{LearningGains, OnlineController, Planner, StiffnessStep};
+use flexloop_experiment::learning::{run_trial, TrialSettings};
+use flexloop_model::mechanism::{Placement, Point};
+use flexloop_rig::{ModelRig, RigPort};
+use flexloop_run::with_recorders;
+use flexloop_sim::{SimRig, Simulation};
 use serde::Serialize;
 use std::path::PathBuf;
 

@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use flexloop::record::{export_csv, read_log, RunLog};
+use flexloop_log::{export_csv, read_log, RunLog};
 use std::path::PathBuf;
 
 #[derive(Debug, Args)]

@@ -3,8 +3,8 @@
 use super::args;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use flexloop::control::{PlanReport, PlanRequest, Planner, StiffnessTarget};
-use flexloop::mechanism::Point;
+use flexloop_control::{PlanReport, PlanRequest, Planner, StiffnessTarget};
+use flexloop_model::mechanism::Point;
 use nalgebra::{Matrix2, Vector2};
 use std::path::PathBuf;
 

@@ -4,11 +4,11 @@
 use super::args;
 use anyhow::{bail, Result};
 use clap::Args;
-use flexloop::experiment::probe::{run_probe, ProbeMeasurement, ProbeRequest, ProbeSettings};
+use flexloop_experiment::probe::{run_probe, ProbeMeasurement, ProbeRequest, ProbeSettings};
 
-use flexloop::mechanism::Point;
-use flexloop::regress::{simulate_probe, with_recorders};
-use flexloop::rig::{ModelRig, RigPort};
+use flexloop_model::mechanism::Point;
+use flexloop_rig::{ModelRig, RigPort};
+use flexloop_run::{simulate_probe, with_recorders};
 use serde::Serialize;
 
 #[derive(Debug, Args)]

@@ -3,7 +3,7 @@
 
 use anyhow::Result;
 use clap::Args;
-use flexloop::regress::{discover, run_suite, study, SceneOutcome};
+use flexloop_regress::{discover, run_suite, study, SceneOutcome};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal;
 use std::path::PathBuf;

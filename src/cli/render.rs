@@ -3,10 +3,10 @@
 use super::args;
 use anyhow::{Context, Result};
 use clap::Args;
-use flexloop::experiment::NoRecorder;
-use flexloop::rig::WorldObserver;
-use flexloop::sim::{SimRig, Simulation};
-use flexloop::viz::{Caption, Frame, Renderer};
+use flexloop_experiment::NoRecorder;
+use flexloop_rig::WorldObserver;
+use flexloop_sim::{SimRig, Simulation};
+use flexloop_viz::{Caption, Frame};
 use std::path::PathBuf;
 
 #[derive(Debug, Args)]
@@ -28,11 +28,14 @@ pub struct RenderArgs {
 }
 
 /// One simulation step: the period of a rig that only draws.
-fn sim_period(scene: &flexloop::scene::Scene) -> f64 {
+fn sim_period(scene: &flexloop_scene::Scene) -> f64 {
     scene.simulation.timestep
 }
 
 pub fn run(a: &RenderArgs) -> Result<()> {
+    if !cfg!(feature = "render") {
+        anyhow::bail!("{}", args::missing_feature("render", "the wgpu renderer"));
+    }
     if !(a.at.is_finite() && a.at >= 0.0) {
         anyhow::bail!("--at {} must be a time of at least 0 s", a.at);
     }
@@ -42,7 +45,7 @@ pub fn run(a: &RenderArgs) -> Result<()> {
     let scene = args::load_scene(&a.scene)?;
     let frame = match &scene.grasp {
         Some(g) => {
-            let run = flexloop::regress::simulate_grasp(&scene, g, &mut NoRecorder)
+            let run = flexloop_run::simulate_grasp(&scene, g, &mut NoRecorder)
                 .with_context(|| format!("running {}", a.scene.display()))?;
             let (Some(snapshot), Some(m)) = (&run.hold_snapshot, &run.metrics) else {
                 anyhow::bail!("{}: the run has no picture of its hold", a.scene.display());
@@ -73,16 +76,28 @@ pub fn run(a: &RenderArgs) -> Result<()> {
             frame
         }
     };
-    let renderer = Renderer::new()?;
-    let img = renderer.render(&frame, a.width, a.height)?;
-    img.save_png(&a.out)?;
+    let adapter = draw(&frame, a)?;
     println!(
-        "{}: {}x{} picture on {} written to {}",
+        "{}: {}x{} picture on {adapter} written to {}",
         scene.name,
         a.width,
         a.height,
-        renderer.adapter_name,
         a.out.display()
     );
     Ok(())
+}
+
+/// Draws the frame offscreen and writes the PNG; the graphics adapter's name.
+#[cfg(feature = "render")]
+fn draw(frame: &Frame, a: &RenderArgs) -> Result<String> {
+    let renderer = flexloop_viz::Renderer::new()?;
+    let img = renderer.render(frame, a.width, a.height)?;
+    img.save_png(&a.out)?;
+    Ok(renderer.adapter_name.clone())
+}
+
+/// Without the `render` feature there is no renderer.
+#[cfg(not(feature = "render"))]
+fn draw(_: &Frame, _: &RenderArgs) -> Result<String> {
+    anyhow::bail!("{}", args::missing_feature("render", "the wgpu renderer"))
 }

@@ -4,8 +4,8 @@
 use super::args;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
-use flexloop::rig::transport::{FdTransport, Transport};
-use flexloop::sim::emulator::{emulate, EmulatorReport, EmulatorSettings, FaultPlan};
+use flexloop_rig::transport::{FdTransport, Transport};
+use flexloop_sim::emulator::{emulate, EmulatorReport, EmulatorSettings, FaultPlan};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -115,8 +115,8 @@ pub fn run(a: &RigArgs) -> Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
     let _ = ctrlc::set_handler(move || s.store(true, Ordering::SeqCst));
-    let names = flexloop::regress::emulated_world(&scene)?;
-    let joints: Vec<String> = flexloop::rig::RigPort::joints(&names)
+    let names = flexloop_run::emulated_world(&scene)?;
+    let joints: Vec<String> = flexloop_rig::RigPort::joints(&names)
         .iter()
         .map(|j| j.name.clone())
         .collect();
@@ -130,7 +130,7 @@ pub fn run(a: &RigArgs) -> Result<()> {
             joints.join(", ")
         );
         let mut link = FdTransport::new(master);
-        let rig = flexloop::regress::emulated_world(&scene)?;
+        let rig = flexloop_run::emulated_world(&scene)?;
         let report = emulate(rig, settings, &mut link as &mut dyn Transport, &stop)?;
         print_report(&report);
         drop(slave);
@@ -150,7 +150,7 @@ pub fn run(a: &RigArgs) -> Result<()> {
         eprintln!("host {peer} connected");
         let mut link = FdTransport::new(stream);
         // Every connection finds the rig at its home pose.
-        let rig = flexloop::regress::emulated_world(&scene)?;
+        let rig = flexloop_run::emulated_world(&scene)?;
         let report = emulate(
             rig,
             settings.clone(),

@@ -3,11 +3,11 @@
 use super::args;
 use anyhow::{Context, Result};
 use clap::Args;
-use flexloop::experiment::grasp::{run_grasp, GraspPlan};
-use flexloop::record;
-use flexloop::regress::{run_recorded, with_recorders};
-use flexloop::rig::RigPort;
-use flexloop::sim::GRASP_ROBOTS;
+use flexloop_experiment::grasp::{run_grasp, GraspPlan};
+use flexloop_log as record;
+use flexloop_rig::RigPort;
+use flexloop_run::{run_recorded, with_recorders};
+use flexloop_sim::GRASP_ROBOTS;
 use std::path::PathBuf;
 
 #[derive(Debug, Args)]
@@ -76,7 +76,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
     }
 }
 
-fn report(a: &RunArgs, name: &str, run: &flexloop::experiment::grasp::GraspRun) -> Result<()> {
+fn report(a: &RunArgs, name: &str, run: &flexloop_experiment::grasp::GraspRun) -> Result<()> {
     if let Some(dir) = &a.out {
         record::write_run(dir, name, run)?;
     }

@@ -3,7 +3,7 @@
 use super::args;
 use anyhow::{Context, Result};
 use clap::Args;
-use flexloop::sim::{measure_speed, Simulation};
+use flexloop_sim::{measure_speed, Simulation};
 use std::path::PathBuf;
 
 #[derive(Debug, Args)]
@@ -28,7 +28,7 @@ pub fn run(a: &SpeedArgs) -> Result<()> {
     }
     let scene = args::load_scene(&a.scene)?;
     let report = match &scene.grasp {
-        Some(grasp) => flexloop::regress::grasp_speed(&scene, grasp)
+        Some(grasp) => flexloop_run::grasp_speed(&scene, grasp)
             .with_context(|| format!("running the grasp of {}", a.scene.display()))?,
         None => {
             let mut sim = Simulation::from_scene(&scene)?;

@@ -3,8 +3,8 @@
 use super::args;
 use anyhow::Result;
 use clap::{Args, ValueEnum};
-use flexloop::statics::StiffnessReport;
-use flexloop::statics::{self, SolveOptions, Start, StiffnessMethod};
+use flexloop_model::statics::StiffnessReport;
+use flexloop_model::statics::{self, SolveOptions, Start, StiffnessMethod};
 
 #[derive(Debug, Args)]
 pub struct StiffnessArgs {

@@ -1,8 +1,8 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
-use flexloop::mechanism::Mechanism;
-use flexloop::scene::{self, Scene};
+use flexloop_model::mechanism::Mechanism;
+use flexloop_scene::{self as scene, Scene};
 use std::path::PathBuf;
 
 /// Path of a file under the crate root.
@@ -102,18 +102,18 @@ pub fn trajectory_from(
     m: &Mechanism,
     q: &[f64],
     point: usize,
-    span: flexloop::mechanism::Point,
+    span: flexloop_model::mechanism::Point,
     n: usize,
-) -> Vec<flexloop::mechanism::Point> {
-    let eq = flexloop::statics::solve(
+) -> Vec<flexloop_model::mechanism::Point> {
+    let eq = flexloop_model::statics::solve(
         m,
         q,
-        flexloop::statics::Start::Scratch,
+        flexloop_model::statics::Start::Scratch,
         &[],
         &Default::default(),
     )
     .unwrap();
-    let start = flexloop::mechanism::LoopGeometry::new(&m.spring, eq.tips, &eq.theta)
+    let start = flexloop_model::mechanism::LoopGeometry::new(&m.spring, eq.tips, &eq.theta)
         .point_position(m.control_points[point]);
     (0..n)
         .map(|i| start + span * (i as f64 / (n.max(2) - 1) as f64))

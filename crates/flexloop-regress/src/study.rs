@@ -1,0 +1,327 @@
+//! The disturbance study: every grasp scene held as its protocol holds it, then disturbed in
+//! several ways, so that the two stiffness distributions can be compared under more than the
+//! one tangential pull of the regression scenes.
+//!
+//! Each disturbance changes only the grasp's pull direction or the object's start position;
+//! the plan, the squeeze and the slip criterion stay the scene's. Not built: a torque about the
+//! object's axis (the rig port's pull actuator applies a force only) and a shake.
+
+use crate::summary::{Ordering, StudyRow, Summary};
+use flexloop_experiment::NoRecorder;
+use flexloop_log::RecordError;
+use flexloop_model::mechanism::Point;
+use flexloop_run::simulate_grasp;
+use flexloop_scene::{self as scene, GraspObject, GraspSpec};
+use std::path::PathBuf;
+
+/// A way to disturb a held object.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Disturbance {
+    /// The pull along the pads (+x), the regression scenes' own.
+    Tangential,
+    /// The pull along the squeeze axis (+y), into the upper robot.
+    Normal,
+    /// The pull at 45° between the two.
+    Oblique,
+    /// The tangential pull with the object started 5 mm to the side (+x) of the robots' axis.
+    OffCentre,
+    /// A tangential shake at [`SHAKE_HZ`]: the pull swings through ±its amplitude.
+    Shake,
+    /// A torque about the object's axis (counter-clockwise), reported as the torque over the
+    /// object's half-height.
+    Twist,
+    /// The tangential pull with both distributions closed by force to [`EQUAL_SQUEEZE_N`]
+    /// instead of by the scene's 4 mm push: the comparison at equal squeeze.
+    EqualSqueeze,
+    /// The twist with both distributions closed to [`EQUAL_SQUEEZE_N`].
+    TwistEqualSqueeze,
+}
+
+/// The squeeze both distributions are closed to for [`Disturbance::EqualSqueeze`], N: about
+/// the softer distribution's (ii) position-closed squeeze (1.45-1.55 N in the bundled scenes).
+pub const EQUAL_SQUEEZE_N: f64 = 1.5;
+
+/// The shake's frequency, Hz: half the spring part's lowest mode (about 9 Hz), a hand's shake.
+pub const SHAKE_HZ: f64 = 4.0;
+
+impl Disturbance {
+    /// Every disturbance of the study, in its table's order.
+    pub const ALL: [Disturbance; 8] = [
+        Disturbance::Tangential,
+        Disturbance::Normal,
+        Disturbance::Oblique,
+        Disturbance::OffCentre,
+        Disturbance::Shake,
+        Disturbance::Twist,
+        Disturbance::EqualSqueeze,
+        Disturbance::TwistEqualSqueeze,
+    ];
+
+    /// Its name in tables.
+    pub fn label(self) -> &'static str {
+        match self {
+            Disturbance::Tangential => "tangential pull",
+            Disturbance::Normal => "normal pull",
+            Disturbance::Oblique => "oblique pull (45°)",
+            Disturbance::OffCentre => "tangential, object 5 mm off-centre",
+            Disturbance::Shake => "tangential shake (4 Hz)",
+            Disturbance::Twist => "twist about the axis (torque / half-height)",
+            Disturbance::EqualSqueeze => "tangential, both closed to 1.5 N squeeze",
+            Disturbance::TwistEqualSqueeze => "twist, both closed to 1.5 N squeeze",
+        }
+    }
+
+    /// `spec` disturbed this way.
+    pub fn apply(self, spec: &GraspSpec) -> GraspSpec {
+        let mut out = spec.clone();
+        match self {
+            Disturbance::Tangential => out.pull_direction = Point::new(1.0, 0.0),
+            Disturbance::Normal => out.pull_direction = Point::new(0.0, 1.0),
+            Disturbance::Oblique => {
+                out.pull_direction = Point::new(1.0, 1.0) / std::f64::consts::SQRT_2
+            }
+            Disturbance::OffCentre => {
+                out.pull_direction = Point::new(1.0, 0.0);
+                out.object_offset += Point::new(0.005, 0.0);
+            }
+            Disturbance::Shake => {
+                out.pull_direction = Point::new(1.0, 0.0);
+                out.pull_shake_hz = SHAKE_HZ;
+            }
+            Disturbance::Twist => out.pull_twist = true,
+            Disturbance::EqualSqueeze => {
+                out.pull_direction = Point::new(1.0, 0.0);
+                out.squeeze_force = Some(EQUAL_SQUEEZE_N);
+            }
+            Disturbance::TwistEqualSqueeze => {
+                out.pull_twist = true;
+                out.squeeze_force = Some(EQUAL_SQUEEZE_N);
+            }
+        }
+        out
+    }
+}
+
+/// The distribution the paper finds holds `object` better: (i), the stiff centre, presses into
+/// the soft sponge; (ii), softer at the centre and stiff outside, lets the shape follow the
+/// rigid octagon's faces.
+pub fn paper_better(object: &str) -> &'static str {
+    match object {
+        "sponge" => "i",
+        _ => "ii",
+    }
+}
+
+/// The object's size in spring-link lengths (`link` m): the octagon's face, the sponge's side.
+pub fn size_in_links(spec: &GraspSpec, link: f64) -> f64 {
+    match spec.object {
+        GraspObject::Octagon { circumradius, .. } => {
+            2.0 * circumradius * (std::f64::consts::PI / 8.0).sin() / link
+        }
+        GraspObject::Sponge(s) => s.side / link,
+    }
+}
+
+/// `spec` with its object scaled to `size` spring-link lengths (`link` m) at the same density,
+/// and the robots' ground lines moved so that the faces stay where the plan holds the centre
+/// control points.
+pub fn resized(spec: &GraspSpec, size: f64, link: f64) -> GraspSpec {
+    let mut out = spec.clone();
+    let scale = size / size_in_links(spec, link);
+    match &mut out.object {
+        GraspObject::Octagon {
+            circumradius, mass, ..
+        } => {
+            *circumradius *= scale;
+            *mass *= scale * scale;
+        }
+        GraspObject::Sponge(s) => s.side *= scale,
+    }
+    out.gap += 2.0 * (out.half_height() - spec.half_height());
+    out
+}
+
+/// Sizes of the size study, in spring-link lengths.
+pub const SIZES_IN_LINKS: [f64; 6] = [0.5, 0.75, 1.0, 1.25, 1.5, 2.0];
+
+/// Every grasp scene of `files` with its object at every size of [`SIZES_IN_LINKS`] (the
+/// spring part's first link is the unit), under the tangential pull; rows in scene, then size
+/// order.
+pub fn size_study(files: &[PathBuf], jobs: usize) -> Vec<StudyRow> {
+    let work: Vec<(usize, Variant)> = (0..files.len())
+        .flat_map(|i| {
+            SIZES_IN_LINKS
+                .into_iter()
+                .map(move |size| (i, Variant::Size(size)))
+        })
+        .collect();
+    run_all(files, &work, jobs)
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Variant {
+    Disturbed(Disturbance),
+    Size(f64),
+}
+
+fn run_all(files: &[PathBuf], work: &[(usize, Variant)], jobs: usize) -> Vec<StudyRow> {
+    super::in_parallel(work, jobs, |&(i, v)| run_one(&files[i], v))
+}
+
+fn run_one(path: &PathBuf, v: Variant) -> StudyRow {
+    let stem = path
+        .file_stem()
+        .map_or("?".into(), |s| s.to_string_lossy().into_owned());
+    let mut row = StudyRow {
+        scene: stem,
+        object: String::new(),
+        distribution: String::new(),
+        disturbance: match v {
+            Variant::Disturbed(d) => d.label().into(),
+            Variant::Size(size) => format!(
+                "{}, {size:.2} spring links",
+                Disturbance::Tangential.label()
+            ),
+        },
+        size_in_links: f64::NAN,
+        error: None,
+        metrics: None,
+    };
+    let scene = match scene::load(path) {
+        Ok(s) => s,
+        Err(e) => {
+            row.error = Some(e.to_string());
+            return row;
+        }
+    };
+    row.scene.clone_from(&scene.name);
+    let Some(spec) = scene.grasp.clone() else {
+        row.error = Some(format!("{}: no [grasp] section", path.display()));
+        return row;
+    };
+    row.object = spec.object.kind().into();
+    row.distribution.clone_from(&spec.distribution);
+    let link = scene.mechanism.spring.link_lengths[0];
+    let mut scene = scene;
+    let disturbed = match v {
+        Variant::Disturbed(d) => d.apply(&spec),
+        Variant::Size(size) => {
+            let resized = resized(&spec, size, link);
+            // A smaller sponge's lattice is stiffer per node mass (its highest frequency goes
+            // as 1/side), and it is integrated explicitly: the step shrinks with the side, the
+            // control loop still ticking with every step.
+            if let (GraspObject::Sponge(a), GraspObject::Sponge(b)) =
+                (&resized.object, &spec.object)
+            {
+                let scale = a.side / b.side;
+                if scale < 1.0 {
+                    scene.simulation.timestep *= scale;
+                    scene.control_rate /= scale;
+                }
+            }
+            Disturbance::Tangential.apply(&resized)
+        }
+    };
+    row.size_in_links = size_in_links(&disturbed, link);
+    match simulate_grasp(&scene, &disturbed, &mut NoRecorder) {
+        Ok(run) => row.metrics = run.metrics,
+        Err(e) => row.error = Some(format!("{}: {e}", path.display())),
+    }
+    row
+}
+
+/// Every grasp scene of `files` under every [`Disturbance`], on `jobs` threads; rows in scene,
+/// then disturbance order.
+pub fn disturbance_study(files: &[PathBuf], jobs: usize) -> Vec<StudyRow> {
+    let work: Vec<(usize, Variant)> = (0..files.len())
+        .flat_map(|i| {
+            Disturbance::ALL
+                .into_iter()
+                .map(move |d| (i, Variant::Disturbed(d)))
+        })
+        .collect();
+    run_all(files, &work, jobs)
+}
+
+/// Per object and disturbance, the distributions' margins and which bore more.
+pub fn orderings(rows: &[StudyRow]) -> Vec<Ordering> {
+    let mut out: Vec<Ordering> = Vec::new();
+    for r in rows {
+        let Some(m) = &r.metrics else { continue };
+        let margin = if m.held { m.grasp_margin_n } else { 0.0 };
+        match out
+            .iter_mut()
+            .find(|o| o.object == r.object && o.disturbance == r.disturbance)
+        {
+            Some(o) => o.margins.push((r.distribution.clone(), margin)),
+            None => out.push(Ordering {
+                object: r.object.clone(),
+                disturbance: r.disturbance.clone(),
+                margins: vec![(r.distribution.clone(), margin)],
+                better: String::new(),
+                paper: paper_better(&r.object).into(),
+            }),
+        }
+    }
+    for o in &mut out {
+        let best = o
+            .margins
+            .iter()
+            .map(|m| m.1)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let at_best: Vec<&String> = o
+            .margins
+            .iter()
+            .filter(|m| m.1 == best)
+            .map(|m| &m.0)
+            .collect();
+        o.better = match at_best.as_slice() {
+            [one] => (*one).clone(),
+            _ => "tie".into(),
+        };
+    }
+    out
+}
+
+/// Both studies of a suite's scenes, with their orderings.
+#[derive(Debug, Clone)]
+pub struct Studies {
+    /// [`disturbance_study`]'s rows.
+    pub disturbances: Vec<StudyRow>,
+    /// Their orderings.
+    pub disturbance_orderings: Vec<Ordering>,
+    /// [`size_study`]'s rows.
+    pub sizes: Vec<StudyRow>,
+    /// Their orderings.
+    pub size_orderings: Vec<Ordering>,
+}
+
+impl Studies {
+    /// Runs both studies over `files` on `jobs` threads.
+    pub fn run(files: &[PathBuf], jobs: usize) -> Studies {
+        let disturbances = disturbance_study(files, jobs);
+        let sizes = size_study(files, jobs);
+        Studies {
+            disturbance_orderings: orderings(&disturbances),
+            size_orderings: orderings(&sizes),
+            disturbances,
+            sizes,
+        }
+    }
+
+    /// Writes `dir/study.json`, `dir/sizes.json`, and `dir/report.html` for `summary` with the
+    /// studies' tables first.
+    pub fn write(&self, dir: &std::path::Path, summary: &Summary) -> Result<(), RecordError> {
+        flexloop_log::write_json(&dir.join("study.json"), &self.disturbances)?;
+        flexloop_log::write_json(&dir.join("sizes.json"), &self.sizes)?;
+        flexloop_log::write_atomically(
+            &dir.join("report.html"),
+            crate::report::report_html_with_studies(
+                summary,
+                Some((&self.disturbances, &self.disturbance_orderings)),
+                Some((&self.sizes, &self.size_orderings)),
+            )
+            .as_bytes(),
+        )
+    }
+}

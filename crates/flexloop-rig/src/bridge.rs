@@ -1,0 +1,585 @@
+//! The hardware bridge: the rig port over the rig protocol (`docs/rig-protocol.md`), on TCP or
+//! a serial port. The experiments drive it exactly as they drive the model or the simulation.
+//!
+//! Safety, on the host:
+//! - every command is checked against the scene's joint, speed and torque limits before anything
+//!   is sent (refused, never clamped);
+//! - a watchdog on the monotonic clock: each command must be answered within the control
+//!   period; after `missed_replies` periods in a row without an answer the state is stale, the
+//!   motors are disabled and the run ends with [`RigError::Timeout`];
+//! - an emergency stop (also from Ctrl-C through [`RigBridge::stop_flag`]) is sent at once and
+//!   latches until [`RigPort::rearm`];
+//! - corrupt frames are counted and dropped, never acted on;
+//! - the rig's version, joint count, joint names and encoder resolution must match the scene,
+//!   or it is not configured.
+
+use super::protocol::{
+    self, kind, FrameSplitter, JointName, Message, PerJoint, PerRobot, TrackedPoints, WireJoint,
+    PROTOCOL_VERSION,
+};
+use super::transport::{RigAddress, Transport};
+use super::{
+    check_command, Backend, Clock, ClockKind, ForceGauge, JointCommand, JointInfo, JointReading,
+    JointState, Lifecycle, LifecycleState, MonotonicClock, PointTracker, PullActuator, RigError,
+    RigPort, WorldObserver,
+};
+use flexloop_model::mechanism::{DriveModel, Point};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// Settings of the bridge.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BridgeSettings {
+    /// Periods in a row without an answer after which the state is stale and the motors are
+    /// disabled (3: 3 ms at 1 kHz).
+    pub missed_replies: u32,
+    /// How long the rig waits for a valid frame before it zeroes its outputs, ms (10).
+    pub rig_watchdog_ms: u16,
+    /// How long a handshake or an acknowledgement may take, s (1).
+    pub handshake_timeout: f64,
+    /// Joint torque per ampere of motor current: torque constant × gear ratio × efficiency,
+    /// N·m/A.
+    pub joint_torque_per_amp: f64,
+}
+
+impl BridgeSettings {
+    /// The defaults, with the torque per ampere of `drive`.
+    pub fn for_drive(drive: &DriveModel) -> Self {
+        BridgeSettings {
+            missed_replies: 3,
+            rig_watchdog_ms: 10,
+            handshake_timeout: 1.0,
+            joint_torque_per_amp: drive.joint_torque_per_amp(),
+        }
+    }
+}
+
+/// What the bridge has counted.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct BridgeStats {
+    /// Frames sent.
+    pub sent: u64,
+    /// Valid frames received.
+    pub received: u64,
+    /// Frames dropped for a bad CRC or a malformed body.
+    pub corrupt: u64,
+    /// Commands that got no answer within their period.
+    pub missed: u64,
+    /// Longest run of unanswered periods.
+    pub longest_gap: u32,
+    /// Round trips from a command to its answer, s.
+    pub round_trips: Vec<f64>,
+}
+
+/// The last `STATE`: rig time (µs), the joints, the tracked points (µm).
+type WireState = (u64, PerJoint<WireJoint>, PerRobot<TrackedPoints>);
+
+/// The rig port over the rig protocol.
+pub struct RigBridge {
+    address: RigAddress,
+    link: Box<dyn Transport>,
+    splitter: FrameSplitter,
+    inbox: Vec<(u32, Message)>,
+    joints: Vec<JointInfo>,
+    counts_per_rev: u32,
+    settings: BridgeSettings,
+    lifecycle: LifecycleState,
+    clock: MonotonicClock,
+    period: f64,
+    deadline: Option<Instant>,
+    seq: u32,
+    pending: Option<(u32, Instant)>,
+    last_answer: Instant,
+    missed_in_row: u32,
+    state: Option<WireState>,
+    readings: u64,
+    targets: Vec<f64>,
+    tracker: bool,
+    stop: Arc<AtomicBool>,
+    stats: BridgeStats,
+    faults: Vec<(usize, super::FaultKind)>,
+}
+
+impl RigBridge {
+    /// Connects to the rig at `address` for the scene's `joints` and `drive`.
+    pub fn connect(
+        address: &RigAddress,
+        joints: Vec<JointInfo>,
+        drive: &DriveModel,
+        settings: BridgeSettings,
+    ) -> Result<Self, RigError> {
+        let link = super::transport::open(address).map_err(|e| RigError::Unreachable {
+            address: address.to_string(),
+            reason: e.to_string(),
+        })?;
+        Ok(Self::over(address.clone(), link, joints, drive, settings))
+    }
+
+    /// The bridge over an open transport.
+    pub fn over(
+        address: RigAddress,
+        link: Box<dyn Transport>,
+        joints: Vec<JointInfo>,
+        drive: &DriveModel,
+        settings: BridgeSettings,
+    ) -> Self {
+        let n = joints.len();
+        RigBridge {
+            address,
+            link,
+            splitter: FrameSplitter::default(),
+            inbox: Vec::new(),
+            joints,
+            counts_per_rev: drive.counts_per_joint_turn().round() as u32,
+            settings,
+            lifecycle: LifecycleState::default(),
+            clock: MonotonicClock::default(),
+            period: 1e-3,
+            deadline: None,
+            seq: 0,
+            pending: None,
+            last_answer: Instant::now(),
+            missed_in_row: 0,
+            state: None,
+            readings: 0,
+            targets: vec![0.0; n],
+            tracker: false,
+            stop: Arc::new(AtomicBool::new(false)),
+            stats: BridgeStats::default(),
+            faults: Vec::new(),
+        }
+    }
+
+    /// A flag that, once set (by a Ctrl-C handler, say), emergency-stops the rig at the next
+    /// command or tick.
+    pub fn stop_flag(&self) -> Arc<AtomicBool> {
+        self.stop.clone()
+    }
+
+    /// What the bridge has counted.
+    pub fn stats(&self) -> &BridgeStats {
+        &self.stats
+    }
+
+    /// Where the rig is.
+    pub fn address(&self) -> &RigAddress {
+        &self.address
+    }
+
+    fn resolution(&self) -> f64 {
+        std::f64::consts::TAU / self.counts_per_rev as f64
+    }
+
+    fn send(&mut self, msg: &Message) -> Result<u32, RigError> {
+        self.seq = self.seq.wrapping_add(1);
+        let mut frame = [0u8; protocol::MAX_WIRE];
+        // A frame buffer of MAX_WIRE bytes holds every message, and the host builds its
+        // commands with one entry per joint, so encoding cannot fail here.
+        let n = protocol::encode(self.seq, msg, &mut frame).map_err(|_| RigError::JointCount {
+            got: self.joints.len(),
+            expected: protocol::MAX_JOINTS,
+        })?;
+        self.link
+            .send(&frame[..n])
+            .map_err(|_| RigError::LinkLost)?;
+        self.stats.sent += 1;
+        Ok(self.seq)
+    }
+
+    /// Reads frames until `until`, keeping the valid ones; corrupt ones are counted and dropped.
+    fn receive(&mut self, until: Instant) -> Result<(), RigError> {
+        let mut buf = [0u8; 2048];
+        loop {
+            let now = Instant::now();
+            let wait = until.saturating_duration_since(now);
+            let n = self
+                .link
+                .recv(&mut buf, wait)
+                .map_err(|_| RigError::LinkLost)?;
+            let (mut good, mut bad) = (Vec::new(), 0u64);
+            self.splitter
+                .feed(&buf[..n], |f| match protocol::decode(f) {
+                    Ok(m) => good.push(m),
+                    Err(_) => bad += 1,
+                });
+            self.stats.corrupt += bad;
+            self.stats.received += good.len() as u64;
+            for (seq, m) in good {
+                if let Message::Fault { joint, fault, .. } = m {
+                    self.faults.push((joint as usize, fault));
+                }
+                self.inbox.push((seq, m));
+            }
+            if n == 0 || !self.inbox.is_empty() || Instant::now() >= until {
+                return Ok(());
+            }
+        }
+    }
+
+    /// Waits for the answer (`ACK`, `NACK` or, for `want_state`, a `STATE`) to message `seq`.
+    fn await_answer(&mut self, seq: u32, kind_sent: u8) -> Result<Message, RigError> {
+        let until = Instant::now() + Duration::from_secs_f64(self.settings.handshake_timeout);
+        loop {
+            if let Some(i) = self.inbox.iter().position(|(_, m)| match m {
+                Message::Ack { seq: s, .. } | Message::Nack { seq: s, .. } => *s == seq,
+                Message::State { answers, .. } => *answers == seq,
+                Message::HelloReply { .. } => kind_sent == kind::HELLO,
+                _ => false,
+            }) {
+                return Ok(self.inbox.remove(i).1);
+            }
+            self.inbox.clear();
+            if Instant::now() >= until {
+                return Err(RigError::Timeout {
+                    waited_s: self.settings.handshake_timeout,
+                });
+            }
+            self.receive(until)?;
+        }
+    }
+
+    /// Sends a lifecycle message and expects its `ACK`.
+    fn request(&mut self, msg: Message, action: &'static str) -> Result<(), RigError> {
+        let k = msg.kind();
+        let seq = self.send(&msg)?;
+        match self.await_answer(seq, k)? {
+            Message::Ack { .. } => Ok(()),
+            Message::Nack { reason, .. } => Err(RigError::Refused { action, reason }),
+            _ => Err(RigError::Refused {
+                action,
+                reason: protocol::Refusal::UnknownMessage,
+            }),
+        }
+    }
+
+    fn check_stop(&mut self) -> Result<(), RigError> {
+        if self.stop.load(Ordering::SeqCst) && self.lifecycle.get() != Lifecycle::EmergencyStopped {
+            self.emergency_stop();
+        }
+        if self.lifecycle.get() == Lifecycle::EmergencyStopped {
+            return Err(RigError::EmergencyStopped);
+        }
+        Ok(())
+    }
+
+    fn take_state(&mut self, m: Message) {
+        if let Message::State {
+            rig_time_us,
+            joints,
+            tracked,
+            ..
+        } = m
+        {
+            self.state = Some((rig_time_us, joints, tracked));
+        }
+    }
+
+    /// A fault the rig reported, as an error naming the joint.
+    fn fault(&mut self) -> Result<(), RigError> {
+        if let Some((j, kind)) = self.faults.first().copied() {
+            self.faults.clear();
+            let joint = self
+                .joints
+                .get(j)
+                .map_or_else(|| format!("#{j}"), |i| i.name.clone());
+            return Err(RigError::Fault { joint, kind });
+        }
+        Ok(())
+    }
+}
+
+impl Clock for RigBridge {
+    fn now(&self) -> f64 {
+        self.clock.now()
+    }
+    fn clock_kind(&self) -> ClockKind {
+        ClockKind::Monotonic
+    }
+}
+
+impl RigPort for RigBridge {
+    fn joints(&self) -> &[JointInfo] {
+        &self.joints
+    }
+    fn backend(&self) -> Backend {
+        Backend::Rig
+    }
+    fn lifecycle(&self) -> Lifecycle {
+        self.lifecycle.get()
+    }
+
+    fn configure(&mut self) -> Result<(), RigError> {
+        super::transport::precise_timers();
+        if self.lifecycle.get() != Lifecycle::Unconfigured {
+            return self.lifecycle.configure();
+        }
+        let seq = self.send(&Message::Hello {
+            version: PROTOCOL_VERSION,
+        })?;
+        let Message::HelloReply {
+            version,
+            counts_per_rev,
+            period_us,
+            capabilities,
+            joints,
+        } = self.await_answer(seq, kind::HELLO)?
+        else {
+            return Err(RigError::Mismatch {
+                what: "handshake",
+                rig: "no HELLO_REPLY".into(),
+                scene: "HELLO_REPLY".into(),
+            });
+        };
+        let names: Vec<&str> = self.joints.iter().map(|j| j.name.as_str()).collect();
+        let mismatch = if version != PROTOCOL_VERSION {
+            Some((
+                "protocol version",
+                version.to_string(),
+                PROTOCOL_VERSION.to_string(),
+            ))
+        } else if joints.len() != names.len() {
+            Some((
+                "joint count",
+                joints.len().to_string(),
+                names.len().to_string(),
+            ))
+        } else if joints
+            .iter()
+            .map(JointName::as_str)
+            .ne(names.iter().copied())
+        {
+            Some(("joint names", joints.join(", "), names.join(", ")))
+        } else if counts_per_rev != self.counts_per_rev {
+            Some((
+                "encoder counts per joint turn",
+                counts_per_rev.to_string(),
+                self.counts_per_rev.to_string(),
+            ))
+        } else if period_us == 0 {
+            Some(("control period", "0 µs".into(), "more than 0 µs".into()))
+        } else {
+            None
+        };
+        if let Some((what, rig, scene)) = mismatch {
+            return Err(RigError::Mismatch { what, rig, scene });
+        }
+        self.period = period_us as f64 * 1e-6;
+        self.tracker = capabilities & 1 != 0;
+        self.request(
+            Message::Configure {
+                period_us,
+                watchdog_ms: self.settings.rig_watchdog_ms,
+            },
+            "configure",
+        )?;
+        self.lifecycle.configure()
+    }
+
+    fn activate(&mut self) -> Result<(), RigError> {
+        self.check_stop()?;
+        if self.lifecycle.get() != Lifecycle::Inactive {
+            return self.lifecycle.activate();
+        }
+        self.request(Message::Enable, "enable the motors")?;
+        self.missed_in_row = 0;
+        self.deadline = None;
+        self.lifecycle.activate()
+    }
+
+    fn deactivate(&mut self) -> Result<(), RigError> {
+        self.lifecycle.deactivate()?;
+        self.request(Message::Disable, "disable the motors")
+    }
+
+    fn shutdown(&mut self) -> Result<(), RigError> {
+        if self.lifecycle.get() == Lifecycle::Active {
+            let _ = self.request(Message::Disable, "disable the motors");
+        }
+        self.lifecycle.shutdown();
+        Ok(())
+    }
+
+    fn emergency_stop(&mut self) {
+        // Sent at once and not waited for: the rig stops on the frame itself.
+        let _ = self.send(&Message::EmergencyStop);
+        self.lifecycle.emergency_stop();
+        self.pending = None;
+    }
+
+    fn rearm(&mut self) -> Result<(), RigError> {
+        self.stop.store(false, Ordering::SeqCst);
+        if self.lifecycle.get() != Lifecycle::EmergencyStopped {
+            return self.lifecycle.rearm();
+        }
+        self.request(Message::Rearm, "re-arm")?;
+        self.lifecycle.rearm()
+    }
+
+    fn write(&mut self, cmd: &JointCommand) -> Result<(), RigError> {
+        self.check_stop()?;
+        self.lifecycle.require_active("write a command")?;
+        check_command(&self.joints, cmd)?;
+        let res = self.resolution();
+        let counts = |v: f64| (v / res).round() as i32;
+        let too_many = |_| RigError::JointCount {
+            got: cmd.targets.len(),
+            expected: protocol::MAX_JOINTS,
+        };
+        let msg = Message::Command {
+            targets: PerJoint::try_from_iter(cmd.targets.iter().map(|&t| counts(t)))
+                .map_err(too_many)?,
+            velocities: cmd
+                .velocities
+                .as_ref()
+                .map(|v| PerJoint::try_from_iter(v.iter().map(|&x| counts(x))))
+                .transpose()
+                .map_err(too_many)?,
+            torques: cmd
+                .torques
+                .as_ref()
+                .map(|t| PerJoint::try_from_iter(t.iter().map(|&x| (x * 1e3).round() as i16)))
+                .transpose()
+                .map_err(too_many)?,
+        };
+        let seq = self.send(&msg)?;
+        self.pending = Some((seq, Instant::now()));
+        self.targets.clone_from(&cmd.targets);
+        Ok(())
+    }
+
+    fn read(&mut self) -> Result<JointState, RigError> {
+        if self.state.is_none() {
+            // Before the first tick: ask.
+            let seq = self.send(&Message::Heartbeat)?;
+            let m = self.await_answer(seq, kind::HEARTBEAT)?;
+            self.take_state(m);
+            if self.state.is_none() {
+                return Err(RigError::Timeout {
+                    waited_s: self.settings.handshake_timeout,
+                });
+            }
+            let (_, joints, _) = self.state.as_ref().expect("just read");
+            let res = self.resolution();
+            self.targets = joints.iter().map(|j| j.position as f64 * res).collect();
+        }
+        let (rig_us, wire, _) = self.state.as_ref().expect("a state");
+        let res = self.resolution();
+        let per_amp = self.settings.joint_torque_per_amp;
+        let joints = wire
+            .iter()
+            .zip(&self.targets)
+            .map(|(j, &target)| JointReading {
+                target,
+                position: j.position as f64 * res,
+                velocity: j.velocity as f64 * res,
+                effort: j.current_ma as f64 * 1e-3 * per_amp,
+                saturated: j.saturated,
+                fault: j.fault,
+            })
+            .collect();
+        let state = JointState {
+            seq: self.readings,
+            host_time: self.clock.now(),
+            rig_time: *rig_us as f64 * 1e-6,
+            joints,
+        };
+        self.readings += 1;
+        Ok(state)
+    }
+
+    fn tick(&mut self) -> Result<(), RigError> {
+        self.check_stop()?;
+        let now = Instant::now();
+        let period = Duration::from_secs_f64(self.period);
+        // A fixed-rate schedule: a late tick is caught up by the next ones, so the average rate
+        // holds; only a stall of ten periods starts the schedule again from now.
+        let deadline = match self.deadline {
+            Some(d) if d + 10 * period > now => d + period,
+            _ => now + period,
+        };
+        self.deadline = Some(deadline);
+        let mut answered = self.pending.is_none();
+        while !answered {
+            self.receive(deadline)?;
+            let pending = self.pending.map(|p| p.0);
+            for (_, m) in std::mem::take(&mut self.inbox) {
+                match m {
+                    Message::State { answers, .. } if Some(answers) == pending => {
+                        if let Some((_, sent)) = self.pending.take() {
+                            self.stats.round_trips.push(sent.elapsed().as_secs_f64());
+                        }
+                        self.last_answer = Instant::now();
+                        self.take_state(m);
+                        answered = true;
+                    }
+                    Message::Nack { reason, .. } => {
+                        return Err(RigError::Refused {
+                            action: "take a command",
+                            reason,
+                        })
+                    }
+                    _ => {}
+                }
+            }
+            if Instant::now() >= deadline {
+                break;
+            }
+        }
+        self.fault()?;
+        if answered {
+            self.missed_in_row = 0;
+        } else {
+            self.stats.missed += 1;
+            self.missed_in_row += 1;
+            self.stats.longest_gap = self.stats.longest_gap.max(self.missed_in_row);
+            if self.missed_in_row >= self.settings.missed_replies {
+                // Stale: the motors go off and the run ends.
+                let waited_s = self.last_answer.elapsed().as_secs_f64();
+                let _ = self.send(&Message::Disable);
+                self.lifecycle.deactivate().ok();
+                self.pending = None;
+                return Err(RigError::Timeout { waited_s });
+            }
+        }
+        super::transport::sleep_until(deadline);
+        Ok(())
+    }
+
+    fn period(&self) -> f64 {
+        self.period
+    }
+    fn tracker(&mut self) -> Option<&mut dyn PointTracker> {
+        if self.tracker {
+            Some(self)
+        } else {
+            None
+        }
+    }
+    fn gauge(&mut self) -> Option<&mut dyn ForceGauge> {
+        None
+    }
+    fn pull(&mut self) -> Option<&mut dyn PullActuator> {
+        None
+    }
+    fn observer(&self) -> Option<&dyn WorldObserver> {
+        None
+    }
+}
+
+impl PointTracker for RigBridge {
+    fn control_points(&mut self, robot: usize) -> Result<Vec<Point>, RigError> {
+        let (_, _, tracked) = self
+            .state
+            .as_ref()
+            .ok_or(RigError::NoSensor(super::SensorKind::Tracker))?;
+        Ok(tracked
+            .get(robot)
+            .map(|pts| {
+                pts.iter()
+                    .map(|&(x, y)| Point::new(x as f64 * 1e-6, y as f64 * 1e-6))
+                    .collect()
+            })
+            .unwrap_or_default())
+    }
+}

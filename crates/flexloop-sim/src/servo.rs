@@ -1,0 +1,75 @@
+//! Position servos of the actuated joints, as on the prototype: a PI position loop on the
+//! encoder reading commands a joint velocity, which a velocity loop tracks with a torque limited
+//! to the motor's rating through the gear (`docs/model.md`, §7).
+
+use flexloop_model::mechanism::DriveModel;
+use flexloop_scene::ServoGains;
+
+/// Gains and limits of one position servo.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ServoSettings {
+    /// Proportional gain of the position loop, 1/s.
+    pub position_gain: f64,
+    /// Integral gain of the position loop, 1/s².
+    pub integral_gain: f64,
+    /// Velocity-loop gain (joint torque per unit velocity error), N·m·s/rad.
+    pub velocity_gain: f64,
+    /// Joint torque limit, N·m.
+    pub torque_limit: f64,
+    /// Joint speed limit, rad/s.
+    pub speed_limit: f64,
+}
+
+impl ServoSettings {
+    /// A servo of the scene's gains with the drive's torque and speed limits.
+    pub fn for_drive(drive: &DriveModel, gains: ServoGains) -> Self {
+        ServoSettings {
+            position_gain: gains.position_gain,
+            integral_gain: gains.integral_gain,
+            velocity_gain: gains.velocity_gain,
+            torque_limit: drive.joint_torque_limit(),
+            speed_limit: drive.joint_speed_limit(),
+        }
+    }
+}
+
+/// The state of one servo's position loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Servo {
+    /// Gains and limits.
+    pub settings: ServoSettings,
+    /// Commanded joint angle, rad.
+    pub target: f64,
+    integral: f64,
+}
+
+impl Servo {
+    /// A servo holding `target`.
+    pub fn new(settings: ServoSettings, target: f64) -> Self {
+        Servo {
+            settings,
+            target,
+            integral: 0.0,
+        }
+    }
+
+    /// Starts the integrator at the state that holds `torque` (N·m) without error: the robot
+    /// then starts at rest instead of sagging while the integral builds up.
+    pub fn preload(&mut self, torque: f64) {
+        let s = self.settings;
+        self.integral = torque / (s.velocity_gain * s.integral_gain);
+    }
+
+    /// One control period: from the encoder reading, the joint velocity to command (rad/s),
+    /// limited to the speed limit; the integrator stops while the command saturates.
+    pub fn velocity_command(&mut self, reading: f64, dt: f64) -> f64 {
+        let s = self.settings;
+        let error = self.target - reading;
+        let unclamped = s.position_gain * error + s.integral_gain * (self.integral + error * dt);
+        if unclamped.abs() < s.speed_limit {
+            self.integral += error * dt;
+        }
+        (s.position_gain * error + s.integral_gain * self.integral)
+            .clamp(-s.speed_limit, s.speed_limit)
+    }
+}
