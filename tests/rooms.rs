@@ -122,17 +122,21 @@ fn crates_depend_only_on_the_crates_below_them() {
 fn the_checker_names_an_upward_edge_an_unplaced_crate_and_a_forbidden_one() {
     let graph: BTreeMap<String, BTreeSet<String>> = [
         ("flexloop-model", vec!["flexloop-control"]),
-        ("flexloop-experiment", vec!["flexloop-sim"]),
+        ("flexloop-scene", vec!["flexloop-rig"]),
         ("flexloop-newcomer", vec![]),
         ("flexloop-rig-protocol", vec!["std-only-crate"]),
+        ("flexloop-sim", vec!["flexloop-rig", "flexloop-scene"]),
     ]
     .into_iter()
     .map(|(n, d)| (n.to_string(), d.into_iter().map(String::from).collect()))
     .collect();
     let found = violations(&graph);
+    let said = |text: &str| found.iter().any(|f| f.contains(text));
     assert_eq!(found.len(), 4, "{found:?}");
-    assert!(found[0].contains("flexloop-experiment` uses `flexloop-sim`, which it must not"));
-    assert!(found[1].contains("`flexloop-model` uses `flexloop-control`, above it"));
-    assert!(found[2].contains("`flexloop-newcomer` is not placed"));
-    assert!(found[3].contains("`flexloop-rig-protocol` uses `std-only-crate`"));
+    assert!(said("`flexloop-model` uses `flexloop-control`, above it"));
+    assert!(said(
+        "`flexloop-scene` uses `flexloop-rig`, which it must not know"
+    ));
+    assert!(said("`flexloop-newcomer` is not placed"));
+    assert!(said("`flexloop-rig-protocol` uses `std-only-crate`"));
 }

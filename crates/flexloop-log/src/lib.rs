@@ -6,6 +6,7 @@ pub mod compare;
 mod files;
 pub mod log;
 pub mod read;
+pub mod results;
 
 pub use files::{write_atomically, write_csv, write_json, RecordError};
 pub use log::{LogWriteError, RunLogWriter, SCHEMA_VERSION, UNITS};

@@ -22,7 +22,6 @@
 
 #![no_std]
 #![forbid(unsafe_code)]
-#![warn(missing_docs)]
 
 mod bounded;
 mod cobs;

@@ -2,7 +2,6 @@
 //! emulated) world, and run it through the rig port with its recorders (the run log and, with
 //! the `rerun` feature, a Rerun stream). The CLI, the regression suite and the studies all run
 //! experiments through these functions, so the plan → world → rig sequence is written once.
-#![warn(missing_docs)]
 
 use flexloop_experiment::grasp::{run_grasp, GraspPlan};
 #[cfg(not(feature = "rerun"))]

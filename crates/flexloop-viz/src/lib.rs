@@ -1,7 +1,6 @@
 //! Pictures of runs, made from their snapshots and logs only: frames of plain geometry and their
 //! captions, SVG plots, the offscreen wgpu renderer (feature `render`) and Rerun streaming, live
 //! or to `.rrd` (feature `rerun`).
-#![warn(missing_docs)]
 
 pub mod caption;
 mod error;
