@@ -1,6 +1,8 @@
 //! Scene files: TOML descriptions of a mechanism and its drives, read and validated into the
-//! SI model the rest of flexloop uses. Every error names the file, line and column and says
-//! what would fix it.
+//! SI model the rest of flexloop uses. A scene defines its mechanism itself or names a shared
+//! mechanism file (`[scene] mechanism`) that several scenes use. Every error names the file,
+//! line and column that hold the fault (the scene's, or those of a file it names) and says what
+//! would fix it.
 
 pub mod spec;
 mod world;
@@ -10,7 +12,11 @@ use flexloop_model::mechanism::{
     ActuatorChain, ControlPoint, DriveModel, Mechanism, Placement, Point, SpringPart,
 };
 use nalgebra::{Matrix2, Vector2};
-use spec::{ChainSpec, SceneFile, SpringPartSpec};
+use serde::de::DeserializeOwned;
+use spec::{
+    ActuatorSpec, ChainSpec, MechanismFile, MechanismSpec, SceneFile, SpringPartSpec,
+    DEFAULT_MATERIALS,
+};
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 use thiserror::Error;
@@ -21,7 +27,7 @@ pub use world::{
 };
 
 /// A scene read from a file.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Scene {
     /// Where it was read from.
     pub path: PathBuf,
@@ -31,6 +37,9 @@ pub struct Scene {
     pub description: String,
     /// The robot's mechanism, SI.
     pub mechanism: Mechanism,
+    /// The shared mechanism file its mechanism and drive were read from (`[scene]
+    /// mechanism`); `None` when the scene defines them itself.
+    pub mechanism_file: Option<PathBuf>,
     /// The drive of every actuated joint.
     pub drive: DriveModel,
     /// Planner limits of the `[control]` section.
@@ -51,7 +60,8 @@ pub struct Scene {
     pub expect: Option<toml::Table>,
     /// Rate of the experiments' control loop (`[control] rate_hz`), Hz.
     pub control_rate: f64,
-    /// The scene file's whole text, as read (run logs carry it).
+    /// The scene file's whole text, as read (run logs carry it; a shared mechanism file's text
+    /// is not in it).
     pub text: String,
 }
 
@@ -92,10 +102,29 @@ pub struct Distribution {
     pub request: PlanRequest,
 }
 
+/// A file a scene names besides itself, read relative to the scene file's folder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Part {
+    /// A shared mechanism file, named by `[scene] mechanism`.
+    Mechanism,
+    /// A materials file, named by `[grasp] materials`.
+    Materials,
+}
+
+impl Part {
+    /// The key that names the file.
+    pub fn key(self) -> &'static str {
+        match self {
+            Part::Mechanism => "mechanism",
+            Part::Materials => "materials",
+        }
+    }
+}
+
 /// Why a scene could not be read.
 #[derive(Debug, Error)]
 pub enum SceneError {
-    /// The file could not be read.
+    /// The scene file itself could not be read.
     #[error("{path}: cannot read the scene file: {reason}; check the path")]
     Io {
         /// The file.
@@ -103,10 +132,29 @@ pub enum SceneError {
         /// The I/O error.
         reason: std::io::Error,
     },
-    /// The file's contents are malformed or impossible.
+    /// A file the scene names (its mechanism or materials file) could not be read.
+    #[error("{}", part_message(*.part, .path, .scene, *.line, *.defaulted, .reason))]
+    Part {
+        /// Which file.
+        part: Part,
+        /// Its path, resolved from the scene file's folder.
+        path: PathBuf,
+        /// The scene file that names it.
+        scene: PathBuf,
+        /// 1-based line of the scene that names it (of its section when the path is a default).
+        line: usize,
+        /// 1-based column there.
+        column: usize,
+        /// Whether the scene leaves the key out and the path is its default.
+        defaulted: bool,
+        /// The I/O error.
+        reason: std::io::Error,
+    },
+    /// A file's contents are malformed or impossible: the scene file's, or those of a file it
+    /// names (then `path` is that file).
     #[error("{path}:{line}:{column}: {message}")]
     Invalid {
-        /// The file.
+        /// The file that holds the fault.
         path: PathBuf,
         /// 1-based line.
         line: usize,
@@ -115,6 +163,32 @@ pub enum SceneError {
         /// What is wrong and how to fix it.
         message: String,
     },
+}
+
+/// The message of [`SceneError::Part`]: which file, named where, and how to make it found.
+fn part_message(
+    part: Part,
+    path: &Path,
+    scene: &Path,
+    line: usize,
+    defaulted: bool,
+    reason: &std::io::Error,
+) -> String {
+    let (path, scene) = (path.display(), scene.display());
+    let key = part.key();
+    let named = if defaulted {
+        format!("(the default of `{key}`, which the section at {scene} line {line} leaves out)")
+    } else {
+        format!("named by {scene} line {line}")
+    };
+    if reason.kind() != std::io::ErrorKind::NotFound {
+        return format!(
+            "the {key} file {path} {named} cannot be read: {reason}; make it a readable file"
+        );
+    }
+    format!(
+        "the {key} file {path} {named} does not exist; a scene names its files relative to its own folder: copy the file there at that path (a scene copied elsewhere takes its files along), or set `{key}` to the file's path from the scene's folder or to an absolute path"
+    )
 }
 
 /// Reads and validates a scene file.
@@ -127,54 +201,54 @@ pub fn load(path: impl AsRef<Path>) -> Result<Scene, SceneError> {
     parse(&text, path)
 }
 
-/// Parses and validates scene text; `path` is used in error messages.
+/// Parses and validates scene text; `path` is used in error messages, and the files the scene
+/// names (mechanism, materials) are read relative to its folder.
 pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
     let ctx = Context { text, path };
-    let file: SceneFile = toml::from_str(text).map_err(|e| {
-        let span = e.span().unwrap_or(0..0);
-        ctx.error(span, &with_fix(e.message()))
-    })?;
-    let m = &file.mechanism;
-    let half = 0.5 * m.base_width.0;
-    let left = ctx.chain(&m.left_chain, Point::new(-half, 0.0), "left_chain")?;
-    let right = ctx.chain(&m.right_chain, Point::new(half, 0.0), "right_chain")?;
-    let spring = ctx.spring_part(&m.spring_part)?;
-    let control_points = match &m.control_points {
-        None => (0..spring.free_count())
-            .map(|link| ControlPoint {
-                link,
-                fraction: 0.5,
-            })
-            .collect(),
-        Some(list) => {
-            if list.get_ref().is_empty() {
-                return Err(ctx.error(
-                    list.span(),
-                    "the control point list is empty: give at least one [[mechanism.control_points]] or leave the key out for the midpoint of every spring link",
-                ));
-            }
-            let mut out = Vec::new();
-            for cp in list.get_ref() {
-                let link = *cp.link.get_ref();
-                if link == 0 || link > spring.free_count() {
-                    return Err(ctx.error(
-                        cp.link.span(),
-                        &format!(
-                            "control point on spring link {link}, but the spring part has links 1..={}: name one of them",
-                            spring.free_count()
-                        ),
-                    ));
-                }
-                out.push(ControlPoint {
-                    link: link - 1,
-                    fraction: cp.fraction.0,
-                });
-            }
-            out
-        }
+    let file: SceneFile = ctx.deserialize()?;
+    let (mechanism, drive, mechanism_file) = ctx.mechanism_and_drive(&file)?;
+    let c = &file.control;
+    let tolerance = c.tolerance.0;
+    let distributions = c
+        .distributions
+        .iter()
+        .map(|d| ctx.distribution(d, mechanism.control_points.len(), tolerance))
+        .collect::<Result<Vec<_>, _>>()?;
+    let robots = ctx.robots(&file.robots, mechanism.actuated_joint_count())?;
+    let objects = ctx.objects(&file.objects)?;
+    let grasp = match &file.grasp {
+        Some(g) => Some(ctx.grasp(g, &distributions)?),
+        None => None,
     };
-    let a = &file.actuators;
-    let drive = DriveModel {
+    Ok(Scene {
+        path: path.to_path_buf(),
+        name: file.scene.get_ref().name.clone(),
+        description: file.scene.get_ref().description.clone(),
+        mechanism,
+        mechanism_file,
+        drive,
+        planner_limits: PlannerLimits {
+            stability_margin: c.stability_margin.0,
+            ground_clearance: c.ground_clearance.0,
+            ceiling: None,
+            actuator_torque: Some(c.torque_share.0 * drive.joint_torque_limit()),
+            obstacle: None,
+        },
+        tolerance,
+        distributions,
+        simulation: simulation(&file.simulation),
+        robots,
+        objects,
+        grasp,
+        expect: file.expect.clone(),
+        control_rate: c.rate_hz.0,
+        text: text.to_string(),
+    })
+}
+
+/// The drive model of an `[actuators]` section, SI.
+fn drive(a: &ActuatorSpec) -> DriveModel {
+    DriveModel {
         motor_rated_power: a.motor_rated_power_w.0,
         motor_rated_speed: a.motor_rated_speed_rpm.0 * std::f64::consts::TAU / 60.0,
         gear_ratio: a.gear_ratio.0,
@@ -183,16 +257,12 @@ pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
         encoder_quadrature: a.encoder_quadrature.0,
         motor_rotor_inertia: a.motor_rotor_inertia_kg_m2.0,
         motor_torque_constant: a.motor_torque_constant_nm_per_a.0,
-    };
-    let c = &file.control;
-    let tolerance = c.tolerance.0;
-    let distributions = c
-        .distributions
-        .iter()
-        .map(|d| ctx.distribution(d, control_points.len(), tolerance))
-        .collect::<Result<Vec<_>, _>>()?;
-    let sim = &file.simulation;
-    let simulation = SimSettings {
+    }
+}
+
+/// The simulation settings of a `[simulation]` section.
+fn simulation(sim: &spec::SimulationSpec) -> SimSettings {
+    SimSettings {
         timestep: sim.timestep.0,
         solver_iterations: sim.substeps.0 as usize,
         pgs_iterations: sim.pgs_iterations.0 as usize,
@@ -205,104 +275,19 @@ pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
             velocity_gain: sim.servo_velocity_gain.0,
         },
         ..SimSettings::default()
-    };
-    let nq = left.joint_count() + right.joint_count();
-    let mut robots = Vec::new();
-    for r in &file.robots {
-        if r.q_deg.get_ref().len() != nq {
-            return Err(ctx.error(
-                r.q_deg.span(),
-                &format!(
-                    "robot `{}` lists {} actuator angles but the mechanism has {nq} actuated joints: give one per joint, left chain first",
-                    r.name,
-                    r.q_deg.get_ref().len()
-                ),
-            ));
-        }
-        robots.push(RobotPlacement {
-            name: r.name.clone(),
-            placement: Placement {
-                origin: Point::new(r.origin[0].0, r.origin[1].0),
-                angle: r.angle_deg.0.to_radians(),
-            },
-            q: r.q_deg.get_ref().iter().map(|v| v.0.to_radians()).collect(),
-        });
     }
-    let mut objects = Vec::new();
-    for o in &file.objects {
-        let shape = match o.shape.get_ref() {
-            spec::ShapeSpec::Box { size } => ObjectShape::Box {
-                width: size[0].0,
-                height: size[1].0,
-            },
-            spec::ShapeSpec::RegularPolygon {
-                sides,
-                circumradius,
-            } => {
-                if sides.0 < 3 {
-                    return Err(ctx.error(
-                        o.shape.span(),
-                        &format!(
-                            "object `{}`: a polygon needs at least 3 sides, got {}",
-                            o.name, sides.0
-                        ),
-                    ));
-                }
-                ObjectShape::RegularPolygon {
-                    sides: sides.0 as usize,
-                    circumradius: circumradius.0,
-                }
-            }
-        };
-        objects.push(ObjectPlacement {
-            name: o.name.clone(),
-            shape,
-            position: Point::new(o.position[0].0, o.position[1].0),
-            angle: o.angle_deg.0.to_radians(),
-            mass: o.mass.0,
-            friction: o.friction.0,
-        });
-    }
-    let grasp = match &file.grasp {
-        Some(g) => Some(ctx.grasp(g, &distributions)?),
-        None => None,
-    };
-    Ok(Scene {
-        path: path.to_path_buf(),
-        name: file.scene.name,
-        description: file.scene.description,
-        mechanism: Mechanism {
-            left,
-            right,
-            spring,
-            control_points,
-        },
-        drive,
-        planner_limits: PlannerLimits {
-            stability_margin: c.stability_margin.0,
-            ground_clearance: c.ground_clearance.0,
-            ceiling: None,
-            actuator_torque: Some(c.torque_share.0 * drive.joint_torque_limit()),
-            obstacle: None,
-        },
-        tolerance,
-        distributions,
-        simulation,
-        robots,
-        objects,
-        grasp,
-        expect: file.expect.clone(),
-        control_rate: c.rate_hz.0,
-        text: text.to_string(),
-    })
 }
 
 /// Adds the usual fix to serde's messages.
 fn with_fix(message: &str) -> String {
-    let fix = if message.starts_with("unknown field") {
-        "; remove or rename the key (the README's scene format lists every key)"
+    let fix = if message.starts_with("invalid type: string")
+        && message.contains("expected struct MechanismSpec")
+    {
+        "; a shared mechanism file is named under [scene], as `mechanism = \"PATH\"` (docs/scenes.md)"
+    } else if message.starts_with("unknown field") {
+        "; remove or rename the key (docs/scenes.md lists every key)"
     } else if message.starts_with("missing field") {
-        "; add the key (the README's scene format lists every key)"
+        "; add the key (docs/scenes.md lists every key)"
     } else if message.starts_with("invalid type") || message.starts_with("invalid value") {
         "; write a value of the expected type"
     } else {
@@ -317,13 +302,18 @@ struct Context<'a> {
 }
 
 impl Context<'_> {
-    fn error(&self, span: Range<usize>, message: &str) -> SceneError {
-        let start = span.start.min(self.text.len());
+    /// 1-based line and column of a byte offset into the text.
+    fn position(&self, offset: usize) -> (usize, usize) {
+        let start = offset.min(self.text.len());
         let before = &self.text[..start];
         let line = before.matches('\n').count() + 1;
         let line_start = before.rfind('\n').map_or(0, |i| i + 1);
-        let column = self.text[line_start..start].chars().count() + 1;
-        let source_line = self.text[line_start..].lines().next().unwrap_or("").trim();
+        (line, self.text[line_start..start].chars().count() + 1)
+    }
+
+    fn error(&self, span: Range<usize>, message: &str) -> SceneError {
+        let (line, column) = self.position(span.start);
+        let source_line = self.text.lines().nth(line - 1).unwrap_or("").trim();
         let message = if source_line.is_empty() {
             message.to_string()
         } else {
@@ -337,24 +327,224 @@ impl Context<'_> {
         }
     }
 
+    /// The text as `T`, a fault reported at its place in the text.
+    fn deserialize<T: DeserializeOwned>(&self) -> Result<T, SceneError> {
+        toml::from_str(self.text).map_err(|e| {
+            let span = e.span().unwrap_or(0..0);
+            self.error(span, &with_fix(e.message()))
+        })
+    }
+
+    /// Reads a file the scene names at `span` (or whose default path applies, for the section
+    /// at `span`), relative to the scene file's folder; returns its path and text.
+    fn read_part(
+        &self,
+        part: Part,
+        name: &str,
+        span: Range<usize>,
+        defaulted: bool,
+    ) -> Result<(PathBuf, String), SceneError> {
+        let path = self.path.parent().unwrap_or(Path::new(".")).join(name);
+        match std::fs::read_to_string(&path) {
+            Ok(text) => Ok((path, text)),
+            Err(reason) => {
+                let (line, column) = self.position(span.start);
+                Err(SceneError::Part {
+                    part,
+                    path,
+                    scene: self.path.to_path_buf(),
+                    line,
+                    column,
+                    defaulted,
+                    reason,
+                })
+            }
+        }
+    }
+
+    /// The scene's mechanism and drive, from the shared mechanism file it names or from its
+    /// own `[mechanism]` and `[actuators]`, and the shared file's path if it names one.
+    fn mechanism_and_drive(
+        &self,
+        file: &SceneFile,
+    ) -> Result<(Mechanism, DriveModel, Option<PathBuf>), SceneError> {
+        let inline_drive = || match &file.actuators {
+            Some(a) => drive(a.get_ref()),
+            None => drive(&ActuatorSpec::default()),
+        };
+        let Some(named) = &file.scene.get_ref().mechanism else {
+            return match &file.mechanism {
+                Some(m) => Ok((self.mechanism(m.get_ref())?, inline_drive(), None)),
+                None => Err(self.error(
+                    file.scene.span(),
+                    "the scene has no mechanism: name a shared mechanism file under [scene] (`mechanism = \"mechanisms/prototype-10r.toml\"`, relative to the scene's folder) or write a [mechanism] section",
+                )),
+            };
+        };
+        let inline = [
+            file.mechanism.as_ref().map(|m| (m.span(), "[mechanism]")),
+            file.actuators.as_ref().map(|a| (a.span(), "[actuators]")),
+        ];
+        if let Some((span, section)) = inline.into_iter().flatten().next() {
+            let (key_line, _) = self.position(named.span().start);
+            return Err(self.error(
+                span,
+                &format!(
+                    "{section} is defined here, but line {key_line} names the shared mechanism file `{}`, which holds the scene's [mechanism] and [actuators]: keep one, either delete this scene's [mechanism] and [actuators] sections or delete the `mechanism` key of [scene]",
+                    named.get_ref()
+                ),
+            ));
+        }
+        let (path, text) = self.read_part(Part::Mechanism, named.get_ref(), named.span(), false)?;
+        let part = Context {
+            text: &text,
+            path: &path,
+        };
+        let spec: MechanismFile = part.deserialize()?;
+        let mechanism = part.mechanism(&spec.mechanism)?;
+        Ok((mechanism, drive(&spec.actuators), Some(path)))
+    }
+
+    /// The mechanism of a `[mechanism]` section, SI.
+    fn mechanism(&self, m: &MechanismSpec) -> Result<Mechanism, SceneError> {
+        let half = 0.5 * m.base_width.0;
+        let left = self.chain(&m.left_chain, Point::new(-half, 0.0), "left_chain")?;
+        let right = self.chain(&m.right_chain, Point::new(half, 0.0), "right_chain")?;
+        let spring = self.spring_part(&m.spring_part)?;
+        let control_points = self.control_points(m.control_points.as_ref(), spring.free_count())?;
+        Ok(Mechanism {
+            left,
+            right,
+            spring,
+            control_points,
+        })
+    }
+
+    /// The control points of `[[mechanism.control_points]]` on a spring part of `links` links
+    /// (absent: the midpoint of every link).
+    fn control_points(
+        &self,
+        list: Option<&Spanned<Vec<spec::ControlPointSpec>>>,
+        links: usize,
+    ) -> Result<Vec<ControlPoint>, SceneError> {
+        let Some(list) = list else {
+            return Ok((0..links)
+                .map(|link| ControlPoint {
+                    link,
+                    fraction: 0.5,
+                })
+                .collect());
+        };
+        if list.get_ref().is_empty() {
+            return Err(self.error(
+                list.span(),
+                "the control point list is empty: give at least one [[mechanism.control_points]] or leave the key out for the midpoint of every spring link",
+            ));
+        }
+        let mut out = Vec::new();
+        for cp in list.get_ref() {
+            let link = *cp.link.get_ref();
+            if link == 0 || link > links {
+                return Err(self.error(
+                    cp.link.span(),
+                    &format!(
+                        "control point on spring link {link}, but the spring part has links 1..={links}: name one of them"
+                    ),
+                ));
+            }
+            out.push(ControlPoint {
+                link: link - 1,
+                fraction: cp.fraction.0,
+            });
+        }
+        Ok(out)
+    }
+
+    /// The `[[robots]]`, each holding one angle per actuated joint of the mechanism.
+    fn robots(
+        &self,
+        specs: &[spec::RobotSpec],
+        joints: usize,
+    ) -> Result<Vec<RobotPlacement>, SceneError> {
+        let mut robots = Vec::new();
+        for r in specs {
+            if r.q_deg.get_ref().len() != joints {
+                return Err(self.error(
+                    r.q_deg.span(),
+                    &format!(
+                        "robot `{}` lists {} actuator angles but the mechanism has {joints} actuated joints: give one per joint, left chain first",
+                        r.name,
+                        r.q_deg.get_ref().len()
+                    ),
+                ));
+            }
+            robots.push(RobotPlacement {
+                name: r.name.clone(),
+                placement: Placement {
+                    origin: Point::new(r.origin[0].0, r.origin[1].0),
+                    angle: r.angle_deg.0.to_radians(),
+                },
+                q: r.q_deg.get_ref().iter().map(|v| v.0.to_radians()).collect(),
+            });
+        }
+        Ok(robots)
+    }
+
+    /// The `[[objects]]`.
+    fn objects(&self, specs: &[spec::ObjectSpec]) -> Result<Vec<ObjectPlacement>, SceneError> {
+        let mut objects = Vec::new();
+        for o in specs {
+            let shape = match o.shape.get_ref() {
+                spec::ShapeSpec::Box { size } => ObjectShape::Box {
+                    width: size[0].0,
+                    height: size[1].0,
+                },
+                spec::ShapeSpec::RegularPolygon {
+                    sides,
+                    circumradius,
+                } => {
+                    if sides.0 < 3 {
+                        return Err(self.error(
+                            o.shape.span(),
+                            &format!(
+                                "object `{}`: a polygon needs at least 3 sides, got {}",
+                                o.name, sides.0
+                            ),
+                        ));
+                    }
+                    ObjectShape::RegularPolygon {
+                        sides: sides.0 as usize,
+                        circumradius: circumradius.0,
+                    }
+                }
+            };
+            objects.push(ObjectPlacement {
+                name: o.name.clone(),
+                shape,
+                position: Point::new(o.position[0].0, o.position[1].0),
+                angle: o.angle_deg.0.to_radians(),
+                mass: o.mass.0,
+                friction: o.friction.0,
+            });
+        }
+        Ok(objects)
+    }
+
     fn grasp(
         &self,
-        g: &spec::GraspSpecFile,
+        section: &Spanned<spec::GraspSpecFile>,
         distributions: &[Distribution],
     ) -> Result<GraspSpec, SceneError> {
-        let dir = self.path.parent().unwrap_or(Path::new("."));
-        let materials_path = dir.join(&g.materials);
-        let text = std::fs::read_to_string(&materials_path).map_err(|reason| SceneError::Io {
-            path: materials_path.clone(),
-            reason,
-        })?;
-        let materials: spec::MaterialsFile = toml::from_str(&text).map_err(|e| {
-            let mctx = Context {
-                text: &text,
-                path: &materials_path,
-            };
-            mctx.error(e.span().unwrap_or(0..0), &with_fix(e.message()))
-        })?;
+        let g = section.get_ref();
+        let (materials_path, text) = match &g.materials {
+            Some(m) => self.read_part(Part::Materials, m.get_ref(), m.span(), false)?,
+            None => self.read_part(Part::Materials, DEFAULT_MATERIALS, section.span(), true)?,
+        };
+        let materials: spec::MaterialsFile = Context {
+            text: &text,
+            path: &materials_path,
+        }
+        .deserialize()?;
         let name = g.material.get_ref();
         let m = materials.materials.get(name).ok_or_else(|| {
             let known: Vec<&str> = materials.materials.keys().map(String::as_str).collect();

@@ -11,13 +11,15 @@ use toml::Spanned;
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SceneFile {
-    /// `[scene]`: name and description.
-    pub scene: SceneInfo,
-    /// `[mechanism]`: the elastic closed-loop robot.
-    pub mechanism: MechanismSpec,
-    /// `[actuators]`: motor, gear and encoder data (defaults: the paper's prototype).
+    /// `[scene]`: name, description and the shared mechanism file it uses.
+    pub scene: Spanned<SceneInfo>,
+    /// `[mechanism]`: the elastic closed-loop robot, when the scene defines it itself.
     #[serde(default)]
-    pub actuators: ActuatorSpec,
+    pub mechanism: Option<Spanned<MechanismSpec>>,
+    /// `[actuators]`: motor, gear and encoder data, when the scene defines its mechanism itself
+    /// (absent: the paper's prototype).
+    #[serde(default)]
+    pub actuators: Option<Spanned<ActuatorSpec>>,
     /// `[control]`: planner limits and named stiffness distributions.
     #[serde(default)]
     pub control: ControlSpec,
@@ -32,19 +34,30 @@ pub struct SceneFile {
     pub objects: Vec<ObjectSpec>,
     /// `[grasp]`: a two-robot grasp with its protocol.
     #[serde(default)]
-    pub grasp: Option<GraspSpecFile>,
+    pub grasp: Option<Spanned<GraspSpecFile>>,
     /// `[expect]`: what a regression run must measure.
     #[serde(default)]
     pub expect: Option<toml::Table>,
+}
+
+/// A shared mechanism file: a mechanism with its drive, written as a scene writes them inline.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MechanismFile {
+    /// `[mechanism]`: the elastic closed-loop robot.
+    pub mechanism: MechanismSpec,
+    /// `[actuators]`: motor, gear and encoder data (defaults: the paper's prototype).
+    #[serde(default)]
+    pub actuators: ActuatorSpec,
 }
 
 /// `[grasp]`.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GraspSpecFile {
-    /// The materials file, relative to the scene file.
-    #[serde(default = "default_materials")]
-    pub materials: String,
+    /// The materials file, relative to the scene file's folder (absent: [`DEFAULT_MATERIALS`]).
+    #[serde(default)]
+    pub materials: Option<Spanned<String>>,
     /// `sponge-cube` or `octagon`.
     pub object: Spanned<String>,
     /// A material of the materials file.
@@ -144,9 +157,9 @@ fn default_sponge_damping() -> NonNegative {
     NonNegative(0.3)
 }
 
-fn default_materials() -> String {
-    "../assets/materials.toml".into()
-}
+/// The materials file a `[grasp]` without a `materials` key reads, relative to the scene file's
+/// folder: the bundled materials, seen from `scenes/`.
+pub const DEFAULT_MATERIALS: &str = "../assets/materials.toml";
 
 fn default_setting() -> Spanned<String> {
     Spanned::new(0..0, "table".into())
@@ -353,6 +366,10 @@ pub struct SceneInfo {
     /// Free text.
     #[serde(default)]
     pub description: String,
+    /// A shared mechanism file holding the scene's `[mechanism]` and `[actuators]`, relative
+    /// to the scene file's folder; absent when the scene defines them itself.
+    #[serde(default)]
+    pub mechanism: Option<Spanned<String>>,
 }
 
 /// `[mechanism]`.
