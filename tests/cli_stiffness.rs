@@ -156,19 +156,56 @@ fn bad_input_exits_2_with_one_line() {
     );
 }
 
+/// Where `value` stands on the first line of `text` that holds `line_with`, as `line:column`
+/// (1-based).
+fn position(text: &str, line_with: &str, value: &str) -> String {
+    let (n, line) = text
+        .lines()
+        .enumerate()
+        .find(|(_, l)| l.contains(line_with))
+        .expect("line in text");
+    format!(
+        "{}:{}",
+        n + 1,
+        line.find(value).expect("value on the line") + 1
+    )
+}
+
 #[test]
 fn malformed_scene_exits_2_naming_file_line_and_column() {
+    // The paper's scene copied with its mechanism file, a fault in each in turn.
     let dir = std::env::temp_dir().join(format!("flexloop-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::create_dir_all(dir.join("mechanisms")).unwrap();
     let path = dir.join("bad.toml");
-    let text = std::fs::read_to_string(common::crate_path(SCENE))
-        .unwrap()
-        .replace("base_width = 0.25", "base_width = -1");
-    std::fs::write(&path, text).unwrap();
-    let p = path.to_str().unwrap();
+    let mechanism = dir.join(common::PROTOTYPE_MECHANISM);
+    let read = |rel: &str| std::fs::read_to_string(common::crate_path(rel)).unwrap();
+    let scene_text = read(SCENE);
+    let mechanism_text = read(&format!("scenes/{}", common::PROTOTYPE_MECHANISM));
+    let (p, m) = (path.to_str().unwrap(), mechanism.to_str().unwrap());
+    let args = ["stiffness", "--scene", p, "--q", "1,1,1,1"];
+    // In the scene: the scene's line and column.
+    let text = scene_text.replace("stability_margin = 0.01", "stability_margin = -1");
+    std::fs::write(&path, &text).unwrap();
+    std::fs::write(&mechanism, &mechanism_text).unwrap();
     assert_invalid(
-        &["stiffness", "--scene", p, "--q", "1,1,1,1"],
-        &format!("{p}:10:14"),
+        &args,
+        &format!("{p}:{}", position(&text, "stability_margin", "-1")),
+    );
+    // In the mechanism file: the mechanism file's line and column.
+    let text = mechanism_text.replace("base_width = 0.25", "base_width = -1");
+    std::fs::write(&path, &scene_text).unwrap();
+    std::fs::write(&mechanism, &text).unwrap();
+    assert_invalid(
+        &args,
+        &format!("{m}:{}", position(&text, "base_width", "-1")),
+    );
+    // The mechanism file missing: named, with the scene's line that names it.
+    std::fs::remove_file(&mechanism).unwrap();
+    let at = position(&scene_text, "mechanism = ", "mechanism");
+    let line = at.split(':').next().unwrap();
+    assert_invalid(
+        &args,
+        &format!("the mechanism file {m} named by {p} line {line} does not exist"),
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }

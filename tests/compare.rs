@@ -89,10 +89,15 @@ fn a_twisted_runs_replay_is_the_run_again_to_the_bit() {
     let dir = scratch("replay-twist");
     let text = std::fs::read_to_string(crate_path("scenes/grasp-octagon-i.toml")).unwrap();
     let materials = crate_path("assets/materials.toml");
+    let mechanism = crate_path("scenes/mechanisms/prototype-10r.toml");
     let text = text
         .replace(
             "materials = \"../assets/materials.toml\"",
             &format!("materials = {:?}", path(&materials)),
+        )
+        .replace(
+            "mechanism = \"mechanisms/prototype-10r.toml\"",
+            &format!("mechanism = {:?}", path(&mechanism)),
         )
         .replace(
             "name = \"grasp-octagon-i\"",

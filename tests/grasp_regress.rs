@@ -62,13 +62,15 @@ fn runs_are_identical_across_repeats_and_job_counts() {
 fn temp_dir(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("flexloop-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(d.join("scenes")).unwrap();
+    std::fs::create_dir_all(d.join("scenes/mechanisms")).unwrap();
     std::fs::create_dir_all(d.join("assets")).unwrap();
-    std::fs::copy(
-        crate_path("assets/materials.toml"),
-        d.join("assets/materials.toml"),
-    )
-    .unwrap();
+    // The files the scenes name, at the same places relative to them.
+    for part in [
+        "assets/materials.toml",
+        "scenes/mechanisms/prototype-10r.toml",
+    ] {
+        std::fs::copy(crate_path(part), d.join(part)).unwrap();
+    }
     d
 }
 

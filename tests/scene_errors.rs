@@ -1,28 +1,66 @@
-//! Bad scene files are errors that name the file, line and column and say what would fix them.
+//! Bad scene files are errors that name the file, line and column and say what would fix them:
+//! the scene's, or those of a file it names (its shared mechanism file, its materials).
 
 mod common;
 
-use flexloop_scene::{self as scene, SceneError};
-use std::path::Path;
+use common::{crate_path, inline_scene_text, PROTOTYPE_MECHANISM};
+use flexloop_scene::{self as scene, Part, SceneError};
+use std::path::{Path, PathBuf};
 
+/// The paper's scene with the prototype's mechanism written inline (no other file to read).
 fn paper_text() -> String {
-    std::fs::read_to_string(common::crate_path("scenes/paper-10r.toml")).unwrap()
+    inline_scene_text("paper-10r")
 }
 
-/// Parses `text` as `bad.toml` and returns (line, column, message).
-fn error_of(text: &str) -> (usize, usize, String) {
-    match scene::parse(text, Path::new("bad.toml")).unwrap_err() {
+/// The (file, line, column, message) of an `Invalid` error.
+fn invalid(err: SceneError) -> (PathBuf, usize, usize, String) {
+    match err {
         SceneError::Invalid {
             path,
             line,
             column,
             message,
-        } => {
-            assert_eq!(path, Path::new("bad.toml"));
-            (line, column, message)
-        }
+        } => (path, line, column, message),
         other => panic!("expected an Invalid error, got {other}"),
     }
+}
+
+/// Parses `text` as `bad.toml` and returns (line, column, message).
+fn error_of(text: &str) -> (usize, usize, String) {
+    let (path, line, column, message) =
+        invalid(scene::parse(text, Path::new("bad.toml")).unwrap_err());
+    assert_eq!(path, Path::new("bad.toml"));
+    (line, column, message)
+}
+
+/// A fresh folder `elsewhere/` in a fresh folder under the temporary directory (so that the
+/// bundled scenes' `../assets/` from it is a folder this test owns, and absent).
+fn elsewhere(tag: &str) -> PathBuf {
+    let root = std::env::temp_dir().join(format!("flexloop-scene-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let dir = root.join("elsewhere");
+    std::fs::create_dir_all(dir.join("mechanisms")).unwrap();
+    dir
+}
+
+/// Copies the bundled scene `name` into `dir`, and its mechanism file with it when `mechanism`
+/// is given (that text in place of the file's); returns the copy's path.
+fn copy_scene(name: &str, dir: &Path, mechanism: Option<&str>) -> PathBuf {
+    let copy = dir.join(format!("{name}.toml"));
+    std::fs::copy(crate_path(&format!("scenes/{name}.toml")), &copy).unwrap();
+    if let Some(text) = mechanism {
+        std::fs::write(dir.join(PROTOTYPE_MECHANISM), text).unwrap();
+    }
+    copy
+}
+
+fn mechanism_text() -> String {
+    std::fs::read_to_string(crate_path(&format!("scenes/{PROTOTYPE_MECHANISM}"))).unwrap()
+}
+
+/// 1-based column of the first `needle` on line `line` of `text`.
+fn column_of(text: &str, line: usize, needle: &str) -> usize {
+    text.lines().nth(line - 1).unwrap().find(needle).unwrap() + 1
 }
 
 fn line_of(text: &str, needle: &str) -> usize {
@@ -131,6 +169,172 @@ fn control_point_on_a_missing_link_is_refused() {
 fn malformed_toml_points_at_the_syntax_error() {
     let (line, _, message) = error_of("[scene]\nname = \"x\"\nfoo = [\n");
     assert!(line >= 3, "line {line}: {message}");
+}
+
+#[test]
+fn a_scene_copied_elsewhere_names_its_missing_mechanism_file() {
+    let dir = elsewhere("copied");
+    let copy = copy_scene("grasp-octagon-i", &dir, None);
+    let text = std::fs::read_to_string(&copy).unwrap();
+    let key_line = line_of(&text, "mechanism = ");
+    let err = scene::load(&copy).unwrap_err();
+    let expected = dir.join(PROTOTYPE_MECHANISM);
+    match &err {
+        SceneError::Part {
+            part: Part::Mechanism,
+            path,
+            scene,
+            line,
+            column,
+            defaulted: false,
+            reason,
+        } => {
+            assert_eq!((path, scene), (&expected, &copy));
+            assert_eq!(
+                (*line, *column),
+                (key_line, column_of(&text, key_line, "\""))
+            );
+            assert_eq!(reason.kind(), std::io::ErrorKind::NotFound);
+        }
+        other => panic!("expected the mechanism file to be missing, got {other}"),
+    }
+    let message = err.to_string();
+    let named = format!(
+        "the mechanism file {} named by {} line {key_line} does not exist",
+        expected.display(),
+        copy.display()
+    );
+    assert!(message.contains(&named), "{message}");
+    assert!(message.contains("relative to its own folder") && message.contains("copy the file"));
+    assert!(!message.contains("cannot read the scene file"), "{message}");
+    std::fs::remove_dir_all(dir.parent().unwrap()).unwrap();
+}
+
+#[test]
+fn a_scene_copied_with_its_mechanism_names_its_missing_materials_file() {
+    let dir = elsewhere("materials");
+    let copy = copy_scene("grasp-sponge-i", &dir, Some(&mechanism_text()));
+    let text = std::fs::read_to_string(&copy).unwrap();
+    let expected = dir.join("../assets/materials.toml");
+    let key_line = line_of(&text, "materials = ");
+    let err = scene::load(&copy).unwrap_err();
+    match &err {
+        SceneError::Part {
+            part: Part::Materials,
+            path,
+            line,
+            defaulted: false,
+            ..
+        } => assert_eq!((path, *line), (&expected, key_line)),
+        other => panic!("expected the materials file to be missing, got {other}"),
+    }
+    let message = err.to_string();
+    let named = format!(
+        "the materials file {} named by {} line {key_line} does not exist",
+        expected.display(),
+        copy.display()
+    );
+    assert!(message.contains(&named), "{message}");
+    // Without the key, the default path is named as the default, at the [grasp] section.
+    let unnamed = text.replace("materials = \"../assets/materials.toml\"\n", "");
+    std::fs::write(&copy, &unnamed).unwrap();
+    let err = scene::load(&copy).unwrap_err();
+    match &err {
+        SceneError::Part {
+            part: Part::Materials,
+            path,
+            line,
+            defaulted: true,
+            ..
+        } => assert_eq!((path, *line), (&expected, line_of(&unnamed, "[grasp]"))),
+        other => panic!("expected the default materials file to be missing, got {other}"),
+    }
+    assert!(
+        err.to_string().contains("the default of `materials`"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(dir.parent().unwrap()).unwrap();
+}
+
+#[test]
+fn a_bad_key_in_the_mechanism_file_names_that_file_its_line_and_column() {
+    let dir = elsewhere("bad-mechanism");
+    let bad = mechanism_text().replace("base_width = 0.25", "base_width = 0.25\nbase_widht = 0.3");
+    let copy = copy_scene("paper-10r", &dir, Some(&bad));
+    let (path, line, column, message) = invalid(scene::load(&copy).unwrap_err());
+    assert_eq!(path, dir.join(PROTOTYPE_MECHANISM));
+    assert_eq!((line, column), (line_of(&bad, "base_widht"), 1));
+    assert!(message.contains("unknown field `base_widht`"), "{message}");
+    // A fault found after reading (a control point on a link the spring part lacks) too.
+    let bad = mechanism_text().replace("link = 5", "link = 7");
+    std::fs::write(dir.join(PROTOTYPE_MECHANISM), &bad).unwrap();
+    let err = scene::load(&copy).unwrap_err();
+    let expected = format!("{}:{}:", path.display(), line_of(&bad, "link = 7"));
+    assert!(err.to_string().starts_with(&expected), "{err}");
+    assert!(err.to_string().contains("links 1..=5"), "{err}");
+    std::fs::remove_dir_all(dir.parent().unwrap()).unwrap();
+}
+
+#[test]
+fn a_bad_key_in_a_scene_with_a_shared_mechanism_names_the_scene() {
+    // Parsed as the bundled scene, so its mechanism file is read from scenes/.
+    let path = crate_path("scenes/paper-10r.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let bad = text.replace("tolerance = 0.1", "tolerance = 0.1\ntolerence = 0.2");
+    let (file, line, column, message) = invalid(scene::parse(&bad, &path).unwrap_err());
+    assert_eq!(
+        (file, line, column),
+        (path.clone(), line_of(&bad, "tolerence"), 1)
+    );
+    assert!(message.contains("unknown field `tolerence`"), "{message}");
+    // A scene fault that needs the mechanism file's joint count to be found.
+    let bad = text.replace("q_deg = [90.0, -30.0, 90.0, 30.0]", "q_deg = [90.0]");
+    let (file, line, _, message) = invalid(scene::parse(&bad, &path).unwrap_err());
+    assert_eq!((file, line), (path, line_of(&bad, "q_deg = [90.0]")));
+    assert!(message.contains("4 actuated joints"), "{message}");
+}
+
+#[test]
+fn a_mechanism_both_inline_and_named_is_refused_naming_both_places() {
+    let path = crate_path("scenes/paper-10r.toml");
+    let key = format!("mechanism = \"{PROTOTYPE_MECHANISM}\"\n");
+    let both = paper_text().replacen("[scene]\n", &format!("[scene]\n{key}"), 1);
+    let (file, line, column, message) = invalid(scene::parse(&both, &path).unwrap_err());
+    assert_eq!(file, path);
+    assert_eq!((line, column), (line_of(&both, "[mechanism]"), 1));
+    let key_line = line_of(&both, key.trim_end());
+    assert!(
+        message.contains(&format!(
+            "line {key_line} names the shared mechanism file `{PROTOTYPE_MECHANISM}`"
+        )) && message.contains("keep one"),
+        "{message}"
+    );
+    // The drive comes with the mechanism file: a scene's own [actuators] is the same conflict.
+    let text = std::fs::read_to_string(&path).unwrap();
+    let actuators = format!("{text}\n[actuators]\ngear_ratio = 50.0\n");
+    let (_, line, _, message) = invalid(scene::parse(&actuators, &path).unwrap_err());
+    assert_eq!(line, line_of(&actuators, "[actuators]"));
+    assert!(
+        message.starts_with("[actuators] is defined here"),
+        "{message}"
+    );
+}
+
+#[test]
+fn a_scene_without_a_mechanism_says_how_to_give_one() {
+    let (line, _, message) = error_of("[scene]\nname = \"x\"\n");
+    assert_eq!(line, 1);
+    assert!(
+        message.contains("no mechanism") && message.contains("[mechanism] section"),
+        "{message}"
+    );
+    // The file named at the top level, where a [mechanism] section would go: the key's place.
+    let text = std::fs::read_to_string(crate_path("scenes/paper-10r.toml")).unwrap();
+    let key = format!("mechanism = \"{PROTOTYPE_MECHANISM}\"\n");
+    let top = format!("{key}{}", text.replacen(&key, "", 1));
+    let (line, _, message) = error_of(&top);
+    assert_eq!(line, 1);
+    assert!(message.contains("named under [scene]"), "{message}");
 }
 
 #[test]

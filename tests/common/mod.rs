@@ -15,6 +15,34 @@ pub fn paper_scene() -> Scene {
     scene::load(crate_path("scenes/paper-10r.toml")).expect("the bundled scene loads")
 }
 
+/// The prototype's shared mechanism file, as the bundled scenes name it (from `scenes/`).
+pub const PROTOTYPE_MECHANISM: &str = "mechanisms/prototype-10r.toml";
+
+/// A bundled scene's text with its mechanism written inline: the `[scene] mechanism` line
+/// taken out and the shared mechanism file's text appended. The mechanism file opens with its
+/// `[mechanism]` section (after comments, checked here), so what is appended parses into its
+/// own tables whatever section the scene ends with.
+pub fn inline_scene_text(name: &str) -> String {
+    let text = std::fs::read_to_string(crate_path(&format!("scenes/{name}.toml"))).unwrap();
+    let key = format!("mechanism = \"{PROTOTYPE_MECHANISM}\"\n");
+    assert_eq!(
+        text.matches(&key).count(),
+        1,
+        "{name} names the mechanism file once"
+    );
+    let mechanism =
+        std::fs::read_to_string(crate_path(&format!("scenes/{PROTOTYPE_MECHANISM}"))).unwrap();
+    let first = mechanism
+        .lines()
+        .find(|l| !l.is_empty() && !l.starts_with('#'));
+    assert_eq!(
+        first,
+        Some("[mechanism]"),
+        "the mechanism file opens with its section"
+    );
+    format!("{}\n{mechanism}", text.replacen(&key, "", 1))
+}
+
 /// Degrees to radians, element-wise.
 pub fn deg(q: &[f64]) -> Vec<f64> {
     q.iter().map(|v| v.to_radians()).collect()

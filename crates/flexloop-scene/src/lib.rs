@@ -187,7 +187,7 @@ fn part_message(
         );
     }
     format!(
-        "the {key} file {path} {named} does not exist; a scene names its files relative to its own folder: copy the file there at that path (a scene copied elsewhere takes its files along), or set `{key}` to the file's path from the scene's folder or to an absolute path"
+        "the {key} file {path} {named} does not exist; a scene names its files relative to its own folder, so a scene copied elsewhere needs them copied along: copy the file to {path}, or set `{key}` to its path from the scene's folder (or an absolute path)"
     )
 }
 
