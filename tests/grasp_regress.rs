@@ -32,6 +32,27 @@ fn the_bundled_suite_passes_and_distribution_i_holds_the_sponge_better() {
         assert!(s.pass, "{}: {:?} {:?}", s.scene, s.error, s.checks);
         assert!(s.metrics.as_ref().unwrap().held);
     }
+    // Every metric is read from the run's metrics as `summary.json` names them: a metric that
+    // is not a derived ratio is the stored field of its name, with the same value.
+    for s in &summary.scenes {
+        let m = s.metrics.as_ref().unwrap();
+        let json = serde_json::to_value(m).unwrap();
+        for metric in flexloop_regress::Metric::ALL {
+            let read = metric.read(m);
+            match (json.get(metric.name()), read) {
+                (Some(v), Some(flexloop_regress::MetricValue::Bool(b))) => {
+                    assert_eq!(metric.unit(), flexloop_regress::Unit::Flag);
+                    assert_eq!(v.as_bool(), Some(b), "{metric}");
+                }
+                (Some(v), Some(flexloop_regress::MetricValue::Number(x))) => {
+                    assert_ne!(metric.unit(), flexloop_regress::Unit::Flag);
+                    assert_eq!(v.as_f64(), Some(x), "{metric}");
+                }
+                (None, _) => assert_eq!(metric.unit(), flexloop_regress::Unit::Ratio, "{metric}"),
+                (Some(_), None) => panic!("{metric}: a stored field read as undefined"),
+            }
+        }
+    }
     // The paper: the sponge cube is held surely with (i), the narrow stiff centre squeezing it.
     assert!(margin(&summary, "grasp-sponge-i") > margin(&summary, "grasp-sponge-ii"));
     // Both pads press the sponge in and compress it.
@@ -171,7 +192,10 @@ fn bad_scenes_end_with_a_clear_error_and_the_others_still_run() {
                 .contains("did not hold: at the end of the hold neither"),
         "{never:?}"
     );
-    assert!(never.checks.iter().any(|c| c.metric == "held" && !c.pass));
+    assert!(never
+        .checks
+        .iter()
+        .any(|c| c.metric == flexloop_regress::Metric::Held && !c.pass));
     let blown = get("blows-up");
     assert!(
         !blown.pass && blown.error.as_ref().unwrap().contains("blew up"),
@@ -377,7 +401,7 @@ fn expectations_may_compare_scenes_and_name_a_missing_one() {
             .unwrap()
             .checks
             .iter()
-            .find(|c| c.metric == metric && c.expected.contains(expected))
+            .find(|c| c.metric.name() == metric && c.expected.contains(expected))
             .unwrap_or_else(|| panic!("{scene} {metric} {expected}"))
             .clone()
     };
@@ -485,7 +509,7 @@ fn a_malformed_relation_names_the_file_and_the_forms() {
         "grasp_margin_n = [true, { below = 2 }]",
     ] {
         let table: toml::Table = bad.parse().unwrap();
-        let e = parse_expectations(&table, path).unwrap_err();
+        let e = parse_expectations(&table, path).unwrap_err().to_string();
         assert!(
             e.contains("scenes/x.toml")
                 && e.contains("grasp_margin_n")

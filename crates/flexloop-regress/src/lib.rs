@@ -1,11 +1,12 @@
 //! Headless grasp regression runs: every scene of a directory with an `[expect]` section is run,
 //! in parallel, and each metric is compared with its expectation.
 //!
-//! Expectations, per metric name of [`GraspMetrics`]: `held = true`, `grasp_margin_n = { value =
+//! Expectations, per [`Metric`] name: `held = true`, `grasp_margin_n = { value =
 //! 2.7, tolerance = 0.27 }`, `slip_m = { max = 0.006 }`, `contact_points = { min = 2 }`.
 //! A scene that fails (bad file, blown-up simulation) is reported with its error; the others
 //! still run. Results come back in file-name order whatever the number of jobs.
 
+pub mod metric;
 pub mod report;
 pub mod study;
 pub mod summary;
@@ -14,6 +15,7 @@ use flexloop_experiment::grasp::GraspMetrics;
 use flexloop_log::{self as record, RecordError};
 use flexloop_run::{run_recorded, RerunSinks};
 use flexloop_scene as scene;
+pub use metric::{Metric, MetricValue, Unit, UnknownMetric};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{self, AtomicUsize};
 use std::sync::Mutex;
@@ -82,110 +84,132 @@ impl std::fmt::Display for Expectation {
     }
 }
 
-const METRICS: [&str; 14] = [
-    "held",
-    "grasp_margin_n",
-    "margin_capped",
-    "slip_m",
-    "squeeze_force_n",
-    "slip_normal_n",
-    "normal_resistance_n",
-    "coulomb_ratio",
-    "margin_over_squeeze",
-    "penetration_m",
-    "compression_m",
-    "contact_points",
-    "centre_deflection_ratio",
-    "centre_stiffness_ratio",
-];
-
-enum Value {
-    Bool(bool),
-    Number(f64),
+/// What is wrong with an `[expect]` entry.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum ExpectError {
+    /// A key that names no metric.
+    #[error("{}: [expect] names {source}", path.display())]
+    UnknownMetric {
+        /// The scene file.
+        path: PathBuf,
+        /// The name and the valid ones.
+        source: UnknownMetric,
+    },
+    /// A flag's entry that is not `true` or `false`.
+    #[error("{}: [expect] {metric} is a flag: write `{metric} = true` or `{metric} = false`", path.display())]
+    FlagForm {
+        /// The scene file.
+        path: PathBuf,
+        /// The metric.
+        metric: Metric,
+    },
+    /// A number's entry in none of the forms.
+    #[error("{}: [expect] {metric} is a number ({unit}): write {{ value = X, tolerance = T }}, {{ min = X }}, {{ max = X }}, {{ min = X, max = Y }}, {{ above = \"SCENE\" }} or {{ below = \"SCENE\" }}, or an array of these", path.display(), unit = metric.unit().symbol())]
+    NumberForm {
+        /// The scene file.
+        path: PathBuf,
+        /// The metric.
+        metric: Metric,
+    },
 }
 
-fn metric(m: &GraspMetrics, name: &str) -> Option<Value> {
-    Some(match name {
-        "held" => Value::Bool(m.held),
-        "margin_capped" => Value::Bool(m.margin_capped),
-        "grasp_margin_n" => Value::Number(m.grasp_margin_n),
-        "slip_m" => Value::Number(m.slip_m),
-        "squeeze_force_n" => Value::Number(m.squeeze_force_n),
-        "slip_normal_n" => Value::Number(m.slip_normal_n),
-        "normal_resistance_n" => Value::Number(m.normal_resistance_n),
-        "coulomb_ratio" => Value::Number(m.coulomb_ratio()?),
-        "margin_over_squeeze" => Value::Number(m.margin_over_squeeze()?),
-        "penetration_m" => Value::Number(m.penetration_m),
-        "compression_m" => Value::Number(m.compression_m),
-        "contact_points" => Value::Number(m.contact_points as f64),
-        "centre_deflection_ratio" => Value::Number(m.centre_deflection_ratio()?),
-        "centre_stiffness_ratio" => Value::Number(m.centre_stiffness_ratio()?),
+/// One `[expect]` value for `metric`, in the forms its kind allows (`None`: none of them).
+fn parse_one(metric: Metric, v: &toml::Value) -> Option<Expectation> {
+    let scene_name = |t: &toml::Table, k: &str| t.get(k).and_then(|v| v.as_str()).map(String::from);
+    let num = |t: &toml::Table, k: &str| -> Option<f64> {
+        t.get(k)
+            .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
+    };
+    let t = match (metric.unit(), v) {
+        (Unit::Flag, toml::Value::Boolean(b)) => return Some(Expectation::Is(*b)),
+        (Unit::Flag, _) => return None,
+        (_, toml::Value::Table(t)) => t,
         _ => return None,
-    })
+    };
+    if t.len() == 1 {
+        if let Some(s) = scene_name(t, "above") {
+            return Some(Expectation::Above(s));
+        }
+        if let Some(s) = scene_name(t, "below") {
+            return Some(Expectation::Below(s));
+        }
+    }
+    match (
+        num(t, "value"),
+        num(t, "tolerance"),
+        num(t, "min"),
+        num(t, "max"),
+    ) {
+        (Some(value), Some(tolerance), None, None) if tolerance >= 0.0 => {
+            Some(Expectation::Near { value, tolerance })
+        }
+        (None, None, Some(min), None) => Some(Expectation::AtLeast(min)),
+        (None, None, None, Some(max)) => Some(Expectation::AtMost(max)),
+        (None, None, Some(min), Some(max)) if min <= max => Some(Expectation::Within { min, max }),
+        _ => None,
+    }
 }
 
-/// Parses an `[expect]` table; errors name the file and the key.
+/// Parses an `[expect]` table (of the scene file `path`, which errors name with the key and the
+/// forms the metric allows).
 pub fn parse_expectations(
     table: &toml::Table,
     path: &Path,
-) -> Result<Vec<(String, Expectation)>, String> {
+) -> Result<Vec<(Metric, Expectation)>, ExpectError> {
     let mut out = Vec::new();
     for (key, v) in table {
-        if !METRICS.contains(&key.as_str()) {
-            return Err(format!(
-                "{}: [expect] names unknown metric `{key}`; the metrics are {}",
-                path.display(),
-                METRICS.join(", ")
-            ));
-        }
-        let bad = || {
-            format!("{}: [expect] {key}: write `true`/`false`, {{ value = X, tolerance = T }}, {{ min = X }}, {{ max = X }}, {{ min = X, max = Y }}, {{ above = \"SCENE\" }} or {{ below = \"SCENE\" }}, or an array of these", path.display())
-        };
-        let scene_name =
-            |t: &toml::Table, k: &str| t.get(k).and_then(|v| v.as_str()).map(String::from);
-        let num = |t: &toml::Table, k: &str| -> Option<f64> {
-            t.get(k)
-                .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
-        };
-        let one = |v: &toml::Value| -> Result<Expectation, String> {
-            Ok(match v {
-                toml::Value::Boolean(b) => Expectation::Is(*b),
-                toml::Value::Table(t) if t.len() == 1 && scene_name(t, "above").is_some() => {
-                    Expectation::Above(scene_name(t, "above").expect("checked"))
-                }
-                toml::Value::Table(t) if t.len() == 1 && scene_name(t, "below").is_some() => {
-                    Expectation::Below(scene_name(t, "below").expect("checked"))
-                }
-                toml::Value::Table(t) => match (
-                    num(t, "value"),
-                    num(t, "tolerance"),
-                    num(t, "min"),
-                    num(t, "max"),
-                ) {
-                    (Some(value), Some(tolerance), None, None) if tolerance >= 0.0 => {
-                        Expectation::Near { value, tolerance }
-                    }
-                    (None, None, Some(min), None) => Expectation::AtLeast(min),
-                    (None, None, None, Some(max)) => Expectation::AtMost(max),
-                    (None, None, Some(min), Some(max)) if min <= max => {
-                        Expectation::Within { min, max }
-                    }
-                    _ => return Err(bad()),
-                },
-                _ => return Err(bad()),
-            })
+        let metric: Metric = key.parse().map_err(|source| ExpectError::UnknownMetric {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let bad = || match metric.unit() {
+            Unit::Flag => ExpectError::FlagForm {
+                path: path.to_path_buf(),
+                metric,
+            },
+            _ => ExpectError::NumberForm {
+                path: path.to_path_buf(),
+                metric,
+            },
         };
         // One expectation, or several for one metric as an array of them.
-        match v {
-            toml::Value::Array(items) if !items.is_empty() => {
-                for item in items {
-                    out.push((key.clone(), one(item)?));
-                }
-            }
-            _ => out.push((key.clone(), one(v)?)),
+        let items = match v {
+            toml::Value::Array(items) if items.is_empty() => return Err(bad()),
+            toml::Value::Array(items) => items.as_slice(),
+            _ => std::slice::from_ref(v),
+        };
+        for item in items {
+            out.push((metric, parse_one(metric, item).ok_or_else(bad)?));
         }
     }
     Ok(out)
+}
+
+/// What the table says of a metric that is undefined for a run.
+const UNDEFINED: &str = "undefined for this run (the object did not slide, there was no squeeze, or a robot touched nothing or touched with an actuator link)";
+
+/// `metric` of a run's `metrics` against the expectation `e` (not a relation to another scene).
+fn check(metrics: &GraspMetrics, metric: Metric, e: &Expectation) -> Check {
+    let (pass, got) = match metric.read(metrics) {
+        None => (false, UNDEFINED.to_string()),
+        Some(MetricValue::Bool(g)) => (matches!(e, Expectation::Is(b) if *b == g), g.to_string()),
+        Some(MetricValue::Number(g)) => {
+            let pass = match e {
+                Expectation::Near { value, tolerance } => (g - value).abs() <= *tolerance,
+                Expectation::AtLeast(v) => g >= *v,
+                Expectation::AtMost(v) => g <= *v,
+                Expectation::Within { min, max } => (min..=max).contains(&&g),
+                Expectation::Is(_) | Expectation::Above(_) | Expectation::Below(_) => false,
+            };
+            (pass, format!("{g:.4}"))
+        }
+    };
+    Check {
+        metric,
+        expected: e.to_string(),
+        got,
+        pass,
+    }
 }
 
 /// Runs one scene file and checks it against its expectations; writes its logs to `out` and
@@ -229,7 +253,7 @@ fn run_scene(
     };
     let expectations = match scene.expect.as_ref().map(|t| parse_expectations(t, path)) {
         Some(Ok(e)) => e,
-        Some(Err(e)) => return fail(scene.name, e),
+        Some(Err(e)) => return fail(scene.name, e.to_string()),
         None => Vec::new(),
     };
     let (run, stream_error) = match run_recorded(&scene, grasp, out, rerun) {
@@ -267,37 +291,7 @@ fn run_scene(
         .partition(|(_, e)| matches!(e, Expectation::Above(_) | Expectation::Below(_)));
     let checks: Vec<Check> = expectations
         .iter()
-        .map(|(name, e)| {
-            let Some(got) = metric(&metrics, name) else {
-                return Check {
-                    metric: name.clone(),
-                    expected: e.to_string(),
-                    got:
-                        "undefined for this run (the object did not slide, there was no squeeze, or a robot touched nothing or touched with an actuator link)"
-                            .into(),
-                    pass: false,
-                };
-            };
-            let (pass, text) = match (&got, e) {
-                (Value::Bool(g), Expectation::Is(b)) => (g == b, g.to_string()),
-                (Value::Number(g), Expectation::Near { value, tolerance }) => {
-                    ((g - value).abs() <= *tolerance, format!("{g:.4}"))
-                }
-                (Value::Number(g), Expectation::AtLeast(v)) => (g >= v, format!("{g:.4}")),
-                (Value::Number(g), Expectation::AtMost(v)) => (g <= v, format!("{g:.4}")),
-                (Value::Number(g), Expectation::Within { min, max }) => {
-                    ((min..=max).contains(&g), format!("{g:.4}"))
-                }
-                (Value::Bool(g), _) => (false, g.to_string()),
-                (Value::Number(g), _) => (false, format!("{g:.4}")),
-            };
-            Check {
-                metric: name.clone(),
-                expected: e.to_string(),
-                got: text,
-                pass,
-            }
-        })
+        .map(|(metric, e)| check(&metrics, *metric, e))
         .collect();
     let error = (!metrics.held).then(|| {
         format!(
@@ -328,31 +322,31 @@ fn run_scene(
 /// Checks the expectations that compare a scene's metric with another scene's of the suite
 /// (`{ above = "SCENE" }`, `{ below = "SCENE" }`), once every scene has run.
 fn check_relations(scenes: &mut [SceneOutcome], relations: &[Relations]) {
-    let number = |o: &SceneOutcome, name: &str| -> Result<f64, String> {
+    let number = |o: &SceneOutcome, metric: Metric| -> Result<f64, String> {
         let m = o
             .metrics
             .as_ref()
             .ok_or_else(|| format!("{} did not run", o.scene))?;
-        match metric(m, name) {
-            Some(Value::Number(v)) => Ok(v),
-            _ => Err(format!("{name} is not a number for {}", o.scene)),
+        match metric.read(m) {
+            Some(MetricValue::Number(v)) => Ok(v),
+            _ => Err(format!("{metric} is not a number for {}", o.scene)),
         }
     };
     for (i, relations) in relations.iter().enumerate() {
-        for (name, e) in relations {
+        for &(metric, ref e) in relations {
             let (scene, above) = match e {
                 Expectation::Above(s) => (s.as_str(), true),
                 Expectation::Below(s) => (s.as_str(), false),
                 _ => continue,
             };
-            let mine = number(&scenes[i], name);
+            let mine = number(&scenes[i], metric);
             let other = scenes
                 .iter()
                 .find(|o| o.scene == scene)
                 .ok_or_else(|| {
                     format!("{scene} is not in this suite; run the suite over the directory that holds both scenes")
                 })
-                .and_then(|o| number(o, name));
+                .and_then(|o| number(o, metric));
             let (pass, got) = match (mine, other) {
                 (Ok(a), Ok(b)) => (
                     if above { a > b } else { a < b },
@@ -361,7 +355,7 @@ fn check_relations(scenes: &mut [SceneOutcome], relations: &[Relations]) {
                 (Err(e), _) | (_, Err(e)) => (false, e),
             };
             scenes[i].checks.push(Check {
-                metric: name.clone(),
+                metric,
                 expected: e.to_string(),
                 got,
                 pass,
@@ -372,7 +366,7 @@ fn check_relations(scenes: &mut [SceneOutcome], relations: &[Relations]) {
 }
 
 /// A scene's `[expect]` entries that compare with another scene (metric, expectation).
-type Relations = Vec<(String, Expectation)>;
+type Relations = Vec<(Metric, Expectation)>;
 
 /// The scene files of `dir` that have an `[expect]` section, sorted by file name.
 pub fn discover(dir: &Path) -> Result<Vec<PathBuf>, RegressError> {
@@ -477,3 +471,51 @@ fn draw_picture(_: &flexloop_viz::Frame, png: &Path) -> Result<(), String> {
 const PICTURE_WIDTH: u32 = 800;
 /// See [`PICTURE_WIDTH`].
 const PICTURE_HEIGHT: u32 = 600;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Vec<(Metric, Expectation)>, ExpectError> {
+        let table: toml::Table = text.parse().expect("valid TOML");
+        parse_expectations(&table, Path::new("scenes/x.toml"))
+    }
+
+    #[test]
+    fn an_unknown_metric_is_refused_with_the_file_and_every_metric() {
+        let e = parse("grasp_margin = { min = 1 }").unwrap_err().to_string();
+        assert!(e.starts_with("scenes/x.toml: [expect] names unknown metric `grasp_margin`"));
+        for m in Metric::ALL {
+            assert!(e.contains(m.name()), "{e}");
+        }
+    }
+
+    #[test]
+    fn a_flag_takes_true_or_false_and_a_number_takes_the_numeric_forms() {
+        assert_eq!(
+            parse("held = true").unwrap(),
+            vec![(Metric::Held, Expectation::Is(true))]
+        );
+        for bad in [
+            "held = { min = 1 }",
+            "held = { above = \"s\" }",
+            "margin_capped = 0",
+        ] {
+            let e = parse(bad).unwrap_err();
+            assert!(matches!(e, ExpectError::FlagForm { .. }), "{bad}: {e}");
+            assert!(e.to_string().contains("= true` or `"), "{e}");
+        }
+        let e = parse("slip_m = true").unwrap_err().to_string();
+        assert!(
+            e.contains("slip_m is a number (m)") && e.contains("{ max = X }"),
+            "{e}"
+        );
+        assert_eq!(
+            parse("contact_points = { min = 2, max = 6 }").unwrap(),
+            vec![(
+                Metric::ContactPoints,
+                Expectation::Within { min: 2.0, max: 6.0 }
+            )]
+        );
+    }
+}

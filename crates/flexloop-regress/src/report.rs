@@ -162,7 +162,7 @@ pub fn report_html_with_studies(
     for sc in &summary.scenes {
         for c in &sc.checks {
             let class = if c.pass { "pass" } else { "fail" };
-            let _ = write!(s, "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td class=\"{class}\">{}</td></tr>", esc(&sc.scene), esc(&c.metric), esc(&c.expected), esc(&c.got), if c.pass { "yes" } else { "no" });
+            let _ = write!(s, "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td class=\"{class}\">{}</td></tr>", esc(&sc.scene), c.metric, esc(&c.expected), esc(&c.got), if c.pass { "yes" } else { "no" });
         }
         if let Some(e) = &sc.error {
             let _ = write!(

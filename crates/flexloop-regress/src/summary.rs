@@ -1,14 +1,15 @@
 //! The summaries of runs: one scene's outcome in a regression suite and the suite's summary
 //! (`summary.json`), as the report and the regression gate read them.
 
+use crate::metric::Metric;
 use flexloop_experiment::grasp::{GraspMetrics, PlannedStiffness};
 use serde::Serialize;
 
 /// One metric's comparison.
 #[derive(Debug, Clone, Serialize)]
 pub struct Check {
-    /// Metric name.
-    pub metric: String,
+    /// The metric (its name in `summary.json`).
+    pub metric: Metric,
     /// The expectation, as text.
     pub expected: String,
     /// What the run measured, as text.
