@@ -455,7 +455,12 @@ fn the_disturbance_study_keeps_coulomb_and_heads_the_report() {
     assert_eq!(order.len(), Disturbance::ALL.len());
     assert!(order
         .iter()
-        .all(|o| o.margins.len() == 2 && o.paper == "ii"));
+        .all(|o| o.margins.len() == 2 && o.paper == flexloop_regress::Distribution::Ii));
+    // The tie band is half a tick's pull growth of the scenes' (shared) pull rate and control
+    // rate.
+    let scene = flexloop_scene::load(&files[0]).unwrap();
+    let tick_growth = scene.grasp.unwrap().pull_rate / scene.control_rate;
+    assert!(order.iter().all(|o| o.tie_band_n == 0.5 * tick_growth));
     let html =
         flexloop_regress::report::report_html_with_studies(&summary, Some((&rows, &order)), None);
     let study = html.find("The paper's finding under disturbances").unwrap();

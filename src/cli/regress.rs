@@ -107,7 +107,7 @@ pub fn run(a: &RegressArgs) -> Result<bool> {
                     o.object,
                     o.disturbance,
                     margins.join(" "),
-                    format!("({})", o.better),
+                    format!("({})", o.better.map_or("tie", |d| d.name())),
                     format!("({})", o.paper),
                     if o.agrees() { "yes" } else { "no" }
                 );

@@ -19,7 +19,9 @@ pub use metric::{Metric, MetricValue, Unit, UnknownMetric};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{self, AtomicUsize};
 use std::sync::Mutex;
-pub use summary::{Check, Ordering, SceneOutcome, StudyRow, Summary};
+pub use summary::{
+    Check, Distribution, ObjectKind, Ordering, SceneOutcome, StudyRow, Summary, UnknownDistribution,
+};
 use thiserror::Error;
 
 /// Why a suite could not run at all.

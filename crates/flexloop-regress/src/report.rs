@@ -1,7 +1,7 @@
 //! The regression report: one HTML page with the results table, each scene's picture at the hold
 //! and SVG plots (pull force against time, stiffness targets against achieved).
 
-use crate::summary::{Ordering, StudyRow, Summary};
+use crate::summary::{Distribution, ObjectKind, Ordering, StudyRow, Summary};
 use flexloop_viz::plot::{esc, line_plot_svg, stiffness_plot_svg, Series};
 use std::fmt::Write;
 
@@ -17,7 +17,7 @@ fn ordering_rows(s: &mut String, orderings: &[Ordering]) {
         let margins: Vec<String> = o
             .margins
             .iter()
-            .map(|(d, m)| format!("({}) {m:.3}", esc(d)))
+            .map(|(d, m)| format!("({d}) {m:.3}"))
             .collect();
         let (class, word) = if o.agrees() {
             ("pass", "yes")
@@ -27,11 +27,11 @@ fn ordering_rows(s: &mut String, orderings: &[Ordering]) {
         let _ = write!(
             s,
             "<tr><td>{}</td><td>{}</td><td>{}</td><td>({})</td><td>({})</td><td class=\"{class}\">{word}</td></tr>",
-            esc(&o.object),
+            o.object,
             esc(&o.disturbance),
             margins.join(", "),
-            esc(&o.better),
-            esc(&o.paper)
+            o.better.map_or("tie", Distribution::name),
+            o.paper
         );
     }
 }
@@ -108,14 +108,16 @@ fn size_html(rows: &[StudyRow], orderings: &[Ordering]) -> String {
     );
     ordering_rows(&mut s, orderings);
     s.push_str("</table>");
-    let mut objects: Vec<&str> = rows.iter().map(|r| r.object.as_str()).collect();
+    let mut objects: Vec<ObjectKind> = rows.iter().filter_map(|r| r.object).collect();
     objects.dedup();
     const COLOURS: [&str; 4] = ["#1f5fbf", "#bf3f1f", "#2f8f2f", "#8f2f8f"];
     for object in objects {
         let mut series: Vec<OwnedSeries> = Vec::new();
-        for r in rows.iter().filter(|r| r.object == object) {
-            let Some(m) = &r.metrics else { continue };
-            let label = format!("({}) margin [N]", r.distribution);
+        for r in rows.iter().filter(|r| r.object == Some(object)) {
+            let (Some(m), Some(distribution)) = (&r.metrics, r.distribution) else {
+                continue;
+            };
+            let label = format!("({distribution}) margin [N]");
             let y = if m.held { m.grasp_margin_n } else { 0.0 };
             match series.iter_mut().find(|x| x.0 == label) {
                 Some(x) => x.2.push((r.size_in_links, y)),

@@ -6,7 +6,7 @@
 //! the plan, the squeeze and the slip criterion stay the scene's. Not built: a torque about the
 //! object's axis (the rig port's pull actuator applies a force only) and a shake.
 
-use crate::summary::{Ordering, StudyRow, Summary};
+use crate::summary::{ObjectKind, Ordering, StudyRow, Summary};
 use flexloop_experiment::NoRecorder;
 use flexloop_log::RecordError;
 use flexloop_model::mechanism::Point;
@@ -102,16 +102,6 @@ impl Disturbance {
     }
 }
 
-/// The distribution the paper finds holds `object` better: (i), the stiff centre, presses into
-/// the soft sponge; (ii), softer at the centre and stiff outside, lets the shape follow the
-/// rigid octagon's faces.
-pub fn paper_better(object: &str) -> &'static str {
-    match object {
-        "sponge" => "i",
-        _ => "ii",
-    }
-}
-
 /// The object's size in spring-link lengths (`link` m): the octagon's face, the sponge's side.
 pub fn size_in_links(spec: &GraspSpec, link: f64) -> f64 {
     match spec.object {
@@ -174,8 +164,8 @@ fn run_one(path: &PathBuf, v: Variant) -> StudyRow {
         .map_or("?".into(), |s| s.to_string_lossy().into_owned());
     let mut row = StudyRow {
         scene: stem,
-        object: String::new(),
-        distribution: String::new(),
+        object: None,
+        distribution: None,
         disturbance: match v {
             Variant::Disturbed(d) => d.label().into(),
             Variant::Size(size) => format!(
@@ -184,6 +174,7 @@ fn run_one(path: &PathBuf, v: Variant) -> StudyRow {
             ),
         },
         size_in_links: f64::NAN,
+        margin_resolution_n: f64::NAN,
         error: None,
         metrics: None,
     };
@@ -199,8 +190,14 @@ fn run_one(path: &PathBuf, v: Variant) -> StudyRow {
         row.error = Some(format!("{}: no [grasp] section", path.display()));
         return row;
     };
-    row.object = spec.object.kind().into();
-    row.distribution.clone_from(&spec.distribution);
+    row.object = Some(ObjectKind::of(&spec.object));
+    match spec.distribution.parse() {
+        Ok(d) => row.distribution = Some(d),
+        Err(e) => {
+            row.error = Some(format!("{}: {e}", path.display()));
+            return row;
+        }
+    }
     let link = scene.mechanism.spring.link_lengths[0];
     let mut scene = scene;
     let disturbed = match v {
@@ -223,6 +220,7 @@ fn run_one(path: &PathBuf, v: Variant) -> StudyRow {
         }
     };
     row.size_in_links = size_in_links(&disturbed, link);
+    row.margin_resolution_n = disturbed.pull_rate / scene.control_rate;
     match simulate_grasp(&scene, &disturbed, &mut NoRecorder) {
         Ok(run) => row.metrics = run.metrics,
         Err(e) => row.error = Some(format!("{}: {e}", path.display())),
@@ -247,38 +245,22 @@ pub fn disturbance_study(files: &[PathBuf], jobs: usize) -> Vec<StudyRow> {
 pub fn orderings(rows: &[StudyRow]) -> Vec<Ordering> {
     let mut out: Vec<Ordering> = Vec::new();
     for r in rows {
-        let Some(m) = &r.metrics else { continue };
-        let margin = if m.held { m.grasp_margin_n } else { 0.0 };
-        match out
-            .iter_mut()
-            .find(|o| o.object == r.object && o.disturbance == r.disturbance)
-        {
-            Some(o) => o.margins.push((r.distribution.clone(), margin)),
-            None => out.push(Ordering {
-                object: r.object.clone(),
-                disturbance: r.disturbance.clone(),
-                margins: vec![(r.distribution.clone(), margin)],
-                better: String::new(),
-                paper: paper_better(&r.object).into(),
-            }),
-        }
-    }
-    for o in &mut out {
-        let best = o
-            .margins
-            .iter()
-            .map(|m| m.1)
-            .fold(f64::NEG_INFINITY, f64::max);
-        let at_best: Vec<&String> = o
-            .margins
-            .iter()
-            .filter(|m| m.1 == best)
-            .map(|m| &m.0)
-            .collect();
-        o.better = match at_best.as_slice() {
-            [one] => (*one).clone(),
-            _ => "tie".into(),
+        let (Some(m), Some(object), Some(distribution)) = (&r.metrics, r.object, r.distribution)
+        else {
+            continue;
         };
+        let margin = if m.held { m.grasp_margin_n } else { 0.0 };
+        let at = match out
+            .iter()
+            .position(|o| o.object == object && o.disturbance == r.disturbance)
+        {
+            Some(i) => i,
+            None => {
+                out.push(Ordering::new(object, r.disturbance.clone()));
+                out.len() - 1
+            }
+        };
+        out[at].add(distribution, margin, r.margin_resolution_n);
     }
     out
 }
