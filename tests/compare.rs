@@ -98,11 +98,8 @@ fn a_twisted_runs_replay_is_the_run_again_to_the_bit() {
             "name = \"grasp-octagon-i\"",
             "name = \"grasp-octagon-twist\"",
         )
-        .replace(
-            "slip_distance = 0.005",
-            "slip_distance = 0.005\npull_twist = true",
-        );
-    assert!(text.contains("pull_twist = true"));
+        .replace("pull_direction = [1.0, 0.0]\n", "disturbance = \"twist\"\n");
+    assert!(text.contains("disturbance = \"twist\""));
     let scene = dir.join("grasp-octagon-twist.toml");
     std::fs::write(&scene, text).unwrap();
     replay_is_the_run(&scene, "grasp-octagon-twist", &dir);

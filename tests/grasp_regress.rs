@@ -402,13 +402,13 @@ fn the_disturbance_study_keeps_coulomb_and_heads_the_report() {
     // The octagon scenes under the study's four disturbances: the tangential row is the scene's
     // own regression run (the same margin), every run that slid stays within Coulomb's bound
     // where it started to slide, and the report opens with the paper's-finding table.
-    use flexloop_regress::study::{disturbance_study, orderings, Disturbance};
+    use flexloop_regress::study::{disturbance_study, orderings, StudyCase};
     let files: Vec<PathBuf> = ["grasp-octagon-i", "grasp-octagon-ii"]
         .iter()
         .map(|n| crate_path(&format!("scenes/{n}.toml")))
         .collect();
     let rows = disturbance_study(&files, 2);
-    assert_eq!(rows.len(), 2 * Disturbance::ALL.len());
+    assert_eq!(rows.len(), 2 * StudyCase::ALL.len());
     let summary = run_suite(&files, None, 2, None, &|_| {}).unwrap();
     for r in &rows {
         let m = r
@@ -423,12 +423,12 @@ fn the_disturbance_study_keeps_coulomb_and_heads_the_report() {
                 r.disturbance
             );
         }
-        if r.disturbance == Disturbance::Tangential.label() {
+        if r.disturbance == StudyCase::Tangential.label() {
             assert_eq!(m.grasp_margin_n, margin(&summary, &r.scene), "{}", r.scene);
         }
     }
     let order = orderings(&rows);
-    assert_eq!(order.len(), Disturbance::ALL.len());
+    assert_eq!(order.len(), StudyCase::ALL.len());
     assert!(order
         .iter()
         .all(|o| o.margins.len() == 2 && o.paper == "ii"));

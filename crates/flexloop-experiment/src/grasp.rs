@@ -1,28 +1,32 @@
 //! The grasp protocol of the paper's experiment (Sec. 4): two prototypes facing each other close
-//! on an object with a stiffness distribution, hold it, and a pull force ramped along a
-//! direction measures how much the grasp bears before the object slips.
+//! on an object with a stiffness distribution, hold it, and a disturbance ramped on the object
+//! measures how much the grasp bears before the object slips.
 //!
-//! Protocol: both robots plan (flexibility planner, the scene's distribution) a configuration
-//! whose centre control point sits `squeeze` past the object's face, and a start configuration
-//! `approach` further back ([`GraspPlan`]). On the rig they move to the start ([`Phase::Approach`],
-//! skipped when already there), rest for `settle_time` ([`Phase::Settle`]), move their targets
-//! linearly to the grasp over `close_time` ([`Phase::Close`]), hold for `hold_time`
-//! ([`Phase::Hold`]), then a force on the object grows at `pull_rate` along `pull_direction`
-//! until the object has slipped `slip_distance` relative to the pads (the midpoint of the two
-//! centre control points) or the force has stayed at `pull_max` for `overshoot_time`
-//! ([`Phase::Pull`]). With `pull_shake_hz` set the pull is a shake instead: the force swings
-//! through ±its amplitude at that frequency while the amplitude ramps the same way, and the
-//! margin is the amplitude borne. With `pull_twist` the pull is a torque about the object's
-//! axis of the pull times the object's half-height, the slip the arc its faces turn through
-//! against the pads, and the margin the pull (the torque over the half-height: the tangential
-//! force at the two faces together, so that margin/squeeze compares with 2μ as for a pull). The pull needs the rig's pull actuator and the slip the observer's object
-//! pose; without them the run ends after the hold.
+//! Protocol: both robots plan (flexibility planner, the scene's distribution) a configuration whose
+//! centre control point sits `squeeze` past the object's face, and a start configuration `approach`
+//! further back ([`GraspPlan`]). On the rig (the phases are in `grasp/phases.rs`) they move to the
+//! start ([`Phase::Approach`](crate::Phase::Approach), skipped when already there), rest for
+//! `settle_time` ([`Phase::Settle`](crate::Phase::Settle)), move their targets linearly to the
+//! grasp over `close_time` ([`Phase::Close`](crate::Phase::Close)), hold for `hold_time`
+//! ([`Phase::Hold`](crate::Phase::Hold)), then the scene's
+//! [`Disturbance`](flexloop_scene::Disturbance) ([`Phase::Pull`](crate::Phase::Pull)): a load on
+//! the object grows at `load_rate` until the object has slipped `slip_distance` relative to the
+//! pads (the midpoint of the two centre control points) or the load has stayed at `load_max` for
+//! `overshoot_time`. A pull is a force of the load along its direction; a shake swings that force
+//! through ± the load at its frequency, and the margin is the amplitude borne; a twist is a torque
+//! about the object's axis of the load times the object's half-height, its slip the arc its faces
+//! turn through against the pads, and its margin the load (the tangential force at the two faces
+//! together, so that margin/squeeze compares with 2μ as for a pull). The disturbance needs the
+//! rig's pull actuator and the slip the observer's object pose; without them the run ends after the
+//! hold.
 
-use super::contact_load::{centre_load, deflection_under, CentreLoad};
-use super::{Driver, Event, ExperimentError, Outcome, Phase, Recorder, RunKind, SeriesRow};
+mod phases;
+
+use super::contact_load::{deflection_under, CentreLoad};
+use super::{Driver, ExperimentError, Outcome, Recorder, RunKind, SeriesRow};
 use flexloop_control::{Obstacle, Plan, PlanRequest, Planner, PlannerLimits, StiffnessTarget};
 use flexloop_model::mechanism::{Point, LINK_RADIUS};
-use flexloop_rig::{PointContact, RigPort, SensorKind, Snapshot};
+use flexloop_rig::{PointContact, RigPort, Snapshot};
 use flexloop_scene::{GraspSpec, Scene};
 use serde::{Deserialize, Serialize};
 
@@ -165,11 +169,12 @@ impl GraspPlan {
 pub struct GraspMetrics {
     /// Whether both robots held the object at the end of the hold.
     pub held: bool,
-    /// The largest pull force borne before the object slipped `slip_distance`, N.
+    /// The largest load borne before the object slipped `slip_distance`, N: the pull's force,
+    /// the shake's amplitude, the twist's torque over the object's half-height.
     pub grasp_margin_n: f64,
-    /// Whether the pull reached its maximum without slip (the margin is then a lower bound).
+    /// Whether the load reached its maximum without slip (the margin is then a lower bound).
     pub margin_capped: bool,
-    /// Slip of the object relative to the pads at the end of the pull, m.
+    /// Slip of the object relative to the pads at the end of the disturbance, m.
     pub slip_m: f64,
     /// Total normal squeeze (sum of contact forces of the lower robot) at the end of the hold, N.
     pub squeeze_force_n: f64,
@@ -300,7 +305,7 @@ pub fn run_grasp(
         Some(spec.main_point),
         both(&plan.q_start),
     )?;
-    let result = protocol(
+    let result = phases::protocol(
         &mut d,
         &scene.mechanism,
         spec,
@@ -312,304 +317,4 @@ pub fn run_grasp(
         d.rec.finish(&Outcome::Grasp(run));
     }
     result
-}
-
-fn protocol(
-    d: &mut Driver<'_>,
-    mechanism: &flexloop_model::mechanism::Mechanism,
-    spec: &GraspSpec,
-    plan: &GraspPlan,
-    link_friction: f64,
-) -> Result<GraspRun, ExperimentError> {
-    let p = spec.protocol;
-    let period = d.rig.period();
-    let every = ((p.sample_period / period).round() as u64).max(1);
-    let observed = d.rig.observer().is_some();
-    let both = |q: &[f64]| [q, q].concat();
-    let q_start = both(&plan.q_start);
-    let q_grasp = both(&plan.q_grasp);
-    let mut series = Vec::new();
-
-    // The pads: the two robots' centre control points (lower, upper), where the rig tracks them.
-    let main = spec.main_point;
-    let pads = |d: &mut Driver<'_>| -> Result<Option<(Point, Point)>, ExperimentError> {
-        let points = d.control_points(2)?;
-        Ok((points.len() >= 2).then(|| (points[0][main], points[1][main])))
-    };
-    // The object's centre relative to the pads' midpoint.
-    let relative = |d: &mut Driver<'_>| -> Result<Option<Point>, ExperimentError> {
-        let center = d.rig.observer().and_then(|o| o.object_center());
-        Ok(center
-            .zip(pads(d)?)
-            .map(|(c, (lower, upper))| c - 0.5 * (lower + upper)))
-    };
-    // The object's turn relative to the pads: its orientation less that of the line from the
-    // lower pad to the upper one, rad.
-    let turned = |d: &mut Driver<'_>| -> Result<Option<f64>, ExperimentError> {
-        let angle = d.rig.observer().and_then(|o| o.object_angle());
-        Ok(angle.zip(pads(d)?).map(|(a, (lower, upper))| {
-            let across = upper - lower;
-            a - across.y.atan2(across.x)
-        }))
-    };
-    let record = |d: &mut Driver<'_>,
-                  pull: f64,
-                  slip: f64,
-                  series: &mut Vec<SeriesRow>|
-     -> Result<(), ExperimentError> {
-        if d.ticks % every != 0 {
-            return Ok(());
-        }
-        let row = d.rig.observer().map(|o| {
-            let c = o.object_center().unwrap_or_else(Point::zeros);
-            SeriesRow {
-                time_s: d.rig.now(),
-                phase: d.phase,
-                pull_n: pull,
-                object_x_m: c.x,
-                object_y_m: c.y,
-                slip_m: slip,
-                lower_contact_n: o.contact_force(0),
-                upper_contact_n: o.contact_force(1),
-            }
-        });
-        d.sample(2, row.as_ref(), None)?;
-        series.extend(row);
-        Ok(())
-    };
-
-    // Approach: from wherever the rig is to the start, at a tenth of the drive's speed limit.
-    d.enter(Phase::Approach);
-    let from: Vec<f64> = d.state.joints.iter().map(|j| j.position).collect();
-    let speed = 0.1
-        * d.rig
-            .joints()
-            .iter()
-            .map(|j| j.speed_limit)
-            .fold(f64::INFINITY, f64::min);
-    let far = from
-        .iter()
-        .zip(&q_start)
-        .zip(d.rig.joints())
-        .map(|((a, b), j)| ((a - b).abs() - 2.0 * j.resolution).max(0.0))
-        .fold(0.0, f64::max);
-    // The targets move linearly from `a` to `b` over `ticks` ticks.
-    let ramp = |d: &mut Driver<'_>,
-                a: &[f64],
-                b: &[f64],
-                ticks: u64,
-                series: &mut Vec<SeriesRow>|
-     -> Result<(), ExperimentError> {
-        for i in 1..=ticks {
-            let s = i as f64 / ticks as f64;
-            d.command.targets = a.iter().zip(b).map(|(a, b)| a + s * (b - a)).collect();
-            d.tick()?;
-            record(d, 0.0, 0.0, series)?;
-        }
-        Ok(())
-    };
-    let approach_ticks = d.ticks_for(far / speed);
-    ramp(d, &from, &q_start, approach_ticks, &mut series)?;
-    d.command.targets.clone_from(&q_start);
-
-    d.enter(Phase::Settle);
-    for _ in 0..d.ticks_for(p.settle_time) {
-        d.tick()?;
-        record(d, 0.0, 0.0, &mut series)?;
-    }
-    d.enter(Phase::Close);
-    let close_ticks = d.ticks_for(spec.close_time).max(1);
-    ramp(d, &q_start, &q_grasp, close_ticks, &mut series)?;
-    let before_hold = relative(d)?;
-    d.enter(Phase::Hold);
-    for _ in 0..d.ticks_for(spec.hold_time) {
-        d.tick()?;
-        record(d, 0.0, 0.0, &mut series)?;
-    }
-    let rel0 = relative(d)?;
-    let Some(observer) = d.rig.observer().filter(|_| observed) else {
-        d.rec.event(&Event::Skipped {
-            time: d.rig.now(),
-            phase: Phase::Pull,
-            missing: SensorKind::Observer,
-        });
-        return Ok(GraspRun {
-            planned_stiffness: plan.planned_stiffness.clone(),
-            metrics: None,
-            series,
-            hold_snapshot: None,
-            ticks: d.ticks,
-            time_s: d.rig.now(),
-        });
-    };
-    let threshold = p.contact_threshold;
-    let hold_slip = match (rel0, before_hold) {
-        (Some(a), Some(b)) => (a - b).norm(),
-        _ => f64::INFINITY,
-    };
-    let contacts = observer.point_contacts();
-    let hold_snapshot = observer.snapshot();
-    // The centre points under the hold's contact forces, simulated against the model (a
-    // loaded shape the model cannot solve leaves that robot's check undefined).
-    let link_forces = observer.contacts();
-    let centre_loads: Vec<Option<CentreLoad>> = hold_snapshot
-        .robots
-        .iter()
-        .enumerate()
-        .map(|(r, robot)| {
-            centre_load(mechanism, spec.main_point, r, robot, &link_forces)
-                .ok()
-                .flatten()
-        })
-        .collect();
-    let touching = [0, 1].map(|r| observer.contact_force(r) > threshold);
-    let held = touching[0] && touching[1] && hold_slip < spec.slip_distance;
-    let squeeze_force = observer.contact_force(0);
-    let penetration = observer.deepest_penetration();
-    let compression = match (
-        observer.object_rest_extent(),
-        observer.object_extent(Point::y()),
-    ) {
-        (Some(rest), Some(now)) => rest - now,
-        _ => 0.0,
-    };
-
-    // Pull.
-    let mut margin = 0.0;
-    let mut capped = false;
-    let mut slip = 0.0;
-    let mut pull: f64 = 0.0;
-    // (pull, normal force sum, the normals' resistance along the pull) where sliding set in.
-    let mut onset: Option<(f64, f64, f64)> = None;
-    let mut last_slip = 0.0;
-    if held {
-        if d.rig.pull().is_none() {
-            d.rec.event(&Event::Skipped {
-                time: d.rig.now(),
-                phase: Phase::Pull,
-                missing: SensorKind::Pull,
-            });
-        } else {
-            d.enter(Phase::Pull);
-            let rel0 = rel0.unwrap_or_else(Point::zeros);
-            let overshoot = d.ticks_for(p.overshoot_time);
-            let mut after_max = 0;
-            let shake = spec.pull_shake_hz > 0.0;
-            // A twist is a torque `pull × arm`; its slip is the arc the faces turn through
-            // against the pads.
-            let (twist, arm) = (spec.pull_twist, spec.half_height());
-            let turn0 = if twist { turned(d)? } else { None };
-            let mut pull_ticks = 0u64;
-            loop {
-                pull = (pull + spec.pull_rate * period).min(spec.pull_max);
-                pull_ticks += 1;
-                // A shake swings the pull through ±pull at pull_shake_hz.
-                let wave = if shake {
-                    let t = pull_ticks as f64 * period;
-                    (2.0 * std::f64::consts::PI * spec.pull_shake_hz * t).sin()
-                } else {
-                    1.0
-                };
-                let f = spec.pull_direction * (pull * wave);
-                let torque = pull * wave * arm;
-                let phase = d.phase;
-                if let Some(actuator) = d.rig.pull() {
-                    if twist {
-                        actuator.set_twist(torque)
-                    } else {
-                        actuator.set_pull(f)
-                    }
-                    .map_err(|source| ExperimentError::Rig { phase, source })?;
-                }
-                if twist {
-                    d.twist = Some(torque);
-                } else {
-                    d.pull = Some(f);
-                }
-                d.tick()?;
-                slip = if twist {
-                    match (turned(d)?, turn0) {
-                        (Some(a), Some(a0)) => {
-                            flexloop_model::mechanism::wrap_angle(a - a0).abs() * arm
-                        }
-                        _ => f64::INFINITY,
-                    }
-                } else {
-                    relative(d)?.map_or(f64::INFINITY, |r| (r - rel0).norm())
-                };
-                record(d, pull, slip, &mut series)?;
-                if slip > spec.slip_distance {
-                    break;
-                }
-                // Sliding sets in where the slip rate first exceeds SLIDE_RATE: Coulomb's bound
-                // is checked there, with the contact forces of that tick.
-                let rate = (slip - last_slip) / period;
-                last_slip = slip;
-                // (Under a shake the pads' own elastic swing moves the object faster than
-                // that without any sliding: no onset is taken.)
-                if onset.is_none() && !shake && !twist && rate > SLIDE_RATE {
-                    if let Some(o) = d.rig.observer() {
-                        let contacts = o.contacts();
-                        let normal: f64 = contacts.iter().map(|c| c.force.norm()).sum();
-                        let along: f64 = contacts
-                            .iter()
-                            .map(|c| c.force.dot(&spec.pull_direction))
-                            .sum();
-                        onset = Some((pull, normal, -along / spec.pull_direction.norm()));
-                    }
-                }
-                margin = pull;
-                if pull >= spec.pull_max {
-                    after_max += 1;
-                    if after_max > overshoot {
-                        capped = true;
-                        break;
-                    }
-                }
-            }
-            let phase = d.phase;
-            if let Some(actuator) = d.rig.pull() {
-                actuator
-                    .set_pull(Point::zeros())
-                    .and_then(|()| actuator.set_twist(0.0))
-                    .map_err(|source| ExperimentError::Rig { phase, source })?;
-            }
-            d.pull = None;
-            d.twist = None;
-        }
-    }
-    let steps = d.rig.observer().map_or(d.ticks, |o| o.steps());
-    // Coulomb: against the pull, friction at the pads gives at most μ N, the table μ_t m g,
-    // and the contact normals what their tilt against the pull direction gives.
-    let pair_friction = spec.object.friction().min(link_friction);
-    let coulomb_bound = onset.map(|(_, normal, resistance)| {
-        pair_friction * normal + spec.table_friction_force() + resistance
-    });
-    Ok(GraspRun {
-        planned_stiffness: plan.planned_stiffness.clone(),
-        metrics: Some(GraspMetrics {
-            held,
-            grasp_margin_n: margin,
-            margin_capped: capped,
-            slip_m: slip,
-            squeeze_force_n: squeeze_force,
-            slide_onset_n: onset.map(|o| o.0),
-            slip_normal_n: onset.map_or(0.0, |o| o.1),
-            normal_resistance_n: onset.map_or(0.0, |o| o.2),
-            coulomb_bound_n: coulomb_bound,
-            penetration_m: penetration,
-            compression_m: compression,
-            contact_points: contacts.iter().filter(|c| c.force_n > threshold).count(),
-            touching: touching.iter().filter(|t| **t).count(),
-            contacts,
-            centre_loads,
-            saturated_ticks: d.saturated_ticks,
-            sim_time_s: d.rig.now(),
-            steps,
-        }),
-        series,
-        hold_snapshot: Some(hold_snapshot),
-        ticks: d.ticks,
-        time_s: d.rig.now(),
-    })
 }

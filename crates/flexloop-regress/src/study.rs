@@ -2,28 +2,31 @@
 //! several ways, so that the two stiffness distributions can be compared under more than the
 //! one tangential pull of the regression scenes.
 //!
-//! Each disturbance changes only the grasp's pull direction or the object's start position;
-//! the plan, the squeeze and the slip criterion stay the scene's. Not built: a torque about the
-//! object's axis (the rig port's pull actuator applies a force only) and a shake.
+//! Each case of the study ([`StudyCase`]) is one of the scene's own disturbances
+//! ([`flexloop_scene::Disturbance`]: a pull along a direction, a shake, a twist), some with the
+//! object started off-centre or both distributions closed by force to the same squeeze; the
+//! plan and the slip criterion stay the scene's.
 
 use crate::summary::{Ordering, StudyRow, Summary};
 use flexloop_experiment::NoRecorder;
 use flexloop_log::RecordError;
 use flexloop_model::mechanism::Point;
 use flexloop_run::simulate_grasp;
-use flexloop_scene::{self as scene, GraspObject, GraspSpec};
+use flexloop_scene::{self as scene, Disturbance, GraspObject, GraspSpec};
 use std::path::PathBuf;
 
-/// A way to disturb a held object.
+/// A case of the disturbance study: a disturbance of the scene's kind, with the object's start
+/// or the closing changed for some.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Disturbance {
+pub enum StudyCase {
     /// The pull along the pads (+x), the regression scenes' own.
     Tangential,
     /// The pull along the squeeze axis (+y), into the upper robot.
     Normal,
     /// The pull at 45° between the two.
     Oblique,
-    /// The tangential pull with the object started 5 mm to the side (+x) of the robots' axis.
+    /// The tangential pull with the object started [`OFF_CENTRE_M`] to the side (+x) of the
+    /// robots' axis.
     OffCentre,
     /// A tangential shake at [`SHAKE_HZ`]: the pull swings through ±its amplitude.
     Shake,
@@ -37,66 +40,78 @@ pub enum Disturbance {
     TwistEqualSqueeze,
 }
 
-/// The squeeze both distributions are closed to for [`Disturbance::EqualSqueeze`], N: about
+/// The squeeze both distributions are closed to for [`StudyCase::EqualSqueeze`], N: about
 /// the softer distribution's (ii) position-closed squeeze (1.45-1.55 N in the bundled scenes).
 pub const EQUAL_SQUEEZE_N: f64 = 1.5;
 
 /// The shake's frequency, Hz: half the spring part's lowest mode (about 9 Hz), a hand's shake.
 pub const SHAKE_HZ: f64 = 4.0;
 
-impl Disturbance {
-    /// Every disturbance of the study, in its table's order.
-    pub const ALL: [Disturbance; 8] = [
-        Disturbance::Tangential,
-        Disturbance::Normal,
-        Disturbance::Oblique,
-        Disturbance::OffCentre,
-        Disturbance::Shake,
-        Disturbance::Twist,
-        Disturbance::EqualSqueeze,
-        Disturbance::TwistEqualSqueeze,
+/// How far [`StudyCase::OffCentre`] starts the object to the side of the robots' axis, m.
+pub const OFF_CENTRE_M: f64 = 0.005;
+
+/// Along the pads.
+const TANGENTIAL: Point = Point::new(1.0, 0.0);
+
+impl StudyCase {
+    /// Every case of the study, in its table's order.
+    pub const ALL: [StudyCase; 8] = [
+        StudyCase::Tangential,
+        StudyCase::Normal,
+        StudyCase::Oblique,
+        StudyCase::OffCentre,
+        StudyCase::Shake,
+        StudyCase::Twist,
+        StudyCase::EqualSqueeze,
+        StudyCase::TwistEqualSqueeze,
     ];
 
     /// Its name in tables.
     pub fn label(self) -> &'static str {
         match self {
-            Disturbance::Tangential => "tangential pull",
-            Disturbance::Normal => "normal pull",
-            Disturbance::Oblique => "oblique pull (45°)",
-            Disturbance::OffCentre => "tangential, object 5 mm off-centre",
-            Disturbance::Shake => "tangential shake (4 Hz)",
-            Disturbance::Twist => "twist about the axis (torque / half-height)",
-            Disturbance::EqualSqueeze => "tangential, both closed to 1.5 N squeeze",
-            Disturbance::TwistEqualSqueeze => "twist, both closed to 1.5 N squeeze",
+            StudyCase::Tangential => "tangential pull",
+            StudyCase::Normal => "normal pull",
+            StudyCase::Oblique => "oblique pull (45°)",
+            StudyCase::OffCentre => "tangential, object 5 mm off-centre",
+            StudyCase::Shake => "tangential shake (4 Hz)",
+            StudyCase::Twist => "twist about the axis (torque / half-height)",
+            StudyCase::EqualSqueeze => "tangential, both closed to 1.5 N squeeze",
+            StudyCase::TwistEqualSqueeze => "twist, both closed to 1.5 N squeeze",
+        }
+    }
+
+    /// The scene disturbance it applies.
+    pub fn disturbance(self) -> Disturbance {
+        match self {
+            StudyCase::Tangential | StudyCase::OffCentre | StudyCase::EqualSqueeze => {
+                Disturbance::Pull {
+                    direction: TANGENTIAL,
+                }
+            }
+            StudyCase::Normal => Disturbance::Pull {
+                direction: Point::new(0.0, 1.0),
+            },
+            StudyCase::Oblique => Disturbance::Pull {
+                direction: Point::new(1.0, 1.0) / std::f64::consts::SQRT_2,
+            },
+            StudyCase::Shake => Disturbance::Shake {
+                direction: TANGENTIAL,
+                hz: SHAKE_HZ,
+            },
+            StudyCase::Twist | StudyCase::TwistEqualSqueeze => Disturbance::Twist,
         }
     }
 
     /// `spec` disturbed this way.
     pub fn apply(self, spec: &GraspSpec) -> GraspSpec {
         let mut out = spec.clone();
+        out.disturbance = self.disturbance();
         match self {
-            Disturbance::Tangential => out.pull_direction = Point::new(1.0, 0.0),
-            Disturbance::Normal => out.pull_direction = Point::new(0.0, 1.0),
-            Disturbance::Oblique => {
-                out.pull_direction = Point::new(1.0, 1.0) / std::f64::consts::SQRT_2
+            StudyCase::OffCentre => out.object_offset += Point::new(OFF_CENTRE_M, 0.0),
+            StudyCase::EqualSqueeze | StudyCase::TwistEqualSqueeze => {
+                out.squeeze_force = Some(EQUAL_SQUEEZE_N)
             }
-            Disturbance::OffCentre => {
-                out.pull_direction = Point::new(1.0, 0.0);
-                out.object_offset += Point::new(0.005, 0.0);
-            }
-            Disturbance::Shake => {
-                out.pull_direction = Point::new(1.0, 0.0);
-                out.pull_shake_hz = SHAKE_HZ;
-            }
-            Disturbance::Twist => out.pull_twist = true,
-            Disturbance::EqualSqueeze => {
-                out.pull_direction = Point::new(1.0, 0.0);
-                out.squeeze_force = Some(EQUAL_SQUEEZE_N);
-            }
-            Disturbance::TwistEqualSqueeze => {
-                out.pull_twist = true;
-                out.squeeze_force = Some(EQUAL_SQUEEZE_N);
-            }
+            _ => {}
         }
         out
     }
@@ -160,7 +175,7 @@ pub fn size_study(files: &[PathBuf], jobs: usize) -> Vec<StudyRow> {
 
 #[derive(Debug, Clone, Copy)]
 enum Variant {
-    Disturbed(Disturbance),
+    Disturbed(StudyCase),
     Size(f64),
 }
 
@@ -178,10 +193,9 @@ fn run_one(path: &PathBuf, v: Variant) -> StudyRow {
         distribution: String::new(),
         disturbance: match v {
             Variant::Disturbed(d) => d.label().into(),
-            Variant::Size(size) => format!(
-                "{}, {size:.2} spring links",
-                Disturbance::Tangential.label()
-            ),
+            Variant::Size(size) => {
+                format!("{}, {size:.2} spring links", StudyCase::Tangential.label())
+            }
         },
         size_in_links: f64::NAN,
         error: None,
@@ -219,7 +233,7 @@ fn run_one(path: &PathBuf, v: Variant) -> StudyRow {
                     scene.control_rate /= scale;
                 }
             }
-            Disturbance::Tangential.apply(&resized)
+            StudyCase::Tangential.apply(&resized)
         }
     };
     row.size_in_links = size_in_links(&disturbed, link);
@@ -230,12 +244,12 @@ fn run_one(path: &PathBuf, v: Variant) -> StudyRow {
     row
 }
 
-/// Every grasp scene of `files` under every [`Disturbance`], on `jobs` threads; rows in scene,
-/// then disturbance order.
+/// Every grasp scene of `files` under every [`StudyCase`], on `jobs` threads; rows in scene,
+/// then case order.
 pub fn disturbance_study(files: &[PathBuf], jobs: usize) -> Vec<StudyRow> {
     let work: Vec<(usize, Variant)> = (0..files.len())
         .flat_map(|i| {
-            Disturbance::ALL
+            StudyCase::ALL
                 .into_iter()
                 .map(move |d| (i, Variant::Disturbed(d)))
         })

@@ -2,9 +2,11 @@
 //! SI model the rest of flexloop uses. Every error names the file, line and column and says
 //! what would fix it.
 
+mod disturbance;
 pub mod spec;
 mod world;
 
+pub use disturbance::Disturbance;
 use flexloop_control::{PlanRequest, PlannerLimits, StiffnessTarget};
 use flexloop_model::mechanism::{
     ActuatorChain, ControlPoint, DriveModel, Mechanism, Placement, Point, SpringPart,
@@ -429,13 +431,6 @@ impl Context<'_> {
                 ))
             }
         };
-        let dir_v = Point::new(g.pull_direction[0].0, g.pull_direction[1].0);
-        if dir_v.norm() == 0.0 {
-            return Err(self.error(
-                0..0,
-                "[grasp] pull_direction is zero: give a direction such as [1.0, 0.0]",
-            ));
-        }
         Ok(GraspSpec {
             object,
             distribution: d.name.clone(),
@@ -450,12 +445,10 @@ impl Context<'_> {
             approach: g.approach.0,
             close_time: g.close_time.0,
             hold_time: g.hold_time.0,
-            pull_direction: dir_v.normalize(),
-            pull_rate: g.pull_rate.0,
-            pull_max: g.pull_max.0,
+            disturbance: self.disturbance(g)?,
+            load_rate: g.pull_rate.0,
+            load_max: g.pull_max.0,
             slip_distance: g.slip_distance.0,
-            pull_shake_hz: g.pull_shake_hz.0,
-            pull_twist: g.pull_twist,
             protocol: GraspProtocol {
                 ceiling_offset: g.ceiling_offset.0,
                 plan_around_object: g.plan_around_object,

@@ -75,24 +75,32 @@ pub struct GraspSpecFile {
     pub approach: NonNegative,
     /// Duration of closing, s.
     pub close_time: Positive,
-    /// Duration of holding before the pull, s.
+    /// Duration of holding before the disturbance, s.
     pub hold_time: Positive,
-    /// Direction of the pull on the object.
-    pub pull_direction: [Finite; 2],
-    /// Ramp rate of the pull force, N/s.
+    /// How the held object is disturbed: `pull` (the default), `shake` or `twist` (the
+    /// `Disturbance` of the validated scene).
+    #[serde(default)]
+    pub disturbance: Option<Spanned<String>>,
+    /// Direction of a pull or a shake on the object (a twist has none).
+    #[serde(default)]
+    pub pull_direction: Option<Spanned<[Finite; 2]>>,
+    /// Ramp rate of the disturbance's load, N/s: the pull's force, the shake's amplitude, the
+    /// twist's torque over the object's half-height.
     pub pull_rate: Positive,
-    /// Largest pull force, N.
+    /// Largest load, N.
     pub pull_max: Positive,
     /// Slip (relative to the pads) that ends the grasp, m.
     pub slip_distance: Positive,
-    /// A shake instead of a steady pull: the pull oscillates at this frequency, Hz, its
-    /// amplitude ramping at `pull_rate` (0, the default: a steady pull).
+    /// A shake's frequency, Hz (only with `disturbance = "shake"`, which needs it).
     #[serde(default)]
-    pub pull_shake_hz: NonNegative,
-    /// A twist instead of a pull: a torque about the object's axis of the pull force times
-    /// the object's half-height toward the robots (false, the default: a pull).
+    pub shake_hz: Option<Spanned<Positive>>,
+    /// Retired: a shake is now `disturbance = "shake"` with `shake_hz`; refused with that
+    /// spelling.
     #[serde(default)]
-    pub pull_twist: bool,
+    pub pull_shake_hz: Option<Spanned<toml::Value>>,
+    /// Retired: a twist is now `disturbance = "twist"`; refused with that spelling.
+    #[serde(default)]
+    pub pull_twist: Option<Spanned<toml::Value>>,
     /// How far above the centre control point's planned height the rest of the spring part may
     /// rise, m (0.003).
     #[serde(default = "default_ceiling_offset")]
@@ -105,7 +113,7 @@ pub struct GraspSpecFile {
     /// Time at the start configuration before closing, s (0.3).
     #[serde(default = "default_settle_time")]
     pub settle_time: NonNegative,
-    /// Time the pull stays at its maximum before the margin counts as capped, s (0.5).
+    /// Time the load stays at its maximum before the margin counts as capped, s (0.5).
     #[serde(default = "default_overshoot_time")]
     pub overshoot_time: NonNegative,
     /// Period of the recorded series and snapshots, s (0.01).

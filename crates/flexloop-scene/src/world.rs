@@ -2,6 +2,7 @@
 //! grasp experiment and its protocol. The simulation builds a rapier world from these; the
 //! experiments read the protocol from them; neither is needed to read a scene.
 
+use crate::Disturbance;
 use flexloop_control::StiffnessTarget;
 use flexloop_model::mechanism::Point;
 
@@ -183,19 +184,15 @@ pub struct GraspSpec {
     pub close_time: f64,
     /// Holding time, s.
     pub hold_time: f64,
-    /// Pull direction (unit).
-    pub pull_direction: Point,
-    /// Pull ramp, N/s.
-    pub pull_rate: f64,
-    /// Largest pull, N.
-    pub pull_max: f64,
+    /// How the object is disturbed after the hold.
+    pub disturbance: Disturbance,
+    /// Ramp rate of the disturbance's load (`pull_rate`), N/s: the pull's force, the shake's
+    /// amplitude, or the twist's torque over [`GraspSpec::half_height`].
+    pub load_rate: f64,
+    /// Largest load (`pull_max`), N.
+    pub load_max: f64,
     /// Slip that ends the grasp, m.
     pub slip_distance: f64,
-    /// Shake frequency, Hz: the pull is `amplitude × sin(2π f t)`; 0 for a steady pull.
-    pub pull_shake_hz: f64,
-    /// A twist instead of a pull: the torque `pull × half_height()` about the object's axis,
-    /// counter-clockwise.
-    pub pull_twist: bool,
     /// Timing and thresholds of the protocol.
     pub protocol: GraspProtocol,
 }
@@ -210,7 +207,7 @@ pub struct GraspProtocol {
     pub plan_around_object: bool,
     /// Time at the start configuration before closing, s (default 0.3).
     pub settle_time: f64,
-    /// Time the pull goes on at its maximum before the margin counts as capped, s (default 0.5).
+    /// Time the load goes on at its maximum before the margin counts as capped, s (default 0.5).
     pub overshoot_time: f64,
     /// Period of the recorded time series and snapshots, s (default 0.01).
     pub sample_period: f64,
@@ -295,6 +292,13 @@ impl GraspSpec {
             GraspObject::Sponge(s) => 1.0 / (2.0 * s.youngs_modulus * s.depth),
             GraspObject::Octagon { .. } => 0.0,
         }
+    }
+
+    /// The torque a twist of `load` N sets about the object's axis, N·m: the load times the
+    /// object's half-height, so that the load is the tangential force the two faces bear
+    /// together.
+    pub fn twist_torque(&self, load: f64) -> f64 {
+        load * self.half_height()
     }
 
     /// Half the object's extent toward the robots, m.
