@@ -5,7 +5,8 @@
 //! - every crate of `crates/` is in [`ORDER`] (a new crate must be placed, not slip past), and
 //!   every workspace dependency of a crate stands before it in the order;
 //! - the experiments and the run log know only the rig port, never the simulation;
-//! - the rig protocol depends on no other workspace crate and on no crate that needs `std`;
+//! - the rig protocol depends on no other workspace crate and on no crate that needs `std`, and
+//!   the rig core (the firmware's logic) on the rig protocol alone;
 //! - the binary depends on the libraries, and no library on the binary.
 
 use serde_json::Value;
@@ -13,10 +14,11 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::process::Command;
 
 /// The architecture, bottom to top: each crate may use only crates before it.
-const ORDER: [&str; 12] = [
+const ORDER: [&str; 13] = [
     "flexloop-model",
     "flexloop-control",
     "flexloop-rig-protocol",
+    "flexloop-rig-core",
     "flexloop-rig",
     "flexloop-scene",
     "flexloop-experiment",
@@ -38,6 +40,9 @@ const FORBIDDEN: [(&str, &str); 4] = [
 
 /// The only crates the microcontroller's protocol crate may pull in (each `no_std`-capable).
 const PROTOCOL_DEPENDENCIES: [&str; 2] = ["crc32fast", "serde"];
+
+/// The only crate the rig core (the firmware's logic, `no_std`, no heap) may use.
+const RIG_CORE_DEPENDENCIES: [&str; 1] = ["flexloop-rig-protocol"];
 
 /// Each workspace crate with the names of its normal (not dev, not build) dependencies.
 fn workspace_graph() -> BTreeMap<String, BTreeSet<String>> {
@@ -102,6 +107,13 @@ fn violations(graph: &BTreeMap<String, BTreeSet<String>>) -> Vec<String> {
             }
         }
     }
+    if let Some(deps) = graph.get("flexloop-rig-core") {
+        for dep in deps {
+            if !RIG_CORE_DEPENDENCIES.contains(&dep.as_str()) {
+                found.push(format!("`flexloop-rig-core` uses `{dep}`"));
+            }
+        }
+    }
     found
 }
 
@@ -122,17 +134,25 @@ fn crates_depend_only_on_the_crates_below_them() {
 fn the_checker_names_an_upward_edge_an_unplaced_crate_and_a_forbidden_one() {
     let graph: BTreeMap<String, BTreeSet<String>> = [
         ("flexloop-model", vec!["flexloop-control"]),
-        ("flexloop-experiment", vec!["flexloop-sim"]),
+        ("flexloop-scene", vec!["flexloop-rig"]),
         ("flexloop-newcomer", vec![]),
         ("flexloop-rig-protocol", vec!["std-only-crate"]),
+        (
+            "flexloop-rig-core",
+            vec!["flexloop-rig-protocol", "flexloop-model"],
+        ),
     ]
     .into_iter()
     .map(|(n, d)| (n.to_string(), d.into_iter().map(String::from).collect()))
     .collect();
     let found = violations(&graph);
-    assert_eq!(found.len(), 4, "{found:?}");
-    assert!(found[0].contains("flexloop-experiment` uses `flexloop-sim`, which it must not"));
-    assert!(found[1].contains("`flexloop-model` uses `flexloop-control`, above it"));
-    assert!(found[2].contains("`flexloop-newcomer` is not placed"));
+    assert_eq!(found.len(), 5, "{found:?}");
+    assert!(found[0].contains("`flexloop-model` uses `flexloop-control`, above it"));
+    assert!(found[1].contains("`flexloop-newcomer` is not placed"));
+    assert!(
+        found[2].contains("flexloop-scene` uses `flexloop-rig`, which it must not"),
+        "{found:?}"
+    );
     assert!(found[3].contains("`flexloop-rig-protocol` uses `std-only-crate`"));
+    assert!(found[4].contains("`flexloop-rig-core` uses `flexloop-model`"));
 }
