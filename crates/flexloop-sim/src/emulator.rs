@@ -1,17 +1,24 @@
-//! The rig emulator: the simulated rig behind the rig protocol (`docs/rig-protocol.md`), in real
-//! time at the protocol's control rate, as a rig's firmware would serve it: encoder counts of the
-//! prototype's resolution, motor currents with noise, a stated reply latency, tracked control
-//! points, a watchdog that zeroes the outputs 10 ms (as configured) after the last valid frame,
-//! a latching emergency stop, and faults injected on request (dropped frames, corrupt frames, a
-//! stall, a joint that sticks, a motor held at its torque limit, a disconnect).
+//! The rig emulator: the rig core ([`flexloop_rig_core`], the firmware's logic: modes, the
+//! watchdog, the e-stop latch, refusals, the joint servos, fault detection, `STATE`) on the
+//! simulated rig as its hardware, behind the rig protocol (`docs/rig-protocol.md`) in real time
+//! at the protocol's control rate. This file holds only what is not the rig's rules: the
+//! transport, the stated reply latency, the faults injected on request (dropped frames, corrupt
+//! frames, a stall, a joint that sticks, a weak motor, a disconnect) and the plant adapter (the
+//! rapier world as [`RigHardware`]: encoder counts of the prototype's resolution, motor currents
+//! with noise, tracked control points, a free-running µs clock).
+//!
+//! The core's servos run at every simulation step (its servo interval is the timestep): the
+//! position loop is the core's, and the world realises the velocity loop as rapier's implicit
+//! velocity motor with the core's gain and current limit, as the simulated rig's own servos do
+//! (`servo.rs`), so the emulated plant behaves as the prototype's model does.
 
 use super::{SimRig, Simulation};
-use flexloop_rig::protocol::{
-    self, FrameSplitter, JointName, Message, Mode, PerJoint, PerRobot, Refusal, TrackedPoints,
-    WireJoint,
-};
+use flexloop_rig::protocol::{self, kind, FrameSplitter, PerJoint, PerRobot, TrackedPoints};
 use flexloop_rig::transport::Transport;
-use flexloop_rig::{Clock, FaultKind, JointCommand, RigError, RigPort};
+use flexloop_rig::{RigError, RigPort};
+use flexloop_rig_core::{
+    Drive, FrameOutcome, JointConfig, JointSensors, Rig, RigConfig, RigHardware, WEAK_MOTOR_FACTOR,
+};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -28,7 +35,8 @@ pub struct FaultPlan {
     pub disconnect_at: Option<f64>,
     /// This joint sticks (holds still whatever is commanded) from this time on.
     pub stick: Option<(String, f64)>,
-    /// This joint's motor gives a fifth of its torque from this time on, so it sits at its limit.
+    /// This joint's drive is derated to [`WEAK_MOTOR_FACTOR`] of its torque from this time on,
+    /// so it sits at its limit.
     pub weak: Option<(String, f64)>,
 }
 
@@ -120,221 +128,275 @@ impl Dice {
     }
 }
 
-struct Emulated {
+/// The simulated rig as the rig core's hardware.
+struct Plant {
     rig: SimRig,
-    settings: EmulatorSettings,
-    mode: Mode,
-    watchdog: Duration,
-    last_valid: Option<Instant>,
+    start: Instant,
+    resolution: f64,
+    per_amp: f64,
+    current_noise_ma: f64,
+    tracker_noise_m: f64,
     dice: Dice,
-    outbox: Vec<(Instant, Vec<u8>)>,
-    seq: u32,
-    report: EmulatorReport,
-    stuck_ticks: Vec<u32>,
-    faults: Vec<Option<FaultKind>>,
-    fault_sent: Vec<bool>,
-    counts_per_rev: u32,
+    /// Encoder counts, velocities (counts/s) and currents (mA, without noise) at this step.
+    sensed: Option<Vec<JointSensors>>,
 }
 
-impl Emulated {
-    fn resolution(&self) -> f64 {
-        std::f64::consts::TAU / self.counts_per_rev as f64
-    }
-
-    fn queue(&mut self, now: Instant, msg: &Message) -> Result<(), RigError> {
-        self.seq = self.seq.wrapping_add(1);
-        let mut buf = [0u8; protocol::MAX_WIRE];
-        let n = protocol::encode(self.seq, msg, &mut buf).map_err(|_| self.too_many())?;
-        let mut frame = buf[..n].to_vec();
-        if self.settings.faults.corrupt > 0.0 && self.dice.uniform() < self.settings.faults.corrupt
-        {
-            // One bit of the frame's content, not its closing zero.
-            let i = (self.dice.uniform() * (frame.len() - 1) as f64) as usize;
-            let bit = (self.dice.uniform() * 8.0) as u32;
-            frame[i] ^= 1 << bit.min(7);
-            self.report.corrupted_sent += 1;
-        }
-        let due = now + Duration::from_secs_f64(self.settings.latency);
-        self.outbox.push((due, frame));
-        Ok(())
-    }
-
-    /// The rig has more joints than a frame carries.
-    fn too_many(&self) -> RigError {
-        RigError::JointCount {
-            got: self.rig.joints().len(),
-            expected: protocol::MAX_JOINTS,
-        }
-    }
-
-    fn motors(&mut self, on: bool) {
-        for r in &mut self.rig.simulation_mut().robots {
-            r.motors_off = !on;
-        }
-    }
-
-    fn state(&mut self, answers: u32) -> Result<Message, RigError> {
-        let s = self.rig.read()?;
-        let res = self.resolution();
-        let per_amp = self.settings.joint_torque_per_amp;
-        let noise = self.settings.current_noise_ma;
-        let mut joints = PerJoint::new();
-        for (i, j) in s.joints.iter().enumerate() {
-            let current = j.effort / per_amp * 1e3 + noise * self.dice.normal();
-            joints
-                .push(WireJoint {
-                    position: (j.position / res).round() as i32,
-                    velocity: (j.velocity / res).round() as i32,
-                    current_ma: current.round().clamp(i16::MIN as f64, i16::MAX as f64) as i16,
-                    saturated: j.saturated,
-                    fault: self.faults[i],
-                })
-                .map_err(|_| self.too_many())?;
-        }
-        let sigma = self.settings.tracker_noise_m;
-        let robots = self.rig.simulation().robots.len();
-        let mut tracked = PerRobot::new();
-        for r in 0..robots {
-            let points = flexloop_rig::PointTracker::control_points(&mut self.rig, r)?;
-            let seen = TrackedPoints::try_from_iter(points.iter().map(|p| {
-                let x = p.x + sigma * self.dice.normal();
-                let y = p.y + sigma * self.dice.normal();
-                ((x * 1e6).round() as i32, (y * 1e6).round() as i32)
-            }))
-            .map_err(|_| self.too_many())?;
-            tracked.push(seen).map_err(|_| self.too_many())?;
-        }
-        Ok(Message::State {
-            answers,
-            rig_time_us: (s.rig_time * 1e6).round() as u64,
-            mode: self.mode,
-            joints,
-            tracked,
+impl Plant {
+    /// Every joint's sensors at the present step, without noise.
+    fn sensed(&mut self) -> &[JointSensors] {
+        let res = self.resolution;
+        let per_amp = self.per_amp;
+        let sim = self.rig.simulation();
+        self.sensed.get_or_insert_with(|| {
+            let mut all = Vec::new();
+            for r in &sim.robots {
+                let positions = r.actuator_angles(&sim.world);
+                let velocities = r.actuator_velocities(&sim.world);
+                for ((q, v), e) in positions.iter().zip(&velocities).zip(&r.efforts) {
+                    all.push(JointSensors {
+                        counts: (q / res).round() as i32,
+                        velocity: (v / res).round() as i32,
+                        current_ma: (e / per_amp * 1e3).round() as i16,
+                    });
+                }
+            }
+            all
         })
     }
 
-    fn handle(&mut self, now: Instant, seq: u32, msg: Message) -> Result<(), RigError> {
-        let kind = msg.kind();
-        let ack = Message::Ack { kind, seq };
-        let nack = |reason| Message::Nack { kind, seq, reason };
-        let reply = match msg {
-            Message::Hello { .. } => Message::HelloReply {
-                version: protocol::PROTOCOL_VERSION,
-                counts_per_rev: self.counts_per_rev,
-                period_us: self.settings.period_us,
-                capabilities: 1,
-                joints: self.joint_names()?,
-            },
-            Message::Configure { watchdog_ms, .. } => {
-                self.watchdog = Duration::from_millis(watchdog_ms.max(1) as u64);
-                if self.mode == Mode::Unconfigured {
-                    self.mode = Mode::Disabled;
-                }
-                ack
-            }
-            Message::Enable => match self.mode {
-                Mode::Unconfigured => nack(Refusal::NotConfigured),
-                Mode::EmergencyStopped => nack(Refusal::EmergencyStopped),
-                _ => {
-                    // The motors take over where the joints are.
-                    let s = self.rig.read()?;
-                    let held =
-                        JointCommand::positions(s.joints.iter().map(|j| j.position).collect());
-                    self.rig.write(&held)?;
-                    self.motors(true);
-                    self.mode = Mode::Enabled;
-                    ack
-                }
-            },
-            Message::Disable => {
-                if self.mode == Mode::Enabled {
-                    self.motors(false);
-                    self.mode = Mode::Disabled;
-                }
-                ack
-            }
-            Message::EmergencyStop => {
-                self.motors(false);
-                self.mode = Mode::EmergencyStopped;
-                ack
-            }
-            Message::Rearm => {
-                if self.mode == Mode::EmergencyStopped {
-                    self.mode = Mode::Disabled;
-                }
-                ack
-            }
-            Message::Command { targets, .. } => {
-                if self.mode != Mode::Enabled {
-                    nack(if self.mode == Mode::EmergencyStopped {
-                        Refusal::EmergencyStopped
-                    } else {
-                        Refusal::NotEnabled
-                    })
-                } else if targets.len() != self.rig.joints().len() {
-                    nack(Refusal::JointCount)
-                } else {
-                    let res = self.resolution();
-                    let cmd =
-                        JointCommand::positions(targets.iter().map(|&c| c as f64 * res).collect());
-                    match self.rig.write(&cmd) {
-                        Ok(()) => {
-                            self.report.commands += 1;
-                            self.state(seq)?
-                        }
-                        // The firmware's own limits: refused, not driven.
-                        Err(_) => nack(Refusal::BadValue),
-                    }
-                }
-            }
-            Message::Heartbeat => self.state(seq)?,
-            _ => nack(Refusal::UnknownMessage),
-        };
-        self.queue(now, &reply)
-    }
-
-    /// The joints' names as the handshake sends them.
-    fn joint_names(&self) -> Result<PerJoint<JointName>, RigError> {
-        let mut names = PerJoint::new();
-        for j in self.rig.joints() {
-            let name = JointName::new(&j.name).map_err(|_| self.too_many())?;
-            names.push(name).map_err(|_| self.too_many())?;
-        }
-        Ok(names)
-    }
-
-    /// The firmware's stuck-joint detection: a driven joint far from its target that does not
-    /// move for 50 periods.
-    fn detect_stuck(&mut self, now: Instant) -> Result<(), RigError> {
-        if self.mode != Mode::Enabled {
-            return Ok(());
-        }
-        let s = self.rig.read()?;
-        for (i, j) in s.joints.iter().enumerate() {
-            let far = (j.target - j.position).abs() > 0.01;
-            let still = j.velocity.abs() < 1e-3;
-            self.stuck_ticks[i] = if far && still {
-                self.stuck_ticks[i] + 1
-            } else {
-                0
-            };
-            if self.stuck_ticks[i] >= 50 && !self.fault_sent[i] {
-                self.faults[i] = Some(FaultKind::Stuck);
-                self.fault_sent[i] = true;
-                let msg = Message::Fault {
-                    joint: i as u8,
-                    fault: FaultKind::Stuck,
-                    rig_time_us: (s.rig_time * 1e6) as u64,
-                };
-                self.queue(now, &msg)?;
-            }
-        }
-        Ok(())
+    /// One simulation step; the sensors are read again after it.
+    fn step(&mut self) -> Result<(), RigError> {
+        self.sensed = None;
+        self.rig.step()
     }
 }
 
-/// Serves the rig protocol on `link` with the simulated rig `rig` (its robots at rest, holding
-/// their targets, as a rig holds its pose at power-up) until the host closes the link, the
+impl RigHardware for Plant {
+    fn now_us(&mut self) -> u64 {
+        self.start.elapsed().as_micros() as u64
+    }
+    fn sense(&mut self, joint: usize) -> JointSensors {
+        let mut s = self.sensed().get(joint).copied().unwrap_or_default();
+        let noisy = f64::from(s.current_ma) + self.current_noise_ma * self.dice.normal();
+        s.current_ma = noisy.round().clamp(i16::MIN as f64, i16::MAX as f64) as i16;
+        s
+    }
+    fn drive(&mut self, drives: Option<&[Drive]>) {
+        let sim = self.rig.simulation_mut();
+        let mut rest = drives.unwrap_or_default();
+        for r in &mut sim.robots {
+            r.motors_off = drives.is_none();
+            let (mine, others) = rest.split_at(r.servos.len().min(rest.len()));
+            r.drives = drives.map(|_| mine.to_vec());
+            rest = others;
+        }
+    }
+    fn track(&mut self, robots: &mut PerRobot<TrackedPoints>) -> bool {
+        robots.clear();
+        let sigma = self.tracker_noise_m;
+        for r in 0..self.rig.simulation().robots.len() {
+            let Ok(points) = flexloop_rig::PointTracker::control_points(&mut self.rig, r) else {
+                return false;
+            };
+            let mut seen = TrackedPoints::new();
+            for p in points {
+                let x = p.x + sigma * self.dice.normal();
+                let y = p.y + sigma * self.dice.normal();
+                // Capacities: more points or robots than a STATE carries are left out.
+                let _ = seen.push(((x * 1e6).round() as i32, (y * 1e6).round() as i32));
+            }
+            let _ = robots.push(seen);
+        }
+        true
+    }
+}
+
+/// The rig core's configuration for the simulated rig: its joints (names, travel, the servos'
+/// gains and limits as the scene gives them), the encoders' resolution, the control period.
+fn core_config(rig: &SimRig, settings: &EmulatorSettings) -> Result<RigConfig, RigError> {
+    let sim = rig.simulation();
+    let counts_per_rev = sim
+        .robots
+        .first()
+        .map_or(1, |r| r.drive.counts_per_joint_turn().round() as u32);
+    let res = std::f64::consts::TAU / f64::from(counts_per_rev.max(1));
+    let too_many = || RigError::JointCount {
+        got: rig.joints().len(),
+        expected: protocol::MAX_JOINTS,
+    };
+    let servos = sim.robots.iter().flat_map(|r| r.servos.iter());
+    let mut joints = PerJoint::new();
+    for (j, s) in rig.joints().iter().zip(servos) {
+        let name = protocol::JointName::new(&j.name).map_err(|_| too_many())?;
+        let joint = JointConfig {
+            name,
+            min_counts: (j.min / res).ceil() as i32,
+            max_counts: (j.max / res).floor() as i32,
+            servo: s.settings.core(),
+        };
+        joints.push(joint).map_err(|_| too_many())?;
+    }
+    let config = RigConfig {
+        counts_per_rev,
+        period_us: settings.period_us,
+        joint_torque_per_amp: settings.joint_torque_per_amp,
+        tracker: true,
+        joints,
+    };
+    config.check().map_err(|e| RigError::Mismatch {
+        what: "rig core configuration",
+        rig: e.to_string(),
+        scene: "a configuration the rig core takes".into(),
+    })?;
+    Ok(config)
+}
+
+/// The emulated rig while it serves one link.
+struct Emulated {
+    core: Rig,
+    plant: Plant,
+    settings: EmulatorSettings,
+    link_dice: Dice,
+    outbox: Vec<(Instant, Vec<u8>)>,
+    report: EmulatorReport,
+    /// When the first valid frame came (the faults' times count from it).
+    first: Option<Instant>,
+    /// When the last valid frame came.
+    last_valid: Option<Instant>,
+    estop_arrived: Option<Instant>,
+    trip_from: Option<Instant>,
+    stick: Option<(usize, f64)>,
+    weak: Option<(usize, f64)>,
+}
+
+impl Emulated {
+    /// Seconds since the first valid frame (0 before it).
+    fn t(&self, now: Instant) -> f64 {
+        self.first
+            .map_or(0.0, |s| now.duration_since(s).as_secs_f64())
+    }
+
+    fn begun(&self, now: Instant, at: Option<f64>) -> bool {
+        self.first.is_some() && at.is_some_and(|a| self.t(now) >= a)
+    }
+
+    /// Queues the frames the core sent, each after the latency, some with a bit flipped.
+    fn queue(&mut self, now: Instant, frames: Vec<Vec<u8>>) {
+        let due = now + Duration::from_secs_f64(self.settings.latency);
+        for mut frame in frames {
+            let p = self.settings.faults.corrupt;
+            if p > 0.0 && self.link_dice.uniform() < p {
+                // One bit of the frame's content, not its closing zero.
+                let i = (self.link_dice.uniform() * (frame.len() - 1) as f64) as usize;
+                let bit = (self.link_dice.uniform() * 8.0) as u32;
+                frame[i] ^= 1 << bit.min(7);
+                self.report.corrupted_sent += 1;
+            }
+            self.outbox.push((due, frame));
+        }
+    }
+
+    /// The injected plant faults whose time has come: a joint that sticks, a weak motor.
+    fn inject(&mut self, now: Instant) {
+        if let Some((i, at)) = self.stick {
+            if self.begun(now, Some(at)) {
+                let per = self.per_robot();
+                let sim = self.plant.rig.simulation();
+                let angle = sim.robots[i / per].actuator_angles(&sim.world)[i % per];
+                self.plant.rig.simulation_mut().robots[i / per].stuck[i % per] = Some(angle);
+                self.stick = None;
+            }
+        }
+        if let Some((i, at)) = self.weak {
+            if self.begun(now, Some(at)) {
+                self.core.derate(i, WEAK_MOTOR_FACTOR);
+                self.weak = None;
+            }
+        }
+    }
+
+    fn per_robot(&self) -> usize {
+        self.plant.rig.joints().len() / self.plant.rig.simulation().robots.len().max(1)
+    }
+
+    /// One control period: the core's watchdog and fault checks, then the servos and the world
+    /// for every simulation step of the period.
+    fn period(&mut self, now: Instant) -> Result<(), RigError> {
+        self.inject(now);
+        let trips = self.core.counters().watchdog_trips;
+        let mut sent = Vec::new();
+        self.core
+            .period(&mut self.plant, &mut |f: &[u8]| sent.push(f.to_vec()));
+        self.queue(now, sent);
+        if self.core.counters().watchdog_trips > trips {
+            self.trip_from = self.last_valid;
+        }
+        let dt = self.plant.rig.simulation().settings().timestep;
+        for _ in 0..self.plant.rig.steps_per_tick() {
+            self.core.servo(&mut self.plant, dt);
+            self.plant.step()?;
+        }
+        if let Some(a) = self.estop_arrived.take() {
+            self.report.estop_delays.push(a.elapsed().as_secs_f64());
+        }
+        if let Some(a) = self.trip_from.take() {
+            self.report.watchdog_delays.push(a.elapsed().as_secs_f64());
+        }
+        Ok(())
+    }
+
+    /// Frames from the host: each one lost to the injected drop, or handed to the core.
+    fn receive(&mut self, splitter: &mut FrameSplitter, bytes: &[u8], stalled: bool) {
+        let mut frames = Vec::new();
+        splitter.feed(bytes, |f| frames.push(f.to_vec()));
+        let arrived = Instant::now();
+        for f in frames {
+            if stalled {
+                continue;
+            }
+            let p = self.settings.faults.drop;
+            if p > 0.0 && self.link_dice.uniform() < p {
+                self.report.dropped += 1;
+                continue;
+            }
+            let mut sent = Vec::new();
+            let outcome = self
+                .core
+                .frame(&mut self.plant, &f, &mut |f: &[u8]| sent.push(f.to_vec()));
+            if let FrameOutcome::Handled(k) = outcome {
+                self.first.get_or_insert(arrived);
+                self.last_valid = Some(arrived);
+                if k == kind::ESTOP {
+                    self.estop_arrived = Some(arrived);
+                }
+            }
+            self.queue(arrived, sent);
+        }
+    }
+
+    /// Sends the frames due; `false` if the host closed the link.
+    fn flush(&mut self, link: &mut dyn Transport, now: Instant, stalled: bool) -> bool {
+        let (due, later): (Vec<_>, Vec<_>) = self.outbox.drain(..).partition(|(d, _)| *d <= now);
+        self.outbox = later;
+        due.into_iter()
+            .all(|(_, frame)| stalled || link.send(&frame).is_ok())
+    }
+
+    /// The report, with the core's counts.
+    fn finish(mut self, end: EmulatorEnd) -> EmulatorReport {
+        let c = self.core.counters();
+        self.report.frames = c.frames;
+        self.report.corrupt_received = c.corrupt;
+        self.report.commands = c.commands;
+        self.report.watchdog_trips = c.watchdog_trips;
+        self.report.end = end;
+        self.report.rig_time = self.plant.now_us() as f64 * 1e-6;
+        self.report
+    }
+}
+
+/// Serves the rig protocol on `link` with the simulated rig `rig` (its robots at rest at their
+/// home pose; the motors off until the host enables them) until the host closes the link, the
 /// injected disconnect, or `stop`.
 pub fn emulate(
     rig: SimRig,
@@ -342,26 +404,84 @@ pub fn emulate(
     link: &mut dyn Transport,
     stop: &AtomicBool,
 ) -> Result<EmulatorReport, RigError> {
-    let counts_per_rev = rig
-        .simulation()
-        .robots
-        .first()
-        .map_or(1, |r| r.drive.counts_per_joint_turn().round() as u32);
-    let n = rig.joints().len();
-    let names: Vec<String> = rig.joints().iter().map(|j| j.name.clone()).collect();
     flexloop_rig::transport::precise_timers();
+    let mut e = emulated(rig, settings)?;
+    let period = Duration::from_micros(e.settings.period_us as u64);
+    let mut splitter = FrameSplitter::default();
+    let mut buf = [0u8; 4096];
+    let mut deadline = Instant::now();
+    loop {
+        if stop.load(Ordering::SeqCst) {
+            return Ok(e.finish(EmulatorEnd::Stopped));
+        }
+        let now = Instant::now();
+        if e.begun(now, e.settings.faults.disconnect_at) {
+            return Ok(e.finish(EmulatorEnd::Disconnected));
+        }
+        let stalled = e.begun(now, e.settings.faults.stall_at);
+        e.period(now)?;
+        if Instant::now() > deadline + period {
+            e.report.overruns += 1;
+            deadline = Instant::now();
+        }
+        deadline += period;
+        // Until the next period: answer frames as they come, each after the latency.
+        loop {
+            let now = Instant::now();
+            if !e.flush(link, now, stalled) {
+                return Ok(e.finish(EmulatorEnd::HostClosed));
+            }
+            if now >= deadline {
+                break;
+            }
+            let wake = e
+                .outbox
+                .iter()
+                .map(|(d, _)| *d)
+                .fold(deadline, Instant::min);
+            let Ok(got) = link.recv(&mut buf, wake.saturating_duration_since(now)) else {
+                return Ok(e.finish(EmulatorEnd::HostClosed));
+            };
+            e.receive(&mut splitter, &buf[..got], stalled);
+        }
+    }
+}
+
+/// The emulated rig of `rig`: the core on the plant, the motors off, the faults to inject.
+fn emulated(rig: SimRig, settings: EmulatorSettings) -> Result<Emulated, RigError> {
+    let config = core_config(&rig, &settings)?;
+    let core = Rig::new(config).map_err(|e| RigError::Mismatch {
+        what: "rig core configuration",
+        rig: e.to_string(),
+        scene: "a configuration the rig core takes".into(),
+    })?;
+    let names: Vec<String> = rig.joints().iter().map(|j| j.name.clone()).collect();
+    let joint = |name: &Option<(String, f64)>| {
+        name.as_ref()
+            .and_then(|(j, t)| names.iter().position(|n| n == j).map(|i| (i, *t)))
+    };
+    let (stick, weak) = (joint(&settings.faults.stick), joint(&settings.faults.weak));
     let mut rig = rig;
     rig.configure()?;
     rig.activate()?;
-    let mut e = Emulated {
+    let mut plant = Plant {
+        resolution: core.config().resolution(),
         rig,
+        start: Instant::now(),
+        per_amp: settings.joint_torque_per_amp,
+        current_noise_ma: settings.current_noise_ma,
+        tracker_noise_m: settings.tracker_noise_m,
         dice: Dice(settings.seed.max(1)),
+        sensed: None,
+    };
+    // Power-up: the outputs are off until the host enables the motors.
+    plant.drive(None);
+    Ok(Emulated {
+        core,
+        plant,
+        link_dice: Dice(settings.seed.max(1) ^ 0x9E37_79B9_7F4A_7C15),
         settings,
-        mode: Mode::Unconfigured,
-        watchdog: Duration::from_millis(10),
-        last_valid: None,
         outbox: Vec::new(),
-        seq: 0,
         report: EmulatorReport {
             frames: 0,
             corrupt_received: 0,
@@ -375,134 +495,13 @@ pub fn emulate(
             end: EmulatorEnd::Stopped,
             rig_time: 0.0,
         },
-        stuck_ticks: vec![0; n],
-        faults: vec![None; n],
-        fault_sent: vec![false; n],
-        counts_per_rev,
-    };
-    let joint = |name: &Option<(String, f64)>| {
-        name.as_ref()
-            .and_then(|(j, t)| names.iter().position(|n| n == j).map(|i| (i, *t)))
-    };
-    let stick = joint(&e.settings.faults.stick);
-    let weak = joint(&e.settings.faults.weak);
-    let per_robot = n / e.rig.simulation().robots.len().max(1);
-    let period = Duration::from_micros(e.settings.period_us as u64);
-    let mut splitter = FrameSplitter::default();
-    let mut buf = [0u8; 4096];
-    let mut start: Option<Instant> = None;
-    let mut deadline = Instant::now();
-    let (mut stuck_done, mut weak_done) = (false, false);
-    let mut estop_arrived: Option<Instant> = None;
-    let mut trip_from: Option<Instant> = None;
-    loop {
-        // The period's work: stop, faults, the watchdog, the firmware's checks, one step.
-        if stop.load(Ordering::SeqCst) {
-            e.report.end = EmulatorEnd::Stopped;
-            break;
-        }
-        let now = Instant::now();
-        let t = start.map_or(0.0, |s| now.duration_since(s).as_secs_f64());
-        let begun = |at: Option<f64>| start.is_some() && at.is_some_and(|a| t >= a);
-        if begun(e.settings.faults.disconnect_at) {
-            e.report.end = EmulatorEnd::Disconnected;
-            break;
-        }
-        let stalled = begun(e.settings.faults.stall_at);
-        // The watchdog trips two periods early, so the outputs are zero (at the next step)
-        // within its time of the last valid frame whatever the phase of the two clocks.
-        if let (Mode::Enabled, Some(last)) = (e.mode, e.last_valid) {
-            if now.duration_since(last) + 2 * period > e.watchdog {
-                e.motors(false);
-                e.mode = Mode::Disabled;
-                e.report.watchdog_trips += 1;
-                trip_from = Some(last);
-            }
-        }
-        if let (Some((i, at)), false) = (stick, stuck_done) {
-            if begun(Some(at)) {
-                let sim = e.rig.simulation();
-                let angle = sim.robots[i / per_robot].actuator_angles(&sim.world)[i % per_robot];
-                e.rig.simulation_mut().robots[i / per_robot].stuck[i % per_robot] = Some(angle);
-                stuck_done = true;
-            }
-        }
-        if let (Some((i, at)), false) = (weak, weak_done) {
-            if begun(Some(at)) {
-                let servo = &mut e.rig.simulation_mut().robots[i / per_robot].servos[i % per_robot];
-                servo.settings.torque_limit *= 0.2;
-                weak_done = true;
-            }
-        }
-        e.detect_stuck(now)?;
-        e.rig.tick()?;
-        if let Some(a) = estop_arrived.take() {
-            e.report.estop_delays.push(a.elapsed().as_secs_f64());
-        }
-        if let Some(a) = trip_from.take() {
-            e.report.watchdog_delays.push(a.elapsed().as_secs_f64());
-        }
-        if Instant::now() > deadline + period {
-            e.report.overruns += 1;
-            deadline = Instant::now();
-        }
-        deadline += period;
-        // Until the next period: answer frames as they come, each after the latency.
-        loop {
-            let now = Instant::now();
-            let (due, later): (Vec<_>, Vec<_>) = e.outbox.drain(..).partition(|(d, _)| *d <= now);
-            e.outbox = later;
-            for (_, frame) in due {
-                if !stalled && link.send(&frame).is_err() {
-                    e.report.end = EmulatorEnd::HostClosed;
-                    e.report.rig_time = e.rig.now();
-                    return Ok(e.report);
-                }
-            }
-            if now >= deadline {
-                break;
-            }
-            let wake = e
-                .outbox
-                .iter()
-                .map(|(d, _)| *d)
-                .fold(deadline, Instant::min);
-            let got = match link.recv(&mut buf, wake.saturating_duration_since(now)) {
-                Ok(n) => n,
-                Err(_) => {
-                    e.report.end = EmulatorEnd::HostClosed;
-                    e.report.rig_time = e.rig.now();
-                    return Ok(e.report);
-                }
-            };
-            let mut frames = Vec::new();
-            let mut bad = 0;
-            splitter.feed(&buf[..got], |f| match protocol::decode(f) {
-                Ok(m) => frames.push(m),
-                Err(_) => bad += 1,
-            });
-            e.report.corrupt_received += bad;
-            let arrived = Instant::now();
-            for (seq, msg) in frames {
-                if stalled {
-                    continue;
-                }
-                if e.settings.faults.drop > 0.0 && e.dice.uniform() < e.settings.faults.drop {
-                    e.report.dropped += 1;
-                    continue;
-                }
-                start.get_or_insert(arrived);
-                e.report.frames += 1;
-                e.last_valid = Some(arrived);
-                if matches!(msg, Message::EmergencyStop) {
-                    estop_arrived = Some(arrived);
-                }
-                e.handle(arrived, seq, msg)?;
-            }
-        }
-    }
-    e.report.rig_time = e.rig.now();
-    Ok(e.report)
+        first: None,
+        last_valid: None,
+        estop_arrived: None,
+        trip_from: None,
+        stick,
+        weak,
+    })
 }
 
 /// The emulated rig of a world: every robot of `sim` named as in `names`, at 1 kHz.

@@ -124,6 +124,26 @@ impl SimRig {
         }
     }
 
+    /// Simulation steps per control period.
+    pub fn steps_per_tick(&self) -> u64 {
+        self.steps_per_tick
+    }
+
+    /// One simulation step (a tick is [`steps_per_tick`](Self::steps_per_tick) of them); it
+    /// fails only when the world blows up.
+    pub fn step(&mut self) -> Result<(), RigError> {
+        self.sim.step().map_err(|e| match e {
+            SimError::Diverged { time, speed, spin } => RigError::Diverged {
+                time_s: time,
+                speed: speed.max(spin),
+            },
+            _ => RigError::Diverged {
+                time_s: self.sim.time,
+                speed: f64::INFINITY,
+            },
+        })
+    }
+
     fn joints_per_robot(&self) -> usize {
         self.joints.len() / self.names.len().max(1)
     }
@@ -213,17 +233,7 @@ impl RigPort for SimRig {
     }
     fn tick(&mut self) -> Result<(), RigError> {
         for _ in 0..self.steps_per_tick {
-            // A step fails only when the world blows up.
-            self.sim.step().map_err(|e| match e {
-                SimError::Diverged { time, speed, spin } => RigError::Diverged {
-                    time_s: time,
-                    speed: speed.max(spin),
-                },
-                _ => RigError::Diverged {
-                    time_s: self.sim.time,
-                    speed: f64::INFINITY,
-                },
-            })?;
+            self.step()?;
         }
         Ok(())
     }

@@ -72,6 +72,10 @@ pub struct SimRobot {
     /// Per actuated joint: stuck at this angle (rad), held there whatever its servo asks (an
     /// injected fault: a seized gear).
     pub stuck: Vec<Option<f64>>,
+    /// Per actuated joint, the drive an outside servo gives (the rig core's, in the emulator):
+    /// its velocity command and torque limit take the place of this robot's own servos'.
+    /// `None`: the robot's servos drive.
+    pub drives: Option<Vec<flexloop_rig_core::Drive>>,
     /// Steps in which some servo asked for more than its torque limit.
     pub saturated_steps: u64,
     /// Each actuated joint's motor torque in the last step, N·m.
@@ -298,6 +302,7 @@ impl SimRobot {
             locked: false,
             motors_off: false,
             stuck: vec![None; m.actuated_joint_count()],
+            drives: None,
             saturated_steps: 0,
             efforts: vec![0.0; m.actuated_joint_count()],
             saturated: vec![false; m.actuated_joint_count()],
@@ -681,19 +686,33 @@ impl SimRobot {
         let velocities = self.actuator_velocities(world);
         let (locked, off) = (self.locked, self.motors_off);
         let driven: Vec<bool> = (0..readings.len()).map(|_| !locked && !off).collect();
-        let commands: Vec<f64> = self
-            .servos
-            .iter_mut()
-            .zip(&readings)
-            .zip(&driven)
-            .map(|((s, &r), &d)| if d { s.velocity_command(r, dt) } else { 0.0 })
+        let commands: Vec<f64> = match &self.drives {
+            Some(drives) => (0..readings.len())
+                .map(|i| match (driven[i], drives.get(i)) {
+                    (true, Some(d)) => d.velocity,
+                    _ => 0.0,
+                })
+                .collect(),
+            None => self
+                .servos
+                .iter_mut()
+                .zip(&readings)
+                .zip(&driven)
+                .map(|((s, &r), &d)| if d { s.velocity_command(r, dt) } else { 0.0 })
+                .collect(),
+        };
+        let limits: Vec<f64> = (0..readings.len())
+            .map(|i| match self.drives.as_ref().and_then(|d| d.get(i)) {
+                Some(d) => d.torque_limit,
+                None => self.servos[i].settings.torque_limit,
+            })
             .collect();
         let gain = self
             .servos
             .first()
             .map_or(0.0, |s| s.settings.velocity_gain);
         for (i, (c, v)) in commands.iter().zip(&velocities).enumerate() {
-            let limit = self.servos[i].settings.torque_limit;
+            let limit = limits[i];
             let torque = gain * (c - v);
             self.saturated[i] = driven[i] && torque.abs() >= limit;
             self.efforts[i] = if driven[i] {
@@ -710,7 +729,7 @@ impl SimRobot {
             // (Making one joint of a multibody kinematic mid-run is not supported by rapier.)
             let kinematic = locked;
             let stuck = self.stuck[i];
-            let limit = self.servos[i].settings.torque_limit;
+            let limit = limits[i];
             if let Some(link) = world.multibody_joints.rigid_body_link(h).copied() {
                 if let Some(mb) = world.multibody_joints.get_multibody_mut(link.multibody) {
                     let dof = mb.link(link.id).map(|l| l.assembly_id());

@@ -1,8 +1,10 @@
 //! Position servos of the actuated joints, as on the prototype: a PI position loop on the
 //! encoder reading commands a joint velocity, which a velocity loop tracks with a torque limited
-//! to the motor's rating through the gear (`docs/model.md`, §7).
+//! to the motor's rating through the gear (`docs/model.md`, §7). The position loop is the rig
+//! core's ([`flexloop_rig_core::PositionLoop`]), the one the rig's firmware runs.
 
 use flexloop_model::mechanism::DriveModel;
+use flexloop_rig_core::PositionLoop;
 use flexloop_scene::ServoGains;
 
 /// Gains and limits of one position servo.
@@ -31,6 +33,17 @@ impl ServoSettings {
             speed_limit: drive.joint_speed_limit(),
         }
     }
+
+    /// The same settings as the rig core takes them.
+    pub fn core(&self) -> flexloop_rig_core::ServoSettings {
+        flexloop_rig_core::ServoSettings {
+            position_gain: self.position_gain,
+            integral_gain: self.integral_gain,
+            velocity_gain: self.velocity_gain,
+            torque_limit: self.torque_limit,
+            speed_limit: self.speed_limit,
+        }
+    }
 }
 
 /// The state of one servo's position loop.
@@ -40,7 +53,7 @@ pub struct Servo {
     pub settings: ServoSettings,
     /// Commanded joint angle, rad.
     pub target: f64,
-    integral: f64,
+    position_loop: PositionLoop,
 }
 
 impl Servo {
@@ -49,27 +62,20 @@ impl Servo {
         Servo {
             settings,
             target,
-            integral: 0.0,
+            position_loop: PositionLoop::default(),
         }
     }
 
     /// Starts the integrator at the state that holds `torque` (N·m) without error: the robot
     /// then starts at rest instead of sagging while the integral builds up.
     pub fn preload(&mut self, torque: f64) {
-        let s = self.settings;
-        self.integral = torque / (s.velocity_gain * s.integral_gain);
+        self.position_loop.preload(&self.settings.core(), torque);
     }
 
     /// One control period: from the encoder reading, the joint velocity to command (rad/s),
     /// limited to the speed limit; the integrator stops while the command saturates.
     pub fn velocity_command(&mut self, reading: f64, dt: f64) -> f64 {
-        let s = self.settings;
-        let error = self.target - reading;
-        let unclamped = s.position_gain * error + s.integral_gain * (self.integral + error * dt);
-        if unclamped.abs() < s.speed_limit {
-            self.integral += error * dt;
-        }
-        (s.position_gain * error + s.integral_gain * self.integral)
-            .clamp(-s.speed_limit, s.speed_limit)
+        self.position_loop
+            .velocity_command(&self.settings.core(), self.target, reading, dt)
     }
 }
