@@ -19,13 +19,15 @@ pub const SPEED_LIMIT: f64 = 8600.0 * core::f64::consts::TAU / 60.0 / 100.0;
 /// Joint travel, rad: L1 and R1 0..180°, L2 and R2 ±170° (the scenes' prototype).
 const TRAVEL: [(f64, f64); JOINTS] = [(0.0, 180.0), (-170.0, 170.0), (0.0, 180.0), (-170.0, 170.0)];
 
-/// The control period, µs: the board runs 1 kHz; under QEMU the emulated UART (~21-45 µs a
-/// byte) sustains a COMMAND/STATE exchange at 200-300 Hz, so it states 4 ms (250 Hz).
+/// The control period, µs: the board runs 1 kHz. Under QEMU 7.2's netduinoplus2 the USART
+/// takes its received bytes one at a time through QEMU's main loop: a COMMAND/STATE exchange
+/// (29 + 74 bytes) took 20-30 ms on the 2-core test machine under load (200-300 Hz unloaded),
+/// so the QEMU build states 50 ms (20 Hz), which it sustains there.
 #[cfg(not(feature = "qemu"))]
 pub const PERIOD_US: u16 = 1000;
 /// The control period, µs (see the board's).
 #[cfg(feature = "qemu")]
-pub const PERIOD_US: u16 = 4000;
+pub const PERIOD_US: u16 = 50_000;
 
 /// The servo interval, µs: the position and velocity loops run at 1 kHz on both builds.
 pub const SERVO_US: u64 = 1000;
