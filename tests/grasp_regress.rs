@@ -461,7 +461,7 @@ fn the_disturbance_study_keeps_coulomb_and_heads_the_report() {
     // The tie band is half a tick's pull growth of the scenes' (shared) pull rate and control
     // rate.
     let scene = flexloop_scene::load(&files[0]).unwrap();
-    let tick_growth = scene.grasp.unwrap().pull_rate / scene.control_rate;
+    let tick_growth = scene.grasp.unwrap().load_rate / scene.control_rate;
     assert!(order.iter().all(|o| o.tie_band_n == 0.5 * tick_growth));
     let html =
         flexloop_regress::report::report_html_with_studies(&summary, Some((&rows, &order)), None);

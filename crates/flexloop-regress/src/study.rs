@@ -234,7 +234,7 @@ fn run_one(path: &PathBuf, v: Variant) -> StudyRow {
         }
     };
     row.size_in_links = size_in_links(&disturbed, link);
-    row.margin_resolution_n = disturbed.pull_rate / scene.control_rate;
+    row.margin_resolution_n = disturbed.load_rate / scene.control_rate;
     match simulate_grasp(&scene, &disturbed, &mut NoRecorder) {
         Ok(run) => row.metrics = run.metrics,
         Err(e) => row.error = Some(format!("{}: {e}", path.display())),
