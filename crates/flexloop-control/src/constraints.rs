@@ -144,18 +144,26 @@ pub struct Slack {
     pub name: String,
     /// The slack; negative means violated.
     pub value: f64,
-    /// Its natural scale (rad, m or N·m/rad): a slack below 1 % of it counts as binding.
+    /// Its natural scale (rad, m or N·m/rad): a slack below [`BINDING_SHARE`] of it counts as
+    /// binding.
     pub scale: f64,
     /// `d value / dq`.
     pub gradient: DVector<f64>,
 }
 
 impl Slack {
-    /// Whether the rule is active at the solution (slack under 1 % of its scale).
+    /// Whether the rule is active at the solution (slack under [`BINDING_SHARE`] of its scale).
     pub fn is_binding(&self) -> bool {
-        self.value < 0.01 * self.scale
+        self.value < BINDING_SHARE * self.scale
     }
 }
+
+/// The share of its scale below which a slack counts as binding (1 %).
+pub const BINDING_SHARE: f64 = 0.01;
+
+/// The natural scale of the rules on lengths (heights above ground, below the ceiling, a link
+/// outside the object), m: a centimetre, about a tenth of a link.
+const LENGTH_SCALE: f64 = 0.01;
 
 /// Every smooth rule at an equilibrium with its sensitivities.
 pub fn slacks(
@@ -185,7 +193,6 @@ pub fn slacks(
             gradient: -e,
         });
     }
-    let length_scale = 0.01;
     // Actuator chain joints above the ground (elbows and tips).
     if let Ok((lp, rp)) = mech.chain_poses(&eq.q) {
         for (side, chain, pose, offset) in [("L", &mech.left, &lp, 0), ("R", &mech.right, &rp, nl)]
@@ -199,7 +206,7 @@ pub fn slacks(
                 out.push(Slack {
                     name: format!("joint after link {side}{m} above ground"),
                     value: pose.joints[m].y - limits.ground_clearance,
-                    scale: length_scale,
+                    scale: LENGTH_SCALE,
                     gradient: g,
                 });
             }
@@ -221,14 +228,14 @@ pub fn slacks(
             out.push(Slack {
                 name: format!("elastic joint J{} below the ceiling", i + 1),
                 value: c - joint.y,
-                scale: length_scale,
+                scale: LENGTH_SCALE,
                 gradient: -g.clone(),
             });
         }
         out.push(Slack {
             name: format!("elastic joint J{} above ground", i + 1),
             value: joint.y - limits.ground_clearance,
-            scale: length_scale,
+            scale: LENGTH_SCALE,
             gradient: g,
         });
     }
@@ -239,14 +246,14 @@ pub fn slacks(
     out.push(Slack {
         name: "left tip left of right tip".into(),
         value: chord.x,
-        scale: length_scale,
+        scale: LENGTH_SCALE,
         gradient: DVector::from_fn(nq, |j, _| sens.tip_b[(0, j)] - sens.tip_a[(0, j)]),
     });
     let d = chord.norm();
     out.push(Slack {
         name: "tips within the spring part's reach".into(),
         value: mech.spring_reach() - d,
-        scale: length_scale,
+        scale: LENGTH_SCALE,
         gradient: DVector::from_fn(nq, |j, _| {
             let dc = Point::new(
                 sens.tip_b[(0, j)] - sens.tip_a[(0, j)],
@@ -322,14 +329,14 @@ fn obstacle_slacks(
                     Slack {
                         name,
                         value: d - LINK_RADIUS,
-                        scale: 0.01,
+                        scale: LENGTH_SCALE,
                         gradient,
                     }
                 }
                 None => Slack {
                     name,
                     value: -LINK_RADIUS,
-                    scale: 0.01,
+                    scale: LENGTH_SCALE,
                     gradient: DVector::zeros(nq),
                 },
             }

@@ -22,6 +22,16 @@ use flexloop_model::statics::{self, sensitivity, Equilibrium, SolveOptions, Star
 use nalgebra::{DMatrix, DVector};
 use thiserror::Error;
 
+/// Newton iterations that put the model's main point on a trajectory point for the nominal
+/// commands.
+const NOMINAL_NEWTON_ITERATIONS: usize = 20;
+
+/// How close the nominal commands put the model's main point to its trajectory point, m.
+const NOMINAL_TOLERANCE: f64 = 1e-10;
+
+/// Singular values of a chain-tip Jacobian below this count as zero in its pseudo-inverse.
+const PSEUDO_INVERSE_EPS: f64 = 1e-12;
+
 /// The learning gains of Eqs. 24-25.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LearningGains {
@@ -195,9 +205,9 @@ impl<'a> OnlineController<'a> {
             let (dq, _) = self.stiffness_update(&eq)?;
             eq = self.step_model(&mut q, &dq, &eq)?;
             // Newton on the model's main point.
-            for _ in 0..20 {
+            for _ in 0..NOMINAL_NEWTON_ITERATIONS {
                 let e = self.trajectory[i] - self.main_position(&eq);
-                if e.norm() < 1e-10 {
+                if e.norm() < NOMINAL_TOLERANCE {
                     break;
                 }
                 let s = sensitivity(self.model, &eq)?;
@@ -255,7 +265,7 @@ impl<'a> OnlineController<'a> {
         let jr = self.model.right.tip_jacobian(&rp);
         let pinv = |j: DMatrix<f64>| {
             j.clone()
-                .pseudo_inverse(1e-12)
+                .pseudo_inverse(PSEUDO_INVERSE_EPS)
                 .map_err(|e| ControlError::Invalid(format!("tip Jacobian: {e}")))
         };
         let (pl, pr) = (pinv(jl)?, pinv(jr)?);
@@ -284,7 +294,7 @@ impl<'a> OnlineController<'a> {
         t.view_mut((2, nl), (2, nq - nl))
             .copy_from(&self.model.right.tip_jacobian(&rp));
         let tinv = t
-            .pseudo_inverse(1e-12)
+            .pseudo_inverse(PSEUDO_INVERSE_EPS)
             .map_err(|e| ControlError::Invalid(format!("tip Jacobian: {e}")))?;
         // ∂φ/∂r_tips = T⁺ᵀ ∇_q φ; the main point moves by J_m T⁺ Δr_tips.
         let grad_q = jr.transpose() * &r;

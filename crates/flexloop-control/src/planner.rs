@@ -105,10 +105,70 @@ pub enum PlanError {
 /// Main-point tolerance of a plan, m (the hard constraint holds to this).
 pub const MAIN_POINT_TOLERANCE: f64 = 1e-9;
 
+/// Halton seeds in the joint-limit box.
 const SEEDS: usize = 400;
+/// Seeds nearest the main target pulled onto the main-point manifold.
 const RESTORED_SEEDS: usize = 24;
+/// Restored seeds a local solve starts from.
 const LOCAL_STARTS: usize = 8;
+/// The log barrier's weights, one local solve stage each, decreasing.
 const BARRIER_WEIGHTS: [f64; 5] = [1e-2, 1e-3, 1e-4, 1e-5, 1e-6];
+/// Two restored seeds are distinct when some actuator angle differs by more than this, rad.
+const DISTINCT_SEEDS: f64 = 1e-3;
+/// A unit direction's norm may differ from 1 by less than this.
+const UNIT_TOLERANCE: f64 = 1e-9;
+/// A stiffness matrix is symmetric when its off-diagonal entries differ by less than this share
+/// of its norm.
+const SYMMETRY_TOLERANCE: f64 = 1e-12;
+/// The elastic angles of an equilibrium on the scratch branch agree with the one solved from
+/// scratch to this, rad.
+const SAME_BRANCH: f64 = 1e-7;
+
+/// The largest move of any joint in one step of [`Planner::restore`] (minimum-norm Newton
+/// toward the main target), rad. The two step caps bound a joint-space step's largest
+/// component alike ([`cap_step`]) but for two purposes: a restoring step starts from a Halton
+/// seed far from the manifold and is halved until it gets closer, so a wide cap lets seeds
+/// travel; a tangent step is restored onto the manifold right after, so a tighter cap keeps it
+/// where that restoration holds to the same branch. They stay apart: with one value the plans
+/// (and every grasp built on them) would move.
+const RESTORE_STEP_CAP: f64 = 0.2;
+/// The largest move of any joint in one Levenberg–Marquardt step of [`Planner::local_solve`]
+/// in the manifold's tangent space, rad (see [`RESTORE_STEP_CAP`]).
+const TANGENT_STEP_CAP: f64 = 0.1;
+/// Newton steps of a restoration.
+const RESTORE_ITERATIONS: usize = 40;
+/// Halvings of a restoring step that does not bring the main point closer.
+const RESTORE_HALVINGS: usize = 8;
+/// The main point's distance to its target below which the restoration switches to chord
+/// iterations with the last Jacobian, m.
+const CHORD_DISTANCE: f64 = 1e-4;
+/// Chord iterations of a restoration's end.
+const CHORD_ITERATIONS: usize = 20;
+/// Levenberg–Marquardt iterations per barrier weight.
+const LOCAL_ITERATIONS: usize = 80;
+/// The damping a barrier weight's solve starts from, a share of the reduced Hessian's trace.
+const INITIAL_DAMPING: f64 = 1e-3;
+/// The smallest damping an accepted step may bring it down to.
+const MIN_DAMPING: f64 = 1e-9;
+/// Above this damping no step is tried any more: the solve for that weight has converged.
+const MAX_DAMPING: f64 = 1e8;
+/// Steps rejected in a row (their merit not lower) before the solve gives up on the weight.
+const MAX_REJECTIONS: usize = 6;
+/// The damping's factor after an accepted step.
+const DAMPING_DECREASE: f64 = 0.25;
+/// The damping's factor after a rejected step.
+const DAMPING_INCREASE: f64 = 8.0;
+/// The damping's factor when the damped reduced Hessian is not positive definite.
+const DAMPING_INCREASE_INDEFINITE: f64 = 10.0;
+/// The tangent gradient's norm below which a barrier weight's solve has converged.
+const GRADIENT_TOLERANCE: f64 = 1e-12;
+/// The solve has converged when the undamped Gauss–Newton step promises less than this share
+/// of `1 + |merit|`.
+const PREDICTED_DECREASE_TOLERANCE: f64 = 1e-10;
+/// Floor of the reduced Hessian's trace that scales the damping.
+const MIN_TRACE: f64 = 1e-12;
+/// An accepted step that moved no joint more than this has stalled the solve, rad.
+const STALLED_STEP: f64 = 1e-12;
 
 /// The planner for one mechanism.
 #[derive(Debug, Clone)]
@@ -197,7 +257,7 @@ impl<'a> Planner<'a> {
                         ));
                     }
                     if (direction.norm() - 1.0).abs().is_nan()
-                        || (direction.norm() - 1.0).abs() >= 1e-9
+                        || (direction.norm() - 1.0).abs() >= UNIT_TOLERANCE
                     {
                         return bad(format!(
                             "target at P{p}: the probe direction must be a unit vector"
@@ -205,8 +265,8 @@ impl<'a> Planner<'a> {
                     }
                 }
                 StiffnessTarget::Matrix { stiffness, .. } => {
-                    let sym =
-                        (stiffness[(0, 1)] - stiffness[(1, 0)]).abs() <= 1e-12 * stiffness.norm();
+                    let sym = (stiffness[(0, 1)] - stiffness[(1, 0)]).abs()
+                        <= SYMMETRY_TOLERANCE * stiffness.norm();
                     if !sym || stiffness.cholesky().is_none() {
                         return bad(format!("target at P{p}: a stiffness matrix must be symmetric positive definite"));
                     }
@@ -266,7 +326,7 @@ impl<'a> Planner<'a> {
                         .zip(&r.q)
                         .map(|(a, b)| (a - b).abs())
                         .fold(0.0, f64::max)
-                        > 1e-3
+                        > DISTINCT_SEEDS
                 });
                 if distinct {
                     restored.push(r);
@@ -444,27 +504,27 @@ impl<'a> Planner<'a> {
             e.theta
                 .iter()
                 .zip(&st.eq.theta)
-                .all(|(a, b)| (a - b).abs() < 1e-7)
+                .all(|(a, b)| (a - b).abs() < SAME_BRANCH)
         })
         .unwrap_or(false)
     }
 
     /// Pulls a state onto the main-point manifold by minimum-norm Newton steps.
     fn restore(&self, req: &PlanRequest, mut st: State, closest: &mut f64) -> Option<State> {
-        for _ in 0..40 {
+        for _ in 0..RESTORE_ITERATIONS {
             let e = st.main - req.main_target;
             *closest = closest.min(e.norm());
             if e.norm() <= MAIN_POINT_TOLERANCE {
                 return self.on_scratch_branch(&st).then_some(st);
             }
-            if e.norm() < 1e-4 {
+            if e.norm() < CHORD_DISTANCE {
                 // Close: chord iterations with the last Jacobian, equilibria only, then one full
                 // evaluation at the end.
                 return self.finish_restore(req, st);
             }
             let mut step = self.min_norm_step(&st.main_jacobian, e)?;
             let mut next = None;
-            for _ in 0..8 {
+            for _ in 0..RESTORE_HALVINGS {
                 let q: Vec<f64> = st.q.iter().zip(step.iter()).map(|(a, b)| a + b).collect();
                 if let Some(n) = self.evaluate(req, &q, Start::Warm(&st.eq.theta)) {
                     if (n.main - req.main_target).norm() < e.norm() {
@@ -479,15 +539,11 @@ impl<'a> Planner<'a> {
         None
     }
 
-    /// `−J⁺ e`, capped at 0.2 rad per joint.
+    /// `−J⁺ e`, capped at [`RESTORE_STEP_CAP`] per joint.
     fn min_norm_step(&self, jm: &DMatrix<f64>, e: Point) -> Option<DVector<f64>> {
         let gram = (jm * jm.transpose()).try_inverse()?;
-        let mut step = -(jm.transpose() * gram * DVector::from_column_slice(e.as_slice()));
-        let big = step.amax();
-        if big > 0.2 {
-            step *= 0.2 / big;
-        }
-        Some(step)
+        let step = -(jm.transpose() * gram * DVector::from_column_slice(e.as_slice()));
+        Some(cap_step(step, RESTORE_STEP_CAP))
     }
 
     fn finish_restore(&self, req: &PlanRequest, st: State) -> Option<State> {
@@ -495,7 +551,7 @@ impl<'a> Planner<'a> {
         let mut q = st.q.clone();
         let mut theta = st.eq.theta.clone();
         let mut e = st.main - req.main_target;
-        for _ in 0..20 {
+        for _ in 0..CHORD_ITERATIONS {
             if e.norm() <= MAIN_POINT_TOLERANCE {
                 let full = self.evaluate(req, &q, Start::Warm(&theta))?;
                 return self.on_scratch_branch(&full).then_some(full);
@@ -527,8 +583,8 @@ impl<'a> Planner<'a> {
     fn local_solve(&self, req: &PlanRequest, mut st: State, iterations: &mut usize) -> State {
         let nq = st.q.len();
         for mu in BARRIER_WEIGHTS {
-            let mut damping: f64 = 1e-3;
-            for _ in 0..80 {
+            let mut damping: f64 = INITIAL_DAMPING;
+            for _ in 0..LOCAL_ITERATIONS {
                 *iterations += 1;
                 let Some(tangent) = null_space_basis(&st.main_jacobian) else {
                     return st;
@@ -542,7 +598,7 @@ impl<'a> Planner<'a> {
                 }
                 let g = tangent.transpose() * &grad;
                 let h = tangent.transpose() * &hess * &tangent;
-                if g.norm() < 1e-12 {
+                if g.norm() < GRADIENT_TOLERANCE {
                     break;
                 }
                 // Converged when even the undamped Gauss–Newton step promises next to nothing.
@@ -550,23 +606,19 @@ impl<'a> Planner<'a> {
                     .clone()
                     .cholesky()
                     .map_or(f64::INFINITY, |c| 0.5 * g.dot(&c.solve(&g)));
-                if predicted < 1e-10 * (1.0 + st.merit(mu).abs()) {
+                if predicted < PREDICTED_DECREASE_TOLERANCE * (1.0 + st.merit(mu).abs()) {
                     break;
                 }
-                let scale = h.trace().max(1e-12);
+                let scale = h.trace().max(MIN_TRACE);
                 let mut accepted = false;
                 let mut rejections = 0;
-                while damping < 1e8 && rejections < 6 {
+                while damping < MAX_DAMPING && rejections < MAX_REJECTIONS {
                     let lhs = &h + DMatrix::identity(nq - 2, nq - 2) * (damping * scale);
                     let Some(y) = lhs.cholesky().map(|c| -c.solve(&g)) else {
-                        damping *= 10.0;
+                        damping *= DAMPING_INCREASE_INDEFINITE;
                         continue;
                     };
-                    let mut step = &tangent * y;
-                    let big = step.amax();
-                    if big > 0.1 {
-                        step *= 0.1 / big;
-                    }
+                    let step = cap_step(&tangent * y, TANGENT_STEP_CAP);
                     let q: Vec<f64> = st.q.iter().zip(step.iter()).map(|(a, b)| a + b).collect();
                     let mut ignore = f64::INFINITY;
                     let trial = self
@@ -576,12 +628,12 @@ impl<'a> Planner<'a> {
                         Some(t) if t.merit(mu) < st.merit(mu) => {
                             let moved = step.amax();
                             st = t;
-                            damping = (damping * 0.25).max(1e-9);
-                            accepted = moved > 1e-12;
+                            damping = (damping * DAMPING_DECREASE).max(MIN_DAMPING);
+                            accepted = moved > STALLED_STEP;
                             break;
                         }
                         _ => {
-                            damping *= 8.0;
+                            damping *= DAMPING_INCREASE;
                             rejections += 1;
                         }
                     }
@@ -593,4 +645,13 @@ impl<'a> Planner<'a> {
         }
         st
     }
+}
+
+/// `step` scaled down, where needed, so that no joint moves more than `cap` rad.
+fn cap_step(mut step: DVector<f64>, cap: f64) -> DVector<f64> {
+    let big = step.amax();
+    if big > cap {
+        step *= cap / big;
+    }
+    step
 }

@@ -643,6 +643,7 @@ impl Context<'_> {
                 ceiling_offset: g.ceiling_offset.0,
                 plan_around_object: g.plan_around_object,
                 settle_time: g.settle_time.0,
+                approach_speed_share: g.approach_speed_share.0,
                 overshoot_time: g.overshoot_time.0,
                 sample_period: g.sample_period.0,
                 contact_threshold: g.contact_threshold.0,

@@ -126,6 +126,9 @@ pub struct GraspSpecFile {
     /// Time at the start configuration before closing, s (0.3).
     #[serde(default = "default_settle_time")]
     pub settle_time: NonNegative,
+    /// Speed of the approach to the start, a share of the slowest joint's speed limit (0.1).
+    #[serde(default = "default_approach_speed_share")]
+    pub approach_speed_share: ShareOfLimit,
     /// Time the load stays at its maximum before the margin counts as capped, s (0.5).
     #[serde(default = "default_overshoot_time")]
     pub overshoot_time: NonNegative,
@@ -148,6 +151,9 @@ fn default_ceiling_offset() -> NonNegative {
 }
 fn default_settle_time() -> NonNegative {
     NonNegative(0.3)
+}
+fn default_approach_speed_share() -> ShareOfLimit {
+    ShareOfLimit(0.1)
 }
 fn default_overshoot_time() -> NonNegative {
     NonNegative(0.5)

@@ -207,6 +207,9 @@ pub struct GraspProtocol {
     pub plan_around_object: bool,
     /// Time at the start configuration before closing, s (default 0.3).
     pub settle_time: f64,
+    /// Speed of the approach to the start from wherever the rig is, a share of the slowest
+    /// joint's speed limit (default 0.1).
+    pub approach_speed_share: f64,
     /// Time the load goes on at its maximum before the margin counts as capped, s (default 0.5).
     pub overshoot_time: f64,
     /// Period of the recorded time series and snapshots, s (default 0.01).
@@ -221,6 +224,7 @@ impl Default for GraspProtocol {
             ceiling_offset: 0.003,
             plan_around_object: false,
             settle_time: 0.3,
+            approach_speed_share: 0.1,
             overshoot_time: 0.5,
             sample_period: 0.01,
             contact_threshold: 1e-3,

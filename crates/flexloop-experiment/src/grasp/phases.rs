@@ -13,9 +13,6 @@ use std::f64::consts::TAU;
 /// The robots of a grasp: the lower one (its joints first on the rig), then the upper one.
 const ROBOTS: usize = 2;
 
-/// The approach's speed, as a share of the slowest joint's speed limit.
-const APPROACH_SPEED_SHARE: f64 = 0.1;
-
 /// How many encoder resolutions a joint may be off the start and count as there: the approach
 /// spends no time on it (a joint the servo holds still sits within a count or two).
 const AT_START_RESOLUTIONS: f64 = 2.0;
@@ -110,13 +107,14 @@ pub(super) fn protocol(
 }
 
 impl GraspRunState<'_, '_> {
-    /// Approach: from wherever the rig is to the start, at [`APPROACH_SPEED_SHARE`] of the
-    /// slowest joint's speed limit (no time where it is already there).
+    /// Approach: from wherever the rig is to the start, at the protocol's
+    /// `approach_speed_share` of the slowest joint's speed limit (no time where it is already
+    /// there).
     fn approach(&mut self, q_start: &[f64]) -> Result<(), ExperimentError> {
         self.d.enter(Phase::Approach);
         let from: Vec<f64> = self.d.state.joints.iter().map(|j| j.position).collect();
         let joints = self.d.rig.joints();
-        let speed = APPROACH_SPEED_SHARE
+        let speed = self.spec.protocol.approach_speed_share
             * joints
                 .iter()
                 .map(|j| j.speed_limit)
