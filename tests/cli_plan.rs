@@ -10,8 +10,8 @@ const SCENE: &str = "scenes/paper-10r.toml";
 #[test]
 fn json_plan_has_the_documented_fields_and_holds_the_main_point() {
     let (code, out, err) = flexloop(&[
-        "plan", "--scene", SCENE, "--main", "3", "--at", "0,0.185", "--target", "2:y=1000",
-        "--target", "3:y=500", "--target", "4:y=1000", "--json",
+        "plan", SCENE, "--main", "3", "--at", "0,0.185", "--target", "2:y=1000", "--target",
+        "3:y=500", "--target", "4:y=1000", "--json",
     ]);
     assert_eq!(code, 0, "{err}");
     let v: Value = serde_json::from_str(out.trim()).unwrap();
@@ -36,7 +36,7 @@ fn json_plan_has_the_documented_fields_and_holds_the_main_point() {
         .iter()
         .map(|x| x.as_f64().unwrap().to_string())
         .collect();
-    let (code, out, _) = flexloop(&["stiffness", "--scene", SCENE, "--q", &q.join(","), "--json"]);
+    let (code, out, _) = flexloop(&["stiffness", SCENE, "--q", &q.join(","), "--json"]);
     assert_eq!(code, 0);
     let s: Value = serde_json::from_str(&out).unwrap();
     let achieved = targets[0]["achieved"].as_f64().unwrap();
@@ -48,12 +48,11 @@ fn json_plan_has_the_documented_fields_and_holds_the_main_point() {
 
 #[test]
 fn named_distribution_and_weights_and_directions_parse() {
-    let (code, out, err) = flexloop(&["plan", "--scene", SCENE, "--distribution", "ii"]);
+    let (code, out, err) = flexloop(&["plan", SCENE, "--distribution", "ii"]);
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("main point P3") && out.contains("binding limits"));
     let (code, _, err) = flexloop(&[
         "plan",
-        "--scene",
         SCENE,
         "--main",
         "3",
@@ -89,7 +88,7 @@ fn bad_plan_input_exits_2_with_one_line() {
         ),
         (vec!["--distribution", "iii"], "no distribution `iii`"),
     ] {
-        let mut full = vec!["plan", "--scene", SCENE];
+        let mut full = vec!["plan", SCENE];
         full.extend(args);
         let (code, out, err) = flexloop(&full);
         assert_eq!(code, 2, "{full:?}: {out} {err}");

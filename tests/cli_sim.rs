@@ -9,7 +9,6 @@ use serde_json::Value;
 fn probe_json_reports_measured_and_analytic_stiffness() {
     let (code, out, err) = flexloop(&[
         "probe",
-        "--scene",
         "scenes/paper-10r.toml",
         "--q",
         "90,-30,90,30",
@@ -32,7 +31,6 @@ fn probe_json_reports_measured_and_analytic_stiffness() {
     // `flexloop stiffness` gives the same analytic value.
     let (_, s, _) = flexloop(&[
         "stiffness",
-        "--scene",
         "scenes/paper-10r.toml",
         "--q",
         "90,-30,90,30",
@@ -91,7 +89,6 @@ fn bad_probe_and_speed_input_exits_2() {
         (
             vec![
                 "probe",
-                "--scene",
                 "scenes/paper-10r.toml",
                 "--q",
                 "90,-30,90,30",
@@ -104,7 +101,6 @@ fn bad_probe_and_speed_input_exits_2() {
         (
             vec![
                 "probe",
-                "--scene",
                 "scenes/paper-10r.toml",
                 "--q",
                 "90,-30,90,30",
@@ -119,7 +115,6 @@ fn bad_probe_and_speed_input_exits_2() {
         (
             vec![
                 "probe",
-                "--scene",
                 "scenes/paper-10r.toml",
                 "--q",
                 "190,-30,90,30",

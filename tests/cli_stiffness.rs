@@ -9,15 +9,8 @@ const SCENE: &str = "scenes/paper-10r.toml";
 
 #[test]
 fn json_output_is_one_object_with_the_documented_fields() {
-    let (code, out, err) = flexloop(&[
-        "stiffness",
-        "--scene",
-        SCENE,
-        "--q",
-        "80,-20,95,40",
-        "--deg",
-        "--json",
-    ]);
+    let (code, out, err) =
+        flexloop(&["stiffness", SCENE, "--q", "80,-20,95,40", "--deg", "--json"]);
     assert_eq!(code, 0, "{err}");
     assert_eq!(out.trim().lines().count(), 1);
     let v: Value = serde_json::from_str(out.trim()).unwrap();
@@ -46,23 +39,8 @@ fn degrees_and_radians_give_the_same_answer() {
         .iter()
         .map(|d| d.to_radians().to_string())
         .collect();
-    let (_, a, _) = flexloop(&[
-        "stiffness",
-        "--scene",
-        SCENE,
-        "--q",
-        &q_rad.join(","),
-        "--json",
-    ]);
-    let (_, b, _) = flexloop(&[
-        "stiffness",
-        "--scene",
-        SCENE,
-        "--q",
-        "80,-20,95,40",
-        "--deg",
-        "--json",
-    ]);
+    let (_, a, _) = flexloop(&["stiffness", SCENE, "--q", &q_rad.join(","), "--json"]);
+    let (_, b, _) = flexloop(&["stiffness", SCENE, "--q", "80,-20,95,40", "--deg", "--json"]);
     let (a, b): (Value, Value) = (
         serde_json::from_str(&a).unwrap(),
         serde_json::from_str(&b).unwrap(),
@@ -76,7 +54,6 @@ fn degrees_and_radians_give_the_same_answer() {
 fn paper_eq12_mode_is_named_and_differs_from_exact() {
     let (code, out, err) = flexloop(&[
         "stiffness",
-        "--scene",
         SCENE,
         "--q",
         "80,-20,95,40",
@@ -88,15 +65,7 @@ fn paper_eq12_mode_is_named_and_differs_from_exact() {
     assert_eq!(code, 0, "{err}");
     let v: Value = serde_json::from_str(&out).unwrap();
     assert_eq!(v["method"], "paper-eq12");
-    let (_, exact, _) = flexloop(&[
-        "stiffness",
-        "--scene",
-        SCENE,
-        "--q",
-        "80,-20,95,40",
-        "--deg",
-        "--json",
-    ]);
+    let (_, exact, _) = flexloop(&["stiffness", SCENE, "--q", "80,-20,95,40", "--deg", "--json"]);
     let e: Value = serde_json::from_str(&exact).unwrap();
     let s12 = v["control_points"][2]["probe_stiffness_y"]
         .as_f64()
@@ -110,14 +79,7 @@ fn paper_eq12_mode_is_named_and_differs_from_exact() {
 
 #[test]
 fn table_output_lists_every_control_point() {
-    let (code, out, _) = flexloop(&[
-        "stiffness",
-        "--scene",
-        SCENE,
-        "--q",
-        "90,-30,90,30",
-        "--deg",
-    ]);
+    let (code, out, _) = flexloop(&["stiffness", SCENE, "--q", "90,-30,90,30", "--deg"]);
     assert_eq!(code, 0);
     for p in ["P1", "P2", "P3", "P4", "P5", "internal force", "stable"] {
         assert!(out.contains(p), "missing {p} in\n{out}");
@@ -135,25 +97,13 @@ fn assert_invalid(args: &[&str], needle: &str) {
 #[test]
 fn bad_input_exits_2_with_one_line() {
     assert_invalid(
-        &["stiffness", "--scene", SCENE, "--q", "180,0,0,0", "--deg"],
+        &["stiffness", SCENE, "--q", "180,0,0,0", "--deg"],
         "cannot close",
     );
-    assert_invalid(
-        &["stiffness", "--scene", SCENE, "--q", "1,x,1,1"],
-        "entry 2 `x`",
-    );
-    assert_invalid(
-        &["stiffness", "--scene", SCENE, "--q", "1,1,1"],
-        "4 actuated joints",
-    );
-    assert_invalid(
-        &["stiffness", "--scene", SCENE, "--q", "-10,0,90,0", "--deg"],
-        "L1",
-    );
-    assert_invalid(
-        &["stiffness", "--scene", "nope.toml", "--q", "1,1,1,1"],
-        "nope.toml",
-    );
+    assert_invalid(&["stiffness", SCENE, "--q", "1,x,1,1"], "entry 2 `x`");
+    assert_invalid(&["stiffness", SCENE, "--q", "1,1,1"], "4 actuated joints");
+    assert_invalid(&["stiffness", SCENE, "--q", "-10,0,90,0", "--deg"], "L1");
+    assert_invalid(&["stiffness", "nope.toml", "--q", "1,1,1,1"], "nope.toml");
 }
 
 /// Where `value` stands on the first line of `text` that holds `line_with`, as `line:column`
@@ -182,7 +132,7 @@ fn malformed_scene_exits_2_naming_file_line_and_column() {
     let scene_text = read(SCENE);
     let mechanism_text = read(&format!("scenes/{}", common::PROTOTYPE_MECHANISM));
     let (p, m) = (path.to_str().unwrap(), mechanism.to_str().unwrap());
-    let args = ["stiffness", "--scene", p, "--q", "1,1,1,1"];
+    let args = ["stiffness", p, "--q", "1,1,1,1"];
     // In the scene: the scene's line and column.
     let text = scene_text.replace("stability_margin = 0.01", "stability_margin = -1");
     std::fs::write(&path, &text).unwrap();
@@ -208,4 +158,41 @@ fn malformed_scene_exits_2_naming_file_line_and_column() {
         &format!("the mechanism file {m} named by {p} line {line} does not exist"),
     );
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// One convention for the scene across subcommands: a command that needs a scene takes it as
+/// a positional argument (its usage line names `<SCENE>` and no `--scene`); only `compare`,
+/// which needs one just to read a ROS 2 bag, has it as an option.
+#[test]
+fn every_command_that_needs_a_scene_takes_it_as_an_argument() {
+    for command in [
+        &["stiffness"][..],
+        &["plan"],
+        &["probe"],
+        &["learn"],
+        &["speed"],
+        &["run"],
+        &["render"],
+        &["replay"],
+        &["rig", "emulate"],
+    ] {
+        let mut args = command.to_vec();
+        args.push("--help");
+        let (code, out, err) = flexloop(&args);
+        assert_eq!(code, 0, "{command:?}: {err}");
+        let usage = out
+            .lines()
+            .find(|l| l.starts_with("Usage:"))
+            .unwrap_or_else(|| panic!("{command:?} --help has no usage line: {out}"));
+        assert!(
+            usage.contains("<SCENE>") && !usage.contains("--scene"),
+            "{command:?}: {usage}"
+        );
+        assert!(
+            !out.contains("--scene"),
+            "{command:?} still offers --scene: {out}"
+        );
+    }
+    let (_, out, _) = flexloop(&["compare", "--help"]);
+    assert!(out.contains("--scene"), "{out}");
 }

@@ -10,6 +10,7 @@ mod common;
 use common::{crate_path, flexloop};
 use flexloop_log::compare::{compare, read_bag, signals, CompareError, Trace};
 use flexloop_log::{read_log, RunLogWriter};
+use flexloop_model::mechanism::ControlPointId;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -39,14 +40,7 @@ fn replay_is_the_run(scene: &Path, stem: &str, dir: &Path) {
     let (code, _, err) = flexloop(&["run", path(scene), "--out", path(dir)]);
     assert_eq!(code, 0, "{err}");
     let log = dir.join(format!("{stem}.mcap"));
-    let (code, out, err) = flexloop(&[
-        "replay",
-        path(&log),
-        "--scene",
-        path(scene),
-        "--out",
-        path(dir),
-    ]);
+    let (code, out, err) = flexloop(&["replay", path(scene), path(&log), "--out", path(dir)]);
     assert_eq!(code, 0, "{err}");
     let a = read_log(&log).unwrap();
     let b = read_log(&dir.join(format!("{stem}-replay.mcap"))).unwrap();
@@ -123,7 +117,6 @@ fn a_twisted_runs_replay_is_the_run_again_to_the_bit() {
 fn learning_log(dir: &Path) -> PathBuf {
     let (code, _, err) = flexloop(&[
         "learn",
-        "--scene",
         path(&crate_path("scenes/paper-10r.toml")),
         "--distribution",
         "i",
@@ -407,7 +400,7 @@ fn stiffer_rig_trial(dir: &Path) -> Mismatch {
     );
     let mut ctl = flexloop_control::OnlineController::new(
         &scene.mechanism,
-        2,
+        ControlPointId::new(3).unwrap(),
         dist.request.targets.clone(),
         trajectory,
         &q0,
@@ -429,9 +422,8 @@ fn stiffer_rig_trial(dir: &Path) -> Mismatch {
     // Replayed in the scene's simulation (springs as drawn), then compared.
     let (code, _, err) = flexloop(&[
         "replay",
-        path(&rig_log),
-        "--scene",
         path(&crate_path("scenes/paper-10r.toml")),
+        path(&rig_log),
         "--out",
         path(dir),
     ]);
@@ -521,7 +513,6 @@ fn a_probe_runs_log_carries_the_stiffness_it_measured() {
     let dir = scratch("probe");
     let (code, out, err) = flexloop(&[
         "probe",
-        "--scene",
         path(&crate_path("scenes/paper-10r.toml")),
         "--q",
         "90,-30,90,30",

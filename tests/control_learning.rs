@@ -12,6 +12,7 @@ use flexloop_control::{
 };
 use flexloop_experiment::learning::{run_trial, TrialSettings};
 use flexloop_experiment::{ExperimentError, NoRecorder};
+use flexloop_model::mechanism::ControlPointId;
 use flexloop_model::mechanism::Point;
 use flexloop_rig::{
     Backend, Clock, ClockKind, ForceGauge, JointCommand, JointInfo, JointState, Lifecycle,
@@ -141,7 +142,7 @@ fn stiffness_step_descends_the_objective_and_holds_the_main_point() {
     let q0 = common::deg(&[100.0, -70.0, 110.0, 80.0]);
     let ctl = OnlineController::new(
         mech,
-        2,
+        ControlPointId::new(3).unwrap(),
         dist.request.targets.clone(),
         vec![Point::new(0.0, 0.185)],
         &q0,
@@ -191,7 +192,7 @@ fn gains_outside_their_ranges_are_refused() {
     ] {
         let err = OnlineController::new(
             &scene.mechanism,
-            2,
+            ControlPointId::new(3).unwrap(),
             vec![],
             vec![Point::new(0.0, 0.185)],
             &q0,
@@ -282,7 +283,7 @@ fn a_plant_that_stops_answering_ends_the_trial_with_a_clear_error() {
     let q0 = common::deg(&[100.0, -70.0, 110.0, 80.0]);
     let mut ctl = OnlineController::new(
         &scene.mechanism,
-        2,
+        ControlPointId::new(3).unwrap(),
         vec![],
         vec![Point::new(0.0, 0.18)],
         &q0,

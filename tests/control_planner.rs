@@ -6,15 +6,19 @@ mod common;
 use common::{deg, paper_scene};
 use flexloop_control::constraints::crossing_links;
 use flexloop_control::{PlanError, PlanRequest, Planner, PlannerLimits, StiffnessTarget};
-use flexloop_model::mechanism::{LoopGeometry, Point};
+use flexloop_model::mechanism::{ControlPointId, LoopGeometry, Point};
 use flexloop_model::statics::{
     actuator_torques, control_point_stiffness, solve, SolveOptions, Start, StiffnessMethod,
 };
 use nalgebra::Vector2;
 
-fn probe(point: usize, stiffness: f64, weight: f64) -> StiffnessTarget {
+/// A probe-stiffness target along +y at the paper's P`number`.
+/// The paper's main point, P3.
+const P3: ControlPointId = ControlPointId::new(3).unwrap();
+
+fn probe(number: usize, stiffness: f64, weight: f64) -> StiffnessTarget {
     StiffnessTarget::Probe {
-        point,
+        point: ControlPointId::new(number).unwrap(),
         direction: Vector2::y(),
         stiffness,
         weight,
@@ -30,7 +34,7 @@ fn check_plan_is_valid(plan: &flexloop_control::Plan, req: &PlanRequest, limits:
     let eq = solve(mech, &plan.q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
     assert!(eq.stable && eq.min_reduced_eigenvalue >= limits.stability_margin);
     let geo = LoopGeometry::new(&mech.spring, eq.tips, &eq.theta);
-    let main = geo.point_position(mech.control_points[req.main_point]);
+    let main = geo.point_position(mech.control_points[req.main_point.index()]);
     assert!(
         (main - req.main_target).norm() < 1e-6,
         "main point off by {}",
@@ -55,7 +59,7 @@ fn check_plan_is_valid(plan: &flexloop_control::Plan, req: &PlanRequest, limits:
             point, direction, ..
         } = o.target
         {
-            let s = points[point].probe(direction).unwrap();
+            let s = points[point.index()].probe(direction).unwrap();
             assert!((s - o.achieved_probe.unwrap()).abs() < 1e-9 * s);
         }
     }
@@ -71,11 +75,11 @@ fn planted_reachable_distribution_is_recovered() {
     let eq = solve(mech, &q_star, Start::Scratch, &[], &SolveOptions::default()).unwrap();
     let pts = control_point_stiffness(mech, &eq, StiffnessMethod::Exact).unwrap();
     let req = PlanRequest {
-        main_point: 2,
+        main_point: P3,
         main_target: pts[2].position,
         targets: vec![
-            probe(1, pts[1].probe(Vector2::y()).unwrap(), 1.0),
-            probe(3, pts[3].probe(Vector2::y()).unwrap(), 1.0),
+            probe(2, pts[1].probe(Vector2::y()).unwrap(), 1.0),
+            probe(4, pts[3].probe(Vector2::y()).unwrap(), 1.0),
         ],
         tolerance: 0.01,
     };
@@ -96,10 +100,10 @@ fn planted_matrix_target_is_recovered() {
     let pts = control_point_stiffness(mech, &eq, StiffnessMethod::Exact).unwrap();
     let k = pts[1].stiffness.unwrap();
     let req = PlanRequest {
-        main_point: 2,
+        main_point: P3,
         main_target: pts[2].position,
         targets: vec![StiffnessTarget::Matrix {
-            point: 1,
+            point: ControlPointId::new(2).unwrap(),
             stiffness: k,
             weight: 1.0,
         }],
@@ -146,9 +150,9 @@ fn soft_outer_points_are_limited_by_the_stability_margin_and_the_motors() {
     let scene = paper_scene();
     let mech = &scene.mechanism;
     let req = PlanRequest {
-        main_point: 2,
+        main_point: P3,
         main_target: Point::new(0.0, 0.12),
-        targets: vec![probe(1, 10.0, 1.0), probe(3, 10.0, 1.0)],
+        targets: vec![probe(2, 10.0, 1.0), probe(4, 10.0, 1.0)],
         tolerance: 0.1,
     };
     // With the prototype's motors the torque binds first: the softest shapes need more than
@@ -230,16 +234,16 @@ fn planning_is_deterministic() {
 fn unreachable_main_target_is_an_error() {
     let scene = paper_scene();
     let req = PlanRequest {
-        main_point: 2,
+        main_point: P3,
         main_target: Point::new(0.0, 0.6),
-        targets: vec![probe(1, 100.0, 1.0)],
+        targets: vec![probe(2, 100.0, 1.0)],
         tolerance: 0.1,
     };
     let err = Planner::new(&scene.mechanism, scene.planner_limits)
         .plan(&req)
         .unwrap_err();
     assert!(
-        matches!(err, PlanError::Unreachable { point: 3, .. }),
+        matches!(err, PlanError::Unreachable { point, .. } if point == P3),
         "{err}"
     );
     assert!(err
@@ -252,36 +256,36 @@ fn impossible_requests_are_refused() {
     let scene = paper_scene();
     let planner = Planner::new(&scene.mechanism, scene.planner_limits);
     let base = PlanRequest {
-        main_point: 2,
+        main_point: P3,
         main_target: Point::new(0.0, 0.185),
-        targets: vec![probe(1, 100.0, 1.0)],
+        targets: vec![probe(2, 100.0, 1.0)],
         tolerance: 0.1,
     };
     let cases: Vec<(PlanRequest, &str)> = vec![
         (
             PlanRequest {
-                main_point: 7,
+                main_point: ControlPointId::new(8).unwrap(),
                 ..base.clone()
             },
             "main point P8",
         ),
         (
             PlanRequest {
-                targets: vec![probe(9, 100.0, 1.0)],
+                targets: vec![probe(10, 100.0, 1.0)],
                 ..base.clone()
             },
             "P10",
         ),
         (
             PlanRequest {
-                targets: vec![probe(1, -5.0, 1.0)],
+                targets: vec![probe(2, -5.0, 1.0)],
                 ..base.clone()
             },
             "must be positive",
         ),
         (
             PlanRequest {
-                targets: vec![probe(1, 5.0, 0.0)],
+                targets: vec![probe(2, 5.0, 0.0)],
                 ..base.clone()
             },
             "weight",

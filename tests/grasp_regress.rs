@@ -569,12 +569,12 @@ fn the_squeeze_is_the_centres_secant_stiffness_not_its_planned_k3() {
     let main = spec.main_point;
     let options = SolveOptions::default();
     let free = solve(mech, &plan.q_grasp, Start::Scratch, &[], &options).unwrap();
-    let k3 = control_point_stiffness(mech, &free, StiffnessMethod::Exact).unwrap()[main]
+    let k3 = control_point_stiffness(mech, &free, StiffnessMethod::Exact).unwrap()[main.index()]
         .probe(nalgebra::Vector2::new(0.0, 1.0))
         .unwrap();
     let height = |eq: &flexloop_model::statics::Equilibrium| {
         LoopGeometry::new(&mech.spring, eq.tips, &eq.theta)
-            .point_position(mech.control_points[main])
+            .point_position(mech.control_points[main.index()])
             .y
     };
     let secant = |load: f64| {

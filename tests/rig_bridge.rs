@@ -9,6 +9,7 @@ use common::crate_path;
 use flexloop_experiment::grasp::{run_grasp, GraspPlan};
 use flexloop_experiment::ExperimentError;
 use flexloop_log::{read_log, RunLogWriter};
+use flexloop_model::mechanism::ControlPointId;
 use flexloop_rig::protocol::{self, Message};
 use flexloop_rig::transport::{FdTransport, RigAddress, Transport};
 use flexloop_rig::{
@@ -155,7 +156,7 @@ fn a_grasp_through_the_emulator_completes_with_its_log() {
     // The run closed on the object: the centre points came toward each other.
     let gap = |i: usize| {
         let r = &log.control_points[i].robots;
-        (r[1][grasp.main_point] - r[0][grasp.main_point]).norm()
+        (r[1][grasp.main_point.index()] - r[0][grasp.main_point.index()]).norm()
     };
     assert!(gap(log.control_points.len() - 1) < gap(0) - 0.01);
     let mut rt: Vec<f64> = stats.round_trips.clone();
@@ -587,7 +588,7 @@ fn learning_trials_run_on_the_emulated_rig() {
     );
     let mut ctl = OnlineController::new(
         &scene.mechanism,
-        2,
+        ControlPointId::new(3).unwrap(),
         Vec::new(),
         trajectory,
         &q0,

@@ -6,6 +6,7 @@
 mod common;
 
 use common::{deg, paper_scene};
+use flexloop_model::mechanism::ControlPointId;
 use flexloop_model::mechanism::{LoopGeometry, Mechanism, Point};
 use flexloop_model::statics::{
     restore_closure, solve, spring_part_mass_matrix, spring_part_modes, Equilibrium, PointLoad,
@@ -151,7 +152,7 @@ impl EnergyRecord {
 
 fn released_energy(mech: &Mechanism, q: &[f64], timestep: f64) -> EnergyRecord {
     let load = PointLoad {
-        point: 2,
+        point: ControlPointId::new(3).unwrap(),
         force: Point::new(0.3, -0.5),
     };
     let shape = solve(mech, q, Start::Scratch, &[load], &SolveOptions::default()).unwrap();

@@ -9,6 +9,7 @@ use common::{as_built, paper_scene};
 use flexloop_control::{LearningGains, OnlineController, StiffnessStep};
 use flexloop_experiment::learning::{run_trial, TrialSettings};
 use flexloop_experiment::NoRecorder;
+use flexloop_model::mechanism::ControlPointId;
 use flexloop_model::mechanism::{Mechanism, Point};
 use flexloop_rig::{Clock, JointCommand, RigError, RigPort};
 use flexloop_scene::Scene;
@@ -46,7 +47,7 @@ fn learning_against_the_simulated_rig_cuts_the_error_tenfold() {
         .collect();
     let mut ctl = OnlineController::new(
         mech,
-        2,
+        ControlPointId::new(3).unwrap(),
         dist.request.targets.clone(),
         trajectory,
         &start,

@@ -6,6 +6,7 @@ mod common;
 use common::{deg, max_abs_diff, paper_scene};
 use flexloop_experiment::probe::{ProbeMeasurement, ProbeSettings};
 use flexloop_experiment::NoRecorder;
+use flexloop_model::mechanism::ControlPointId;
 use flexloop_model::mechanism::DriveModel;
 use flexloop_model::mechanism::Point;
 use flexloop_run::simulate_probe;
@@ -17,7 +18,7 @@ fn probe(
     scene: &Scene,
     drive: &DriveModel,
     q: &[f64],
-    point: usize,
+    point: ControlPointId,
     dir: Point,
 ) -> ProbeMeasurement {
     simulate_probe(
@@ -125,18 +126,13 @@ fn check_probe(q_deg: [f64; 4]) {
     let mech = &scene.mechanism;
     let q = deg(&q_deg);
     let mut worst: f64 = 0.0;
-    for k in 0..mech.control_points.len() {
+    for k in mech.control_point_ids() {
         let m = probe(&scene, &scene.drive, &q, k, Point::y());
-        assert!(
-            !m.torque_saturated && !m.beyond_resolution,
-            "{q_deg:?} P{}",
-            k + 1
-        );
+        assert!(!m.torque_saturated && !m.beyond_resolution, "{q_deg:?} {k}");
         let err = m.relative_error().unwrap();
         assert!(
             err < 0.01,
-            "{q_deg:?} P{}: measured {:.2} vs analytic {:.2} N/m ({:.2} %)",
-            k + 1,
+            "{q_deg:?} {k}: measured {:.2} vs analytic {:.2} N/m ({:.2} %)",
             m.measured_stiffness,
             m.analytic_stiffness.unwrap(),
             100.0 * err
@@ -172,13 +168,25 @@ fn near_stretched_loop_reads_as_very_stiff_or_as_motors_giving_way() {
     // With motors strong enough to hold it, the gauge reports "at least" its resolution.
     let mut strong = scene.drive;
     strong.motor_rated_power *= 40.0;
-    let m = probe(&scene, &strong, &q, 2, Point::x());
+    let m = probe(
+        &scene,
+        &strong,
+        &q,
+        ControlPointId::new(3).unwrap(),
+        Point::x(),
+    );
     assert!(m.beyond_resolution, "{m:?}");
     assert!(m.measured_stiffness >= 1e4 && m.measured_stiffness.is_finite());
     assert!(m.analytic_stiffness.unwrap() > m.measured_stiffness);
     assert!(m.relative_error().is_none());
     // The prototype's own motors (0.389 N·m) cannot hold 3.2 N·m: the run says so.
-    let weak = probe(&scene, &scene.drive, &q, 2, Point::x());
+    let weak = probe(
+        &scene,
+        &scene.drive,
+        &q,
+        ControlPointId::new(3).unwrap(),
+        Point::x(),
+    );
     assert!(weak.torque_saturated);
     assert!(weak.relative_error().is_none());
 }
@@ -189,7 +197,7 @@ fn damped_spring_part_released_from_a_load_settles_at_the_equilibrium() {
     let mech = &scene.mechanism;
     let q = deg(&HELD_DEG[0]);
     let load = PointLoad {
-        point: 2,
+        point: ControlPointId::new(3).unwrap(),
         force: Point::new(0.3, -0.5),
     };
     let shape = solve(mech, &q, Start::Scratch, &[load], &SolveOptions::default()).unwrap();

@@ -9,6 +9,7 @@
 mod common;
 
 use common::{deg, paper_scene, ASYMMETRIC_DEG};
+use flexloop_model::mechanism::ControlPointId;
 use flexloop_model::mechanism::{LoopGeometry, Point};
 use flexloop_model::statics::{
     control_point_stiffness, solve, PointLoad, SolveOptions, Start, StiffnessMethod,
@@ -40,7 +41,10 @@ fn exact_compliance_matches_finite_differences_at_asymmetric_configurations() {
                 for (side, sign) in [1.0, -1.0].into_iter().enumerate() {
                     let mut force = Point::zeros();
                     force[axis] = sign * PROBE_FORCE;
-                    let load = PointLoad { point: k, force };
+                    let load = PointLoad {
+                        point: ControlPointId::at_index(k),
+                        force,
+                    };
                     let loaded = solve(mech, &q, Start::Warm(&eq.theta), &[load], &tight())
                         .unwrap_or_else(|e| panic!("q={q_deg:?} P{}: {e}", k + 1));
                     pos[side] = LoopGeometry::new(&mech.spring, loaded.tips, &loaded.theta)
@@ -72,18 +76,14 @@ fn stiffness_is_the_inverse_of_compliance_and_symmetric() {
             let c = p.compliance;
             assert!((c[(0, 1)] - c[(1, 0)]).abs() <= 1e-14 * c.abs().max());
             assert!(c.trace() > 0.0 && c.determinant() >= -1e-12 * c.abs().max().powi(2));
-            let interior = p.index != 0 && p.index != mech.control_points.len() - 1;
+            let interior = p.point.index() != 0 && p.point.index() != mech.control_points.len() - 1;
             match p.stiffness {
                 Some(k) => {
-                    assert!(interior, "P{} has a stiffness matrix", p.index + 1);
+                    assert!(interior, "{} has a stiffness matrix", p.point);
                     let id = k * c;
                     assert!((id - nalgebra::Matrix2::identity()).abs().max() < 1e-9);
                 }
-                None => assert!(
-                    !interior,
-                    "interior point P{} lacks a stiffness",
-                    p.index + 1
-                ),
+                None => assert!(!interior, "interior point {} lacks a stiffness", p.point),
             }
         }
     }

@@ -175,7 +175,6 @@ fn a_saved_probe_recording_holds_the_gauge_and_the_robot() {
     let target = format!("save={}", rrd.display());
     let (code, out, err) = flexloop(&[
         "probe",
-        "--scene",
         "scenes/paper-10r.toml",
         "--q",
         "90,-30,90,30",

@@ -11,7 +11,6 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, clap::Args)]
 pub struct Configuration {
     /// Scene file (TOML).
-    #[arg(long)]
     pub scene: PathBuf,
     /// Actuator angles, left chain first: QL1,QL2,..,QR1,QR2,.. (rad; degrees with --deg).
     #[arg(long, allow_hyphen_values = true)]

@@ -11,11 +11,10 @@ use std::path::{Path, PathBuf};
 
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
+    /// The scene to simulate (the one the log was run with).
+    scene: PathBuf,
     /// The run log (.mcap) whose commands to play back.
     log: PathBuf,
-    /// The scene to simulate (the one the log was run with).
-    #[arg(long)]
-    scene: PathBuf,
     /// Directory for the replay's run log (NAME-replay.mcap).
     #[arg(long)]
     out: Option<PathBuf>,

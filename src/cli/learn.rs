@@ -16,7 +16,6 @@ use std::path::PathBuf;
 #[derive(Debug, Args)]
 pub struct LearnArgs {
     /// Scene file (TOML).
-    #[arg(long)]
     scene: PathBuf,
     /// The [[control.distributions]] entry: the targets and where the trajectory starts.
     #[arg(long)]

@@ -18,7 +18,13 @@ use clap::{Parser, Subcommand};
 
 /// flexloop: simulation testbed for elastic closed-loop robots and their flexibility control.
 #[derive(Debug, Parser)]
-#[command(name = "flexloop", version, about, long_about = None)]
+#[command(
+    name = "flexloop",
+    version,
+    about,
+    long_about = None,
+    after_help = "A command that needs a scene takes its file first: `flexloop COMMAND SCENE.toml ..`."
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -42,7 +48,7 @@ enum Command {
     Render(render::RenderArgs),
     /// Read run logs: `log info LOG`, `log export LOG --csv DIR`.
     Log(log::LogArgs),
-    /// The rig: `rig emulate --scene SCENE` serves a simulated rig behind the rig protocol.
+    /// The rig: `rig emulate SCENE` serves a simulated rig behind the rig protocol.
     Rig(rig::RigArgs),
     /// On-line flexibility control with the learning correction, trial after trial.
     Learn(learn::LearnArgs),

@@ -4,21 +4,20 @@ use super::args;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use flexloop_control::{PlanReport, PlanRequest, Planner, StiffnessTarget};
-use flexloop_model::mechanism::Point;
+use flexloop_model::mechanism::{ControlPointId, Point};
 use nalgebra::{Matrix2, Vector2};
 use std::path::PathBuf;
 
 #[derive(Debug, Args)]
 pub struct PlanArgs {
     /// Scene file (TOML).
-    #[arg(long)]
     scene: PathBuf,
     /// Use a distribution of the scene's [control] section by name (instead of --main/--at/--target).
     #[arg(long, conflicts_with_all = ["main", "at", "target"])]
     distribution: Option<String>,
     /// Main control point, counted from 1.
     #[arg(long, requires = "at")]
-    main: Option<usize>,
+    main: Option<ControlPointId>,
     /// Where the main point is held: X,Y in m.
     #[arg(long, allow_hyphen_values = true)]
     at: Option<String>,
@@ -59,9 +58,6 @@ pub fn run(a: &PlanArgs) -> Result<()> {
             let Some(main) = a.main else {
                 bail!("give --distribution NAME, or --main K --at X,Y and at least one --target");
             };
-            if main == 0 {
-                bail!("--main counts control points from 1");
-            }
             let at = args::number_list("--at", a.at.as_deref().unwrap_or(""))?;
             if at.len() != 2 {
                 bail!("--at takes X,Y in m, got {} numbers", at.len());
@@ -72,7 +68,7 @@ pub fn run(a: &PlanArgs) -> Result<()> {
                 .map(|t| parse_target(t))
                 .collect::<Result<Vec<_>>>()?;
             PlanRequest {
-                main_point: main - 1,
+                main_point: main,
                 main_target: Point::new(at[0], at[1]),
                 targets,
                 tolerance: scene.tolerance,
@@ -108,14 +104,7 @@ fn parse_target(text: &str) -> Result<StiffnessTarget> {
     let (k, rest) = body
         .split_once(':')
         .with_context(|| format!("--target {text}: {usage}"))?;
-    let point: usize = k
-        .trim()
-        .parse()
-        .with_context(|| format!("--target {text}: control point `{k}` is not a whole number"))?;
-    if point == 0 {
-        bail!("--target {text}: control points count from 1");
-    }
-    let point = point - 1;
+    let point: ControlPointId = k.parse().with_context(|| format!("--target {text}"))?;
     let (kind, value) = rest
         .split_once('=')
         .with_context(|| format!("--target {text}: {usage}"))?;

@@ -6,7 +6,7 @@ use anyhow::{bail, Result};
 use clap::Args;
 use flexloop_experiment::probe::{run_probe, ProbeMeasurement, ProbeRequest, ProbeSettings};
 
-use flexloop_model::mechanism::Point;
+use flexloop_model::mechanism::{ControlPointId, Point};
 use flexloop_rig::{ModelRig, RigPort};
 use flexloop_run::{simulate_probe, with_recorders};
 use serde::Serialize;
@@ -15,9 +15,9 @@ use serde::Serialize;
 pub struct ProbeArgs {
     #[command(flatten)]
     config: args::Configuration,
-    /// Control point, counted from 1.
+    /// Control point, counted from 1 (3 or P3).
     #[arg(long)]
-    point: usize,
+    point: ControlPointId,
     /// Push direction NX,NY (normalised); default +y.
     #[arg(long, allow_hyphen_values = true, default_value = "0,1")]
     dir: String,
@@ -35,7 +35,7 @@ pub struct ProbeArgs {
 
 #[derive(Serialize)]
 struct ProbeJson {
-    point: usize,
+    point: ControlPointId,
     direction: [f64; 2],
     measured_stiffness: f64,
     analytic_stiffness: Option<f64>,
@@ -48,10 +48,10 @@ struct ProbeJson {
 pub fn run(a: &ProbeArgs) -> Result<()> {
     let (scene, q) = a.config.load()?;
     let count = scene.mechanism.control_points.len();
-    if a.point == 0 || a.point > count {
+    if scene.mechanism.control_point(a.point).is_none() {
         bail!(
             "--point {} does not exist: the control points are 1..={count}",
-            a.point
+            a.point.number()
         );
     }
     let d = args::number_list("--dir", &a.dir)?;
@@ -72,7 +72,7 @@ pub fn run(a: &ProbeArgs) -> Result<()> {
             Some(Box::new(args::connect_rig(&scene, address, &["robot0"])?))
         }
     };
-    let name = format!("{}-probe-P{}", scene.name, a.point);
+    let name = format!("{}-probe-{}", scene.name, a.point);
     let settings = ProbeSettings::default();
     let ran = with_recorders(
         &name,
@@ -80,22 +80,14 @@ pub fn run(a: &ProbeArgs) -> Result<()> {
         a.out.as_deref(),
         sinks.as_ref(),
         |rec| match rig.as_mut() {
-            None => simulate_probe(
-                &scene,
-                &scene.drive,
-                &q,
-                a.point - 1,
-                direction,
-                &settings,
-                rec,
-            ),
+            None => simulate_probe(&scene, &scene.drive, &q, a.point, direction, &settings, rec),
             // The same probe on another rig: it needs the rig's force gauge.
             Some(r) => {
                 let req = ProbeRequest {
                     mechanism: &scene.mechanism,
                     q: &q,
                     robot: 0,
-                    point: a.point - 1,
+                    point: a.point,
                     direction,
                 };
                 Ok(run_probe(&scene, &req, &settings, r.as_mut(), rec)?)
@@ -138,7 +130,7 @@ fn print_text(a: &ProbeArgs, m: &ProbeMeasurement) {
         format!("{:.2} N/m", m.measured_stiffness)
     };
     println!(
-        "P{} along ({:.3}, {:.3}): measured {measured}",
+        "{} along ({:.3}, {:.3}): measured {measured}",
         a.point, m.direction.x, m.direction.y
     );
     match m.analytic_stiffness {

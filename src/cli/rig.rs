@@ -25,7 +25,6 @@ enum RigCommand {
 #[derive(Debug, Args)]
 struct EmulateArgs {
     /// Scene file (TOML): a grasp scene (both robots at the grasp's start) or one with [[robots]].
-    #[arg(long)]
     scene: PathBuf,
     /// Listen for the host on this TCP address.
     #[arg(long, default_value = "127.0.0.1:5800", conflicts_with = "pty")]

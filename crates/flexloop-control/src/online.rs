@@ -17,7 +17,7 @@
 //! the main point, by about the error.
 
 use super::targets::{log_residuals, StiffnessTarget};
-use flexloop_model::mechanism::{LoopGeometry, Mechanism, Point};
+use flexloop_model::mechanism::{ControlPointId, LoopGeometry, Mechanism, Point};
 use flexloop_model::statics::{self, sensitivity, Equilibrium, SolveOptions, Start, StaticsError};
 use nalgebra::{DMatrix, DVector};
 use thiserror::Error;
@@ -111,7 +111,7 @@ pub struct TrialRecord {
 #[derive(Debug, Clone)]
 pub struct OnlineController<'a> {
     model: &'a Mechanism,
-    main_point: usize,
+    main_point: ControlPointId,
     targets: Vec<StiffnessTarget>,
     trajectory: Vec<Point>,
     gains: LearningGains,
@@ -136,12 +136,12 @@ struct TrialProgress {
 }
 
 impl<'a> OnlineController<'a> {
-    /// A controller for `model` that moves control point `main_point` (0-based) along
+    /// A controller for `model` that moves control point `main_point` along
     /// `trajectory`, starting from actuator angles `q_start` (e.g. a plan for the first point),
     /// shaping the stiffness toward `targets` on the way.
     pub fn new(
         model: &'a Mechanism,
-        main_point: usize,
+        main_point: ControlPointId,
         targets: Vec<StiffnessTarget>,
         trajectory: Vec<Point>,
         q_start: &[f64],
@@ -161,10 +161,10 @@ impl<'a> OnlineController<'a> {
         if trajectory.is_empty() {
             return Err(ControlError::Invalid("the trajectory has no point".into()));
         }
-        if main_point >= model.control_points.len() {
+        if model.control_point(main_point).is_none() {
             return Err(ControlError::Invalid(format!(
-                "main point P{} does not exist",
-                main_point + 1
+                "main point {main_point} does not exist: the control points are P1..P{}",
+                model.control_points.len()
             )));
         }
         let mut ctl = OnlineController {
@@ -211,7 +211,7 @@ impl<'a> OnlineController<'a> {
                     break;
                 }
                 let s = sensitivity(self.model, &eq)?;
-                let jm = &s.positions[self.main_point];
+                let jm = &s.positions[self.main_point.index()];
                 let gram = (jm * jm.transpose()).try_inverse().ok_or_else(|| {
                     ControlError::Invalid("main point Jacobian is singular".into())
                 })?;
@@ -255,7 +255,7 @@ impl<'a> OnlineController<'a> {
 
     fn main_position(&self, eq: &Equilibrium) -> Point {
         LoopGeometry::new(&self.model.spring, eq.tips, &eq.theta)
-            .point_position(self.model.control_points[self.main_point])
+            .point_position(self.model.control_points[self.main_point.index()])
     }
 
     /// `blockdiag(J_L⁺, J_R⁺)` stacked for a common tip displacement: nq × 2.
@@ -299,7 +299,7 @@ impl<'a> OnlineController<'a> {
         // ∂φ/∂r_tips = T⁺ᵀ ∇_q φ; the main point moves by J_m T⁺ Δr_tips.
         let grad_q = jr.transpose() * &r;
         let grad_tips = tinv.transpose() * grad_q;
-        let jm_tips = &sens.positions[self.main_point] * &tinv;
+        let jm_tips = &sens.positions[self.main_point.index()] * &tinv;
         let gram = (&jm_tips * jm_tips.transpose())
             .try_inverse()
             .ok_or_else(|| {
@@ -343,7 +343,7 @@ impl<'a> OnlineController<'a> {
     }
 
     /// The main control point, 0-based.
-    pub fn main_point(&self) -> usize {
+    pub fn main_point(&self) -> ControlPointId {
         self.main_point
     }
 

@@ -19,7 +19,7 @@
 
 use super::constraints::{crossing_links, slacks, PlannerLimits, Slack};
 use super::targets::{log_residuals, StiffnessTarget};
-use flexloop_model::mechanism::{LoopGeometry, Mechanism, Point};
+use flexloop_model::mechanism::{ControlPointId, LoopGeometry, Mechanism, Point};
 use flexloop_model::statics::{
     self, null_space_basis, sensitivity_for, Equilibrium, SolveOptions, Start, StaticsError,
 };
@@ -29,8 +29,8 @@ use thiserror::Error;
 /// What to plan for.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlanRequest {
-    /// The main control point, 0-based.
-    pub main_point: usize,
+    /// The main control point.
+    pub main_point: ControlPointId,
     /// Where the main point must be, m.
     pub main_target: Point,
     /// Stiffness targets.
@@ -85,11 +85,11 @@ pub enum PlanError {
     InvalidRequest(String),
     /// The main point cannot be brought to its target within the rules.
     #[error(
-        "control point P{point} cannot be held at ({x:.4}, {y:.4}) m within the joint limits, the geometric rules and the stability margin (closest reached: {closest:.4} m away); choose a target nearer the arch"
+        "control point {point} cannot be held at ({x:.4}, {y:.4}) m within the joint limits, the geometric rules and the stability margin (closest reached: {closest:.4} m away); choose a target nearer the arch"
     )]
     Unreachable {
-        /// Main point, 1-based.
-        point: usize,
+        /// The main point.
+        point: ControlPointId,
         /// Target x, m.
         x: f64,
         /// Target y, m.
@@ -214,10 +214,10 @@ impl<'a> Planner<'a> {
     pub fn validate(&self, req: &PlanRequest) -> Result<(), PlanError> {
         let count = self.mech.control_points.len();
         let bad = |m: String| Err(PlanError::InvalidRequest(m));
-        if req.main_point >= count {
+        if self.mech.control_point(req.main_point).is_none() {
             return bad(format!(
-                "main point P{} does not exist (the mechanism has P1..P{count})",
-                req.main_point + 1
+                "main point {} does not exist (the mechanism has P1..P{count})",
+                req.main_point
             ));
         }
         if !req.main_target.x.is_finite() || !req.main_target.y.is_finite() {
@@ -233,15 +233,15 @@ impl<'a> Planner<'a> {
             return bad("no stiffness target given".into());
         }
         for t in &req.targets {
-            let p = t.point() + 1;
-            if t.point() >= count {
+            let p = t.point();
+            if self.mech.control_point(p).is_none() {
                 return bad(format!(
-                    "stiffness target at P{p}, but the mechanism has P1..P{count}"
+                    "stiffness target at {p}, but the mechanism has P1..P{count}"
                 ));
             }
             if !(t.weight().is_finite() && t.weight() > 0.0) {
                 return bad(format!(
-                    "target at P{p}: weight {} must be positive",
+                    "target at {p}: weight {} must be positive",
                     t.weight()
                 ));
             }
@@ -253,14 +253,14 @@ impl<'a> Planner<'a> {
                 } => {
                     if !(stiffness.is_finite() && stiffness > 0.0) {
                         return bad(format!(
-                            "target at P{p}: stiffness {stiffness} N/m must be positive"
+                            "target at {p}: stiffness {stiffness} N/m must be positive"
                         ));
                     }
                     if (direction.norm() - 1.0).abs().is_nan()
                         || (direction.norm() - 1.0).abs() >= UNIT_TOLERANCE
                     {
                         return bad(format!(
-                            "target at P{p}: the probe direction must be a unit vector"
+                            "target at {p}: the probe direction must be a unit vector"
                         ));
                     }
                 }
@@ -268,7 +268,9 @@ impl<'a> Planner<'a> {
                     let sym = (stiffness[(0, 1)] - stiffness[(1, 0)]).abs()
                         <= SYMMETRY_TOLERANCE * stiffness.norm();
                     if !sym || stiffness.cholesky().is_none() {
-                        return bad(format!("target at P{p}: a stiffness matrix must be symmetric positive definite"));
+                        return bad(format!(
+                            "target at {p}: a stiffness matrix must be symmetric positive definite"
+                        ));
                     }
                 }
             }
@@ -291,7 +293,7 @@ impl<'a> Planner<'a> {
             };
             if eq.stable {
                 let geo = LoopGeometry::new(&self.mech.spring, eq.tips, &eq.theta);
-                let main = geo.point_position(self.mech.control_points[req.main_point]);
+                let main = geo.point_position(self.mech.control_points[req.main_point.index()]);
                 seeds.push(((main - req.main_target).norm(), q));
             }
         }
@@ -335,7 +337,7 @@ impl<'a> Planner<'a> {
         }
         if restored.is_empty() {
             return Err(PlanError::Unreachable {
-                point: req.main_point + 1,
+                point: req.main_point,
                 x: req.main_target.x,
                 y: req.main_target.y,
                 closest,
@@ -371,12 +373,12 @@ impl<'a> Planner<'a> {
         let points =
             statics::control_point_stiffness(self.mech, &eq, statics::StiffnessMethod::Exact)?;
         let geo = LoopGeometry::new(&self.mech.spring, eq.tips, &eq.theta);
-        let main_position = geo.point_position(self.mech.control_points[req.main_point]);
+        let main_position = geo.point_position(self.mech.control_points[req.main_point.index()]);
         let outcomes: Vec<TargetOutcome> = req
             .targets
             .iter()
             .map(|t| {
-                let p = &points[t.point()];
+                let p = &points[t.point().index()];
                 match *t {
                     StiffnessTarget::Probe {
                         direction,
@@ -465,7 +467,7 @@ impl<'a> Planner<'a> {
         if !eq.stable {
             return None;
         }
-        let points: Vec<usize> = req.targets.iter().map(|t| t.point()).collect();
+        let points: Vec<usize> = req.targets.iter().map(|t| t.point().index()).collect();
         let sens = sensitivity_for(mech, &eq, &points).ok()?;
         let slacks = slacks(mech, &self.limits, &eq, &sens);
         if slacks.iter().any(|s| s.value.is_nan() || s.value <= 0.0)
@@ -478,10 +480,10 @@ impl<'a> Planner<'a> {
             return None;
         }
         let geo = LoopGeometry::new(&mech.spring, eq.tips, &eq.theta);
-        let main = geo.point_position(mech.control_points[req.main_point]);
+        let main = geo.point_position(mech.control_points[req.main_point.index()]);
         Some(State {
             q: q.to_vec(),
-            main_jacobian: sens.positions[req.main_point].clone(),
+            main_jacobian: sens.positions[req.main_point.index()].clone(),
             eq,
             slacks,
             residuals,
@@ -567,7 +569,7 @@ impl<'a> Planner<'a> {
             )
             .ok()?;
             let main = LoopGeometry::new(&self.mech.spring, eq.tips, &eq.theta)
-                .point_position(self.mech.control_points[req.main_point]);
+                .point_position(self.mech.control_points[req.main_point.index()]);
             let e_next = main - req.main_target;
             if e_next.norm() >= e.norm() {
                 return None;

@@ -1,6 +1,7 @@
 //! A plan as a serialisable report: what `flexloop plan` prints.
 
 use super::{Plan, PlanRequest, StiffnessTarget};
+use flexloop_model::mechanism::ControlPointId;
 use serde::Serialize;
 use std::fmt;
 
@@ -28,8 +29,8 @@ pub struct PlanReport {
 /// The main point's entry.
 #[derive(Debug, Clone, Serialize)]
 pub struct MainPointReport {
-    /// Counted from 1.
-    pub index: usize,
+    /// The control point (its number in JSON, from 1).
+    pub index: ControlPointId,
     /// Target, m.
     pub target: [f64; 2],
     /// Achieved, m.
@@ -51,8 +52,8 @@ pub enum StiffnessValue {
 /// One target's entry.
 #[derive(Debug, Clone, Serialize)]
 pub struct TargetReport {
-    /// Counted from 1.
-    pub index: usize,
+    /// The control point (its number in JSON, from 1).
+    pub index: ControlPointId,
     /// Probe direction; `null` for a matrix target.
     pub direction: Option<[f64; 2]>,
     /// Desired value.
@@ -97,7 +98,7 @@ impl PlanReport {
                     ),
                 };
                 TargetReport {
-                    index: o.target.point() + 1,
+                    index: o.target.point(),
                     direction,
                     target,
                     achieved,
@@ -110,7 +111,7 @@ impl PlanReport {
         PlanReport {
             q: plan.q.clone(),
             main_point: MainPointReport {
-                index: req.main_point + 1,
+                index: req.main_point,
                 target: [req.main_target.x, req.main_target.y],
                 position: [plan.main_position.x, plan.main_position.y],
                 error: plan.main_error,
@@ -143,7 +144,7 @@ impl fmt::Display for PlanReport {
         let m = &self.main_point;
         writeln!(
             f,
-            "main point P{}: target ({:.4}, {:.4}) m, reached ({:.6}, {:.6}) m, error {:.2e} m",
+            "main point {}: target ({:.4}, {:.4}) m, reached ({:.6}, {:.6}) m, error {:.2e} m",
             m.index, m.target[0], m.target[1], m.position[0], m.position[1], m.error
         )?;
         writeln!(
@@ -158,7 +159,7 @@ impl fmt::Display for PlanReport {
             writeln!(
                 f,
                 "{:>5} {:>14} {:>22} {:>22} {:>9} {:>5}",
-                format!("P{}", t.index),
+                t.index.to_string(),
                 dir,
                 value(&t.target),
                 t.achieved.as_ref().map_or("-".into(), value),

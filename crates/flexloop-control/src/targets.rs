@@ -2,7 +2,7 @@
 //! (`docs/model.md` §6.1: least squares in log-stiffness, so 10 N/m and
 //! 1000 N/m weigh alike).
 
-use flexloop_model::mechanism::Point;
+use flexloop_model::mechanism::{ControlPointId, Point};
 use flexloop_model::statics::Sensitivity;
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 
@@ -11,8 +11,8 @@ use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 pub enum StiffnessTarget {
     /// Probe stiffness `s(n) = 1/(nᵀCn)` along a unit direction, N/m.
     Probe {
-        /// Control point, 0-based.
-        point: usize,
+        /// The control point.
+        point: ControlPointId,
         /// Unit direction of the probe.
         direction: Vector2<f64>,
         /// Desired probe stiffness, N/m.
@@ -22,8 +22,8 @@ pub enum StiffnessTarget {
     },
     /// A full 2 × 2 stiffness matrix, N/m (symmetric positive definite).
     Matrix {
-        /// Control point, 0-based.
-        point: usize,
+        /// The control point.
+        point: ControlPointId,
         /// Desired stiffness matrix, N/m.
         stiffness: Matrix2<f64>,
         /// Weight of the target in the least squares.
@@ -39,8 +39,8 @@ pub fn matrix_probe_directions() -> [Vector2<f64>; 3] {
 }
 
 impl StiffnessTarget {
-    /// The control point it applies to, 0-based.
-    pub fn point(&self) -> usize {
+    /// The control point it applies to.
+    pub fn point(&self) -> ControlPointId {
         match *self {
             StiffnessTarget::Probe { point, .. } | StiffnessTarget::Matrix { point, .. } => point,
         }
@@ -90,7 +90,7 @@ pub fn log_residuals(
     let mut rows: Vec<Vec<f64>> = Vec::new();
     for t in targets {
         let sw = t.weight().sqrt();
-        let k = t.point();
+        let k = t.point().index();
         for (n, desired) in t.probes() {
             let c = probe_compliance(&sens.compliance[k], n);
             r.push(sw * (-(c.ln()) - desired.ln()));

@@ -10,7 +10,9 @@
 //! the centre point's displacement from the unloaded shape along the squeeze axis (the robot's
 //! +y), in the simulation (tracked point) and in the model (loaded shape).
 
-use flexloop_model::mechanism::{closest_on_segment, ControlPoint, LoopGeometry, Mechanism, Point};
+use flexloop_model::mechanism::{
+    closest_on_segment, ControlPoint, ControlPointId, LoopGeometry, Mechanism, Point,
+};
 use flexloop_model::statics::{
     control_point_stiffness, solve, Equilibrium, PointLoad, SolveOptions, Start, StaticsError,
     StiffnessMethod,
@@ -92,12 +94,12 @@ pub fn deflection_under(
     Ok((free, deflection))
 }
 
-/// Robot `robot`'s centre point `main` (0-based) under `contacts` (forces on the object, world
+/// Robot `robot`'s centre point `main` under `contacts` (forces on the object, world
 /// frame; this robot's are taken), from `snapshot`'s robot. `None` when the robot touches
 /// nothing, or touches with an actuator link (a load the spring part's model does not carry).
 pub fn centre_load(
     mech: &Mechanism,
-    main: usize,
+    main: ControlPointId,
     robot: usize,
     snapshot: &RobotSnapshot,
     contacts: &[ContactForce],
@@ -117,21 +119,21 @@ pub fn centre_load(
             return Ok(None);
         }
         loads.push(PointLoad {
-            point: loaded.control_points.len(),
+            point: ControlPointId::at_index(loaded.control_points.len()),
             // The force on the robot is the opposite of the force on the object.
             force: place.rotate_to_local(-c.force),
         });
         loaded.control_points.push(ControlPoint { link, fraction });
     }
-    let centre = mech.control_points[main];
+    let centre = mech.control_points[main.index()];
     let (free, model_deflection_m) =
         deflection_under(&loaded, centre, &snapshot.actuator_angles, &loads)?;
     let unloaded = LoopGeometry::new(&mech.spring, free.tips, &free.theta).point_position(centre);
-    let tracked = place.to_local(snapshot.control_points[main]);
+    let tracked = place.to_local(snapshot.control_points[main.index()]);
     // The squeeze axis is the robot's +y; a deflection is a displacement toward −y.
     let normal_force_n = loads.iter().map(|l| -l.force.y).sum();
     let stiffness = control_point_stiffness(mech, &free, StiffnessMethod::Exact)?;
-    let planned_stiffness_n_per_m = stiffness[main]
+    let planned_stiffness_n_per_m = stiffness[main.index()]
         .probe(Vector2::new(0.0, 1.0))
         .unwrap_or(f64::INFINITY);
     Ok(Some(CentreLoad {

@@ -25,7 +25,7 @@ mod phases;
 use super::contact_load::{deflection_under, CentreLoad};
 use super::{Driver, ExperimentError, Outcome, Recorder, RunKind, SeriesRow};
 use flexloop_control::{Obstacle, Plan, PlanRequest, Planner, PlannerLimits, StiffnessTarget};
-use flexloop_model::mechanism::{Point, LINK_RADIUS};
+use flexloop_model::mechanism::{ControlPointId, Point, LINK_RADIUS};
 use flexloop_rig::{PointContact, RigPort, Snapshot};
 use flexloop_scene::{GraspSpec, Scene};
 use serde::{Deserialize, Serialize};
@@ -33,8 +33,8 @@ use serde::{Deserialize, Serialize};
 /// A stiffness target of the grasp plan and what the plan achieves (analytically, before contact).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct PlannedStiffness {
-    /// Control point, counted from 1.
-    pub point: usize,
+    /// The control point (serialised as its number, from 1).
+    pub point: ControlPointId,
     /// Target probe stiffness, N/m.
     pub target_n_per_m: f64,
     /// Achieved probe stiffness, N/m.
@@ -62,7 +62,7 @@ const MAX_FORCE_ITERATIONS: usize = 12;
 /// `force` N pushing it so, at actuator angles `q`, m.
 fn centre_deflection(
     mech: &flexloop_model::mechanism::Mechanism,
-    main: usize,
+    main: ControlPointId,
     q: &[f64],
     force: f64,
 ) -> Result<f64, ExperimentError> {
@@ -70,7 +70,7 @@ fn centre_deflection(
         point: main,
         force: Point::new(0.0, -force),
     }];
-    Ok(deflection_under(mech, mech.control_points[main], q, &load)?.1)
+    Ok(deflection_under(mech, mech.control_points[main.index()], q, &load)?.1)
 }
 
 /// The clearance a plan around the object keeps between the spring links and the outline
@@ -92,7 +92,7 @@ impl GraspPlan {
             let limits = if spec.protocol.plan_around_object {
                 PlannerLimits {
                     obstacle: Some(Obstacle {
-                        exempt_link: Some(mech.control_points[spec.main_point].link),
+                        exempt_link: Some(mech.control_points[spec.main_point.index()].link),
                         ..spec.obstacle().inset(depth + CONTACT_CLEARANCE)
                     }),
                     ..scene.planner_limits
@@ -147,7 +147,7 @@ impl GraspPlan {
                 StiffnessTarget::Probe {
                     point, stiffness, ..
                 } => Some(PlannedStiffness {
-                    point: point + 1,
+                    point,
                     target_n_per_m: stiffness,
                     achieved_n_per_m: o.achieved_probe,
                 }),

@@ -153,7 +153,7 @@ fn protocol(
         let world = tracker
             .control_points(settings.robot)
             .map_err(|source| ExperimentError::Rig { phase, source })?;
-        let r = settings.placement.to_local(world[main]);
+        let r = settings.placement.to_local(world[main.index()]);
         if let Some(record) = ctl.record_measurement(r) {
             return Ok(record);
         }

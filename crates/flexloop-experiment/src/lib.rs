@@ -17,7 +17,7 @@ pub mod probe;
 pub mod replay;
 
 use flexloop_control::{ControlError, PlanError};
-use flexloop_model::mechanism::Point;
+use flexloop_model::mechanism::{ControlPointId, Point};
 use flexloop_model::statics::StaticsError;
 use flexloop_rig::{
     Backend, ClockKind, JointCommand, JointInfo, JointState, RigError, RigPort, SensorKind,
@@ -182,8 +182,8 @@ pub struct RunInfo<'a> {
     pub robots: &'a [String],
     /// The control period, s.
     pub period: f64,
-    /// The main control point, 0-based, where the experiment holds one.
-    pub main_point: Option<usize>,
+    /// The main control point, where the experiment holds one.
+    pub main_point: Option<ControlPointId>,
 }
 
 /// One control tick.
@@ -392,7 +392,7 @@ impl<'a> Driver<'a> {
         scene: &Scene,
         kind: RunKind,
         robots: &[String],
-        main_point: Option<usize>,
+        main_point: Option<ControlPointId>,
         targets: Vec<f64>,
     ) -> Result<Self, ExperimentError> {
         let up = |e| ExperimentError::Rig {

@@ -13,7 +13,7 @@
 //! gauge's deflection `F/k_g` (a real gauge's compliance is known and subtracted the same way).
 
 use super::{Driver, ExperimentError, Outcome, Phase, ProbeReading, Recorder, RunKind};
-use flexloop_model::mechanism::{Mechanism, Point};
+use flexloop_model::mechanism::{ControlPointId, Mechanism, Point};
 use flexloop_model::statics::{self, probe_stiffness, SolveOptions, Start, StiffnessMethod};
 use flexloop_rig::{ForceGauge, RigPort, SensorKind};
 use flexloop_scene::Scene;
@@ -67,7 +67,7 @@ impl Default for ProbeSettings {
     }
 }
 
-/// What to probe: control point `point` (0-based) of robot `robot`, pushed along `direction`
+/// What to probe: control point `point` of robot `robot`, pushed along `direction`
 /// (world frame; normalised here) while the actuators hold `q`.
 #[derive(Debug, Clone, Copy)]
 pub struct ProbeRequest<'a> {
@@ -77,8 +77,8 @@ pub struct ProbeRequest<'a> {
     pub q: &'a [f64],
     /// The robot, 0-based.
     pub robot: usize,
-    /// Control point, 0-based.
-    pub point: usize,
+    /// The control point.
+    pub point: ControlPointId,
     /// Push direction.
     pub direction: Point,
 }
@@ -86,8 +86,8 @@ pub struct ProbeRequest<'a> {
 /// What a probe measurement found.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ProbeMeasurement {
-    /// Control point, 0-based.
-    pub point: usize,
+    /// The control point.
+    pub point: ControlPointId,
     /// Push direction (unit).
     pub direction: Point,
     /// `(stage displacement m, gauge force N)` samples.
@@ -124,10 +124,10 @@ pub fn run_probe(
     rec: &mut dyn Recorder,
 ) -> Result<ProbeMeasurement, ExperimentError> {
     let mechanism = req.mechanism;
-    if req.point >= mechanism.control_points.len() {
+    if mechanism.control_point(req.point).is_none() {
         return Err(ExperimentError::Invalid(format!(
-            "control point P{} does not exist (the mechanism has P1..P{})",
-            req.point + 1,
+            "control point {} does not exist (the mechanism has P1..P{})",
+            req.point,
             mechanism.control_points.len()
         )));
     }
@@ -144,7 +144,7 @@ pub fn run_probe(
     )?;
     let analytic = if eq.stable {
         statics::control_point_stiffness(mechanism, &eq, StiffnessMethod::Exact)?
-            .get(req.point)
+            .get(req.point.index())
             .and_then(|p| probe_stiffness(&p.compliance, n))
     } else {
         None
@@ -212,7 +212,7 @@ fn protocol(
     d.enter(Phase::Engage);
     let tracked = d.rig.tracker().is_some();
     let p0 = if tracked {
-        d.control_points(robot + 1)?[robot][point]
+        d.control_points(robot + 1)?[robot][point.index()]
     } else {
         Point::zeros()
     };
@@ -233,7 +233,7 @@ fn protocol(
         let moved = if tracked {
             // The tip follows the point along n through the frictionless tip (they agree to
             // solver precision); the point is read directly.
-            (d.control_points(robot + 1)?[robot][point] - p0).dot(&n)
+            (d.control_points(robot + 1)?[robot][point.index()] - p0).dot(&n)
         } else {
             stage - g.force_n / k_g
         };

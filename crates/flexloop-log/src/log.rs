@@ -269,7 +269,7 @@ impl Recorder for RunLogWriter {
             (
                 "main_point",
                 info.main_point
-                    .map_or(String::new(), |p| (p + 1).to_string()),
+                    .map_or(String::new(), |p| p.number().to_string()),
             ),
             ("scene_name", scene.name.clone()),
             ("scene_path", scene.path.display().to_string()),

@@ -206,7 +206,7 @@ pub fn report_html_with_studies(
             let rows: Vec<(usize, f64, Option<f64>)> = sc
                 .planned_stiffness
                 .iter()
-                .map(|p| (p.point, p.target_n_per_m, p.achieved_n_per_m))
+                .map(|p| (p.point.number(), p.target_n_per_m, p.achieved_n_per_m))
                 .collect();
             s.push_str(&stiffness_plot_svg("stiffness: target and planned", &rows));
         }

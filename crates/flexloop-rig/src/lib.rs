@@ -25,7 +25,7 @@ pub use observe::{
 };
 pub use transport::RigAddress;
 
-use flexloop_model::mechanism::{DriveModel, Mechanism, Point};
+use flexloop_model::mechanism::{ControlPointId, DriveModel, Mechanism, Point};
 use flexloop_model::statics::StaticsError;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -468,9 +468,14 @@ pub struct GaugeReading {
 
 /// The probe's force gauge on a linear stage.
 pub trait ForceGauge {
-    /// Brings the gauge's tip onto control point `point` (0-based) of robot `robot`, its axis
+    /// Brings the gauge's tip onto control point `point` of robot `robot`, its axis
     /// along `direction` (unit, world frame). Returns the gauge's spring rate, N/m.
-    fn engage(&mut self, robot: usize, point: usize, direction: Point) -> Result<f64, RigError>;
+    fn engage(
+        &mut self,
+        robot: usize,
+        point: ControlPointId,
+        direction: Point,
+    ) -> Result<f64, RigError>;
     /// Moves the stage to `displacement` along the axis from where it engaged, m.
     fn set_stage(&mut self, displacement: f64) -> Result<(), RigError>;
     /// Reads the gauge.

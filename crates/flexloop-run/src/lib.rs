@@ -80,13 +80,13 @@ pub fn grasp_speed(
 }
 
 /// Builds one robot of the scene's mechanism driven by `drive`, at rest holding `q`, in the
-/// scene's simulated world, and runs the force-gauge probe of control point `point` (0-based)
+/// scene's simulated world, and runs the force-gauge probe of control point `point`
 /// along `direction` through the rig port at the scene's control rate, recording to `rec`.
 pub fn simulate_probe(
     scene: &scene::Scene,
     drive: &flexloop_model::mechanism::DriveModel,
     q: &[f64],
-    point: usize,
+    point: flexloop_model::mechanism::ControlPointId,
     direction: flexloop_model::mechanism::Point,
     settings: &flexloop_experiment::probe::ProbeSettings,
     rec: &mut dyn Recorder,

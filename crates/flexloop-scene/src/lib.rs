@@ -11,7 +11,8 @@ mod world;
 pub use disturbance::Disturbance;
 use flexloop_control::{PlanRequest, PlannerLimits, StiffnessTarget};
 use flexloop_model::mechanism::{
-    ActuatorChain, ControlPoint, DriveModel, Mechanism, Placement, Point, SpringPart,
+    ActuatorChain, ControlPoint, ControlPointId, DriveModel, Mechanism, Placement, Point,
+    SpringPart,
 };
 use nalgebra::{Matrix2, Vector2};
 use serde::de::DeserializeOwned;
@@ -656,15 +657,15 @@ impl Context<'_> {
         p: &Spanned<usize>,
         count: usize,
         what: &str,
-    ) -> Result<usize, SceneError> {
+    ) -> Result<ControlPointId, SceneError> {
         let v = *p.get_ref();
-        if v == 0 || v > count {
-            return Err(self.error(
+        match ControlPointId::new(v) {
+            Some(id) if id.index() < count => Ok(id),
+            _ => Err(self.error(
                 p.span(),
                 &format!("{what} P{v} does not exist: the control points are P1..P{count}"),
-            ));
+            )),
         }
-        Ok(v - 1)
     }
 
     fn distribution(

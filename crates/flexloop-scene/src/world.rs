@@ -4,7 +4,7 @@
 
 use crate::Disturbance;
 use flexloop_control::StiffnessTarget;
-use flexloop_model::mechanism::Point;
+use flexloop_model::mechanism::{ControlPointId, Point};
 
 /// World settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -168,8 +168,8 @@ pub struct GraspSpec {
     pub setting: Setting,
     /// Stiffness targets both robots plan for.
     pub targets: Vec<StiffnessTarget>,
-    /// Main control point, 0-based.
-    pub main_point: usize,
+    /// The main control point.
+    pub main_point: ControlPointId,
     /// Distance between the ground lines, m.
     pub gap: f64,
     /// Offset of the object's centre from the middle between the robots, m.

@@ -10,7 +10,7 @@
 //! that pushes and fits is an experiment (`experiment::probe`).
 
 use super::{ForceGauge, SimError, Simulation};
-use flexloop_model::mechanism::Point;
+use flexloop_model::mechanism::{ControlPointId, Point};
 use rapier2d_f64::prelude::*;
 
 /// The simulated gauge's hardware.
@@ -47,7 +47,7 @@ pub(crate) fn engage_gauge(
     sim: &mut Simulation,
     spec: GaugeSpec,
     robot: usize,
-    point: usize,
+    point: ControlPointId,
     n: Point,
 ) -> Result<EngagedGauge, SimError> {
     let r = sim.robots.get(robot).ok_or_else(|| {
@@ -57,15 +57,13 @@ pub(crate) fn engage_gauge(
         ))
     })?;
     let mechanism = &r.mechanism;
-    if point >= mechanism.control_points.len() {
+    let Some(cp) = mechanism.control_point(point) else {
         return Err(SimError::Build(format!(
-            "control point P{} does not exist (the mechanism has P1..P{})",
-            point + 1,
+            "control point {point} does not exist (the mechanism has P1..P{})",
             mechanism.control_points.len()
         )));
-    }
-    let p0 = r.control_point_world(&sim.world, point);
-    let cp = mechanism.control_points[point];
+    };
+    let p0 = r.control_point_world(&sim.world, point.index());
     let link = r.spring_links[cp.link];
     let link_len = mechanism.spring.link_lengths[cp.link];
     let angle = n.y.atan2(n.x);

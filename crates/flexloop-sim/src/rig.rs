@@ -6,7 +6,7 @@
 
 use super::probe::{engage_gauge, EngagedGauge, GaugeSpec};
 use super::{contacts, SimError, Simulation};
-use flexloop_model::mechanism::Point;
+use flexloop_model::mechanism::{ControlPointId, Point};
 use flexloop_rig::{
     check_command, joints_of, Backend, Clock, ClockKind, ContactForce, ForceGauge, GaugeReading,
     JointCommand, JointInfo, JointReading, JointState, Lifecycle, LifecycleState, ObjectSnapshot,
@@ -272,7 +272,12 @@ impl PointTracker for SimRig {
 }
 
 impl ForceGauge for SimRig {
-    fn engage(&mut self, robot: usize, point: usize, direction: Point) -> Result<f64, RigError> {
+    fn engage(
+        &mut self,
+        robot: usize,
+        point: ControlPointId,
+        direction: Point,
+    ) -> Result<f64, RigError> {
         let engaged = engage_gauge(&mut self.sim, self.gauge_spec, robot, point, direction)
             .map_err(|_| RigError::NoSensor(flexloop_rig::SensorKind::ForceGauge))?;
         self.gauge = Some(engaged);

@@ -2,7 +2,7 @@
 //! renderer draws. Frames are made from a run's snapshots (`rig::Snapshot`), whether they came
 //! from a simulation just run or from a run log; building one needs no GPU.
 
-use flexloop_model::mechanism::{Mechanism, Point};
+use flexloop_model::mechanism::{ControlPointId, Mechanism, Point};
 use flexloop_model::statics::{
     control_point_stiffness, solve, PointStiffness, SolveOptions, Start, StiffnessMethod,
 };
@@ -222,8 +222,8 @@ impl Frame {
 pub struct StiffnessEllipse {
     /// The robot (0-based).
     pub robot: usize,
-    /// The control point (0-based).
-    pub point: usize,
+    /// The control point.
+    pub point: ControlPointId,
     /// Principal stiffnesses (eigenvalues of `K`), smaller first, N/m.
     pub principal: [f64; 2],
     /// The outline, world frame, m.
@@ -234,10 +234,8 @@ impl StiffnessEllipse {
     /// `P3 616–1041 N/m`: the point and its principal stiffnesses.
     pub fn label(&self) -> String {
         format!(
-            "P{} {:.0}–{:.0} N/m",
-            self.point + 1,
-            self.principal[0],
-            self.principal[1]
+            "{} {:.0}–{:.0} N/m",
+            self.point, self.principal[0], self.principal[1]
         )
     }
 }
@@ -295,7 +293,7 @@ pub fn ellipses_of(
                     * (ELLIPSE_M_PER_DECADE * eig.eigenvalues[i].max(1.0).log10())
             };
             let (a, b) = (axis(0), axis(1));
-            let centre = *robot.control_points.get(p.index)?;
+            let centre = *robot.control_points.get(p.point.index())?;
             let outline = (0..48)
                 .map(|i| {
                     let t = std::f64::consts::TAU * i as f64 / 48.0;
@@ -304,7 +302,7 @@ pub fn ellipses_of(
                 .collect();
             Some(StiffnessEllipse {
                 robot: index,
-                point: p.index,
+                point: p.point,
                 principal: [eig.eigenvalues[lo], eig.eigenvalues[hi]],
                 outline,
             })

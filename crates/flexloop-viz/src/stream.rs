@@ -40,7 +40,7 @@ use super::VizError;
 use flexloop_experiment::{
     Event, Outcome, ProbeReading, Recorder, RunInfo, RunKind, Sample, SeriesRow, TickRecord,
 };
-use flexloop_model::mechanism::{Mechanism, Point};
+use flexloop_model::mechanism::{ControlPointId, Mechanism, Point};
 use flexloop_rig::Snapshot;
 use re_sdk::blueprint::{
     Blueprint, BlueprintActivation, ContainerLike, Horizontal, Spatial2DView, TimeSeriesView,
@@ -201,7 +201,7 @@ impl RerunSinks {
 /// A Rerun recording of one flexloop run.
 pub struct RerunStream {
     rec: RecordingStream,
-    main_point: Option<usize>,
+    main_point: Option<ControlPointId>,
     layout_sent: AtomicBool,
 }
 
@@ -329,9 +329,9 @@ impl RerunStream {
         Ok((RerunStream::new(rec), storage))
     }
 
-    /// Also logs each robot's main-point error: control point `main_point` (0-based) against
+    /// Also logs each robot's main-point error: control point `main_point` against
     /// where the model at the servo targets puts it.
-    pub fn with_main_point(mut self, main_point: usize) -> Self {
+    pub fn with_main_point(mut self, main_point: ControlPointId) -> Self {
         self.main_point = Some(main_point);
         self
     }
@@ -401,6 +401,7 @@ impl RerunStream {
                 )?;
                 if let Some(k) = self
                     .main_point
+                    .map(ControlPointId::index)
                     .filter(|&k| k < model.len() && k < pts.len())
                 {
                     let target = r.placement.to_world(model[k].position);

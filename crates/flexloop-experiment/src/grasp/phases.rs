@@ -390,7 +390,7 @@ impl GraspRunState<'_, '_> {
     fn pads(&mut self) -> Result<Option<(Point, Point)>, ExperimentError> {
         let main = self.spec.main_point;
         let points = self.d.control_points(ROBOTS)?;
-        Ok((points.len() >= ROBOTS).then(|| (points[0][main], points[1][main])))
+        Ok((points.len() >= ROBOTS).then(|| (points[0][main.index()], points[1][main.index()])))
     }
 
     /// The object's centre relative to the pads' midpoint.

@@ -34,6 +34,81 @@ pub struct ControlPoint {
     pub fraction: f64,
 }
 
+/// Which control point: the paper's P1 … Pn. The one counting base of the API, the CLI and the
+/// scenes is the paper's, from 1: it is what [`ControlPointId::number`], `Display` ("P3") and
+/// serde (the number 3) give. [`ControlPointId::index`] is only the point's place in
+/// [`Mechanism::control_points`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct ControlPointId {
+    index: usize,
+}
+
+impl ControlPointId {
+    /// The paper's P`number`, counted from 1; `None` for 0.
+    pub const fn new(number: usize) -> Option<Self> {
+        match number.checked_sub(1) {
+            Some(index) => Some(Self { index }),
+            None => None,
+        }
+    }
+
+    /// The control point at `index` of [`Mechanism::control_points`] (P`index + 1`).
+    pub fn at_index(index: usize) -> Self {
+        Self { index }
+    }
+
+    /// Its number, counted from 1 (P3 → 3).
+    pub fn number(self) -> usize {
+        self.index + 1
+    }
+
+    /// Its place in [`Mechanism::control_points`], from 0.
+    pub fn index(self) -> usize {
+        self.index
+    }
+}
+
+impl std::fmt::Display for ControlPointId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "P{}", self.number())
+    }
+}
+
+/// A control point written neither as a number from 1 nor as `P` and one.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("control point `{0}`: write its number from 1 (3 or P3 for the paper's P3)")]
+pub struct ControlPointParseError(String);
+
+impl std::str::FromStr for ControlPointId {
+    type Err = ControlPointParseError;
+
+    /// Reads `3` or `P3` (the paper's P3).
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        let t = text.trim();
+        let digits = t.strip_prefix(['P', 'p']).unwrap_or(t);
+        digits
+            .parse::<usize>()
+            .ok()
+            .and_then(Self::new)
+            .ok_or_else(|| ControlPointParseError(text.to_string()))
+    }
+}
+
+impl serde::Serialize for ControlPointId {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_u64(self.number() as u64)
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for ControlPointId {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let number = <usize as serde::Deserialize>::deserialize(d)?;
+        Self::new(number).ok_or_else(|| {
+            serde::de::Error::custom("control points are counted from 1 (P1 is the first)")
+        })
+    }
+}
+
 /// Errors of the kinematic model: actuator angles that do not fit the mechanism.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum MechanismError {
@@ -103,6 +178,16 @@ pub struct Tips {
 }
 
 impl Mechanism {
+    /// Where control point `id` sits; `None` when the mechanism has no such point.
+    pub fn control_point(&self, id: ControlPointId) -> Option<ControlPoint> {
+        self.control_points.get(id.index()).copied()
+    }
+
+    /// The mechanism's control points, P1 first.
+    pub fn control_point_ids(&self) -> impl Iterator<Item = ControlPointId> {
+        (0..self.control_points.len()).map(ControlPointId::at_index)
+    }
+
     /// Number of actuated joints, left chain first.
     pub fn actuated_joint_count(&self) -> usize {
         self.left.joint_count() + self.right.joint_count()
@@ -277,7 +362,7 @@ pub fn wrap_angle(a: f64) -> f64 {
 
 #[cfg(test)]
 mod tests {
-    use super::wrap_angle;
+    use super::{wrap_angle, ControlPointId};
     use std::f64::consts::PI;
 
     #[test]
@@ -286,5 +371,22 @@ mod tests {
         assert_eq!(wrap_angle(-PI), PI);
         assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-15);
         assert!((wrap_angle(0.1) - 0.1).abs() < 1e-15);
+    }
+
+    /// One counting base: the paper's P3 is number 3, shown "P3", read from "3" or "P3", and
+    /// sits at index 2 of the mechanism's control points; P0 does not exist.
+    #[test]
+    fn control_points_count_from_one() {
+        let p3 = ControlPointId::new(3).unwrap();
+        assert_eq!((p3.number(), p3.index()), (3, 2));
+        assert_eq!(p3, ControlPointId::at_index(2));
+        assert_eq!(p3.to_string(), "P3");
+        assert_eq!("3".parse::<ControlPointId>(), Ok(p3));
+        assert_eq!(" P3".parse::<ControlPointId>(), Ok(p3));
+        assert!(ControlPointId::new(0).is_none());
+        for bad in ["0", "P0", "-1", "x", ""] {
+            let e = bad.parse::<ControlPointId>().unwrap_err();
+            assert!(e.to_string().contains("from 1"), "{bad}: {e}");
+        }
     }
 }

@@ -140,9 +140,9 @@ pub fn solve(
     options: &SolveOptions,
 ) -> Result<Equilibrium, StaticsError> {
     for load in loads {
-        if load.point >= mech.control_points.len() {
+        if mech.control_point(load.point).is_none() {
             return Err(StaticsError::NoSuchControlPoint {
-                index: load.point + 1,
+                index: load.point.number(),
                 count: mech.control_points.len(),
             });
         }
@@ -278,7 +278,7 @@ pub(crate) fn evaluate(
     let mut gradient = geo.energy_gradient();
     let mut merit = energy;
     for load in loads {
-        let cp = mech.control_points[load.point];
+        let cp = mech.control_points[load.point.index()];
         merit -= load.force.dot(&geo.point_position(cp));
         gradient -=
             geo.point_jacobian(cp).transpose() * DVector::from_column_slice(load.force.as_slice());
@@ -307,7 +307,7 @@ pub(crate) fn lagrangian_hessian(
     let geo = LoopGeometry::new(&mech.spring, *tips, theta);
     let mut h = geo.energy_hessian() + geo.closure_hessian_weighted(multipliers);
     for load in loads {
-        h -= geo.point_hessian_weighted(mech.control_points[load.point], load.force);
+        h -= geo.point_hessian_weighted(mech.control_points[load.point.index()], load.force);
     }
     h
 }

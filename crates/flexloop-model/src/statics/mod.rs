@@ -19,7 +19,7 @@ pub use report::{ControlPointReport, StiffnessReport};
 pub use sensitivity::{sensitivity, sensitivity_for, Sensitivity};
 pub use stiffness::{control_point_stiffness, probe_stiffness, PointStiffness, StiffnessMethod};
 
-use crate::mechanism::{MechanismError, Point};
+use crate::mechanism::{ControlPointId, MechanismError, Point};
 use thiserror::Error;
 
 impl StaticsError {
@@ -35,8 +35,8 @@ impl StaticsError {
 /// An external force applied at a control point.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PointLoad {
-    /// Control point, 0-based.
-    pub point: usize,
+    /// The control point loaded.
+    pub point: ControlPointId,
     /// Force, N.
     pub force: Point,
 }

@@ -1,7 +1,7 @@
 //! The statics of one configuration as a serialisable report: what `flexloop stiffness` prints.
 
 use super::{control_point_stiffness, Equilibrium, StaticsError, StiffnessMethod};
-use crate::mechanism::Mechanism;
+use crate::mechanism::{ControlPointId, Mechanism};
 use nalgebra::{Matrix2, Vector2};
 use serde::Serialize;
 use std::fmt;
@@ -35,8 +35,8 @@ pub struct StiffnessReport {
 /// One control point's entry.
 #[derive(Debug, Clone, Serialize)]
 pub struct ControlPointReport {
-    /// Counted from 1 (`P_1`..).
-    pub index: usize,
+    /// The control point (its number in JSON, from 1).
+    pub index: ControlPointId,
     /// Position, m.
     pub position: [f64; 2],
     /// Compliance, m/N; `null` at an unstable equilibrium.
@@ -63,7 +63,7 @@ impl StiffnessReport {
             control_point_stiffness(mech, eq, method)?
                 .into_iter()
                 .map(|p| ControlPointReport {
-                    index: p.index + 1,
+                    index: p.point,
                     position: [p.position.x, p.position.y],
                     compliance: Some(rows(&p.compliance)),
                     stiffness: p.stiffness.as_ref().map(rows),
@@ -78,7 +78,7 @@ impl StiffnessReport {
                 .map(|(i, &cp)| {
                     let p = geo.point_position(cp);
                     ControlPointReport {
-                        index: i + 1,
+                        index: ControlPointId::at_index(i),
                         position: [p.x, p.y],
                         compliance: None,
                         stiffness: None,
@@ -156,7 +156,7 @@ impl fmt::Display for StiffnessReport {
             writeln!(
                 f,
                 "{:>5} {:>10.3} {:>10.3} {} {} {} {}",
-                format!("P{}", p.index),
+                p.index.to_string(),
                 p.position[0] * 1e3,
                 p.position[1] * 1e3,
                 opt(k.map(|k| k[0][0]), 12),

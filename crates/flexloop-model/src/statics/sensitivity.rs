@@ -156,7 +156,7 @@ pub fn sensitivity_for(
         let mut dh = geo.closure_hessian_weighted_derivative(eq.internal_force, dl, &dpsi);
         for load in &eq.loads {
             dh -= geo.point_hessian_weighted_derivative(
-                mech.control_points[load.point],
+                mech.control_points[load.point.index()],
                 load.force,
                 &dpsi,
             );

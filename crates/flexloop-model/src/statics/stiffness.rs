@@ -6,7 +6,7 @@
 use super::equilibrium::lagrangian_hessian;
 use super::linalg::{null_space_basis, sym2_eigenvalues, to_matrix2};
 use super::{Equilibrium, StaticsError};
-use crate::mechanism::{LoopGeometry, Mechanism, Point};
+use crate::mechanism::{ControlPointId, LoopGeometry, Mechanism, Point};
 use nalgebra::{DMatrix, Matrix2, Vector2};
 
 /// How the stiffness is computed.
@@ -27,8 +27,8 @@ pub enum StiffnessMethod {
 /// Compliance and stiffness at one control point.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PointStiffness {
-    /// Control point, 0-based (`P_(index+1)` in the paper's numbering).
-    pub index: usize,
+    /// The control point.
+    pub point: ControlPointId,
     /// Position, m.
     pub position: Point,
     /// Compliance `C_k = ∂p_k/∂f`, m/N.
@@ -110,7 +110,7 @@ pub fn control_point_stiffness(
             }
         };
         PointStiffness {
-            index,
+            point: ControlPointId::at_index(index),
             position: geo.point_position(cp),
             compliance,
             stiffness,
