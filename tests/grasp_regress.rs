@@ -239,10 +239,39 @@ fn regress_cli_prints_the_table_and_exits_1_on_a_failure() {
         dir.join("scenes").to_str().unwrap(),
         "--out",
         dir.join("out").to_str().unwrap(),
+        "--results",
+        dir.join("results").to_str().unwrap(),
     ]);
     assert_eq!(code, 1, "{out}");
     assert!(out.contains("1 of 2 scenes pass"));
     assert!(dir.join("out/summary.json").exists());
+    // The results document: headed by the command, the machine and the date, the figures those
+    // of the run (the margin as summary.json has it), the scene that failed as an error row.
+    let results = std::fs::read_to_string(dir.join("results/regress.md")).unwrap();
+    assert!(
+        results.starts_with("<!-- written by: flexloop regress -->\n"),
+        "{results}"
+    );
+    assert!(
+        results.contains(" (UTC), on ") && results.contains(" cores of "),
+        "{results}"
+    );
+    assert!(results.contains("1 of 2 scenes pass"), "{results}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("out/summary.json")).unwrap())
+            .unwrap();
+    let good = summary["scenes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["scene"] == "grasp-sponge-i")
+        .unwrap();
+    let margin = good["metrics"]["grasp_margin_n"].as_f64().unwrap();
+    assert!(
+        results.contains(&format!("| grasp-sponge-i | {margin:.3} N |")),
+        "{margin} not in {results}"
+    );
+    assert!(results.contains("| never | error: "), "{results}");
     // The report: the table, the picture at the hold and the SVG plots of each scene that ran.
     let report = std::fs::read_to_string(dir.join("out/report.html")).unwrap();
     assert!(

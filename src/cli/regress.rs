@@ -1,12 +1,14 @@
 //! `flexloop regress`: every scene with an [expect] section, in parallel, against its
 //! expectations.
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::Args;
-use flexloop_regress::{discover, run_suite, study, SceneOutcome};
+use flexloop_log::results::{load_average, write_results};
+use flexloop_regress::{discover, run_suite, study, tables, SceneOutcome};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal;
 use std::path::PathBuf;
+use std::time::Instant;
 
 #[derive(Debug, Args)]
 pub struct RegressArgs {
@@ -27,6 +29,11 @@ pub struct RegressArgs {
     /// their tables are printed and, with --out, head report.html (study.json, sizes.json).
     #[arg(long)]
     study: bool,
+    /// Write the suite's tables (and, with --study, the studies') as results documents into
+    /// DIR: DIR/regress.md and DIR/studies.md, headed by the machine and the date
+    /// (`--results docs/results` renews the project's).
+    #[arg(long, value_name = "DIR")]
+    results: Option<PathBuf>,
 }
 
 /// Returns whether every scene passed.
@@ -54,75 +61,46 @@ pub fn run(a: &RegressArgs) -> Result<bool> {
             eprintln!("{}: {}", o.scene, if o.pass { "pass" } else { "FAIL" });
         }
     };
+    let started = Instant::now();
     let summary = run_suite(&files, a.out.as_deref(), jobs, sinks.as_ref(), &progress)?;
+    let elapsed = started.elapsed();
     bar.finish_and_clear();
-    println!(
-        "{:<22} {:<16} {:>16} {:>12} {:>5}",
-        "scene", "metric", "expected", "got", "pass"
-    );
-    for s in &summary.scenes {
-        if let Some(e) = &s.error {
-            println!(
-                "{:<22} {:<16} {:>16} {:>12} {:>5}",
-                s.scene, "error", "-", "-", "no"
-            );
-            println!("  {e}");
-            continue;
-        }
-        if let Some(e) = &s.stream_error {
-            println!("  {}: streaming to --rerun failed: {e}", s.scene);
-        }
-        for c in &s.checks {
-            println!(
-                "{:<22} {:<16} {:>16} {:>12} {:>5}",
-                s.scene,
-                c.metric,
-                c.expected,
-                c.got,
-                if c.pass { "yes" } else { "no" }
-            );
-        }
+    print!("{}", tables::suite_text(&summary));
+    if let Some(dir) = &a.results {
+        let body = tables::suite_markdown(&summary, elapsed, jobs, load_average());
+        write_results(dir, "regress", "The grasp suite", "flexloop regress", &body)
+            .context("writing the suite's results document")?;
     }
-    let passed = summary.scenes.iter().filter(|s| s.pass).count();
-    println!("{passed} of {} scenes pass", summary.scenes.len());
     if a.study {
         let studies = study::Studies::run(&files, jobs);
-        for (rows, orderings) in [
-            (&studies.disturbances, &studies.disturbance_orderings),
-            (&studies.sizes, &studies.size_orderings),
-        ] {
+        let parts = [
+            (
+                "The disturbance study",
+                &studies.disturbances,
+                &studies.disturbance_orderings,
+            ),
+            ("The size study", &studies.sizes, &studies.size_orderings),
+        ];
+        for (_, rows, orderings) in parts {
             println!();
-            println!(
-                "{:<9} {:<44} {:<28} {:>7} {:>6} {:>7}",
-                "object", "disturbance", "margins (N)", "better", "paper", "agrees"
-            );
-            for o in orderings.iter() {
-                let margins: Vec<String> = o
-                    .margins
-                    .iter()
-                    .map(|(d, m)| format!("({d}) {m:.3}"))
-                    .collect();
-                println!(
-                    "{:<9} {:<44} {:<28} {:>7} {:>6} {:>7}",
-                    o.object,
-                    o.disturbance,
-                    margins.join(" "),
-                    format!("({})", o.better.map_or("tie", |d| d.name())),
-                    format!("({})", o.paper),
-                    if o.agrees() { "yes" } else { "no" }
-                );
-            }
-            for r in rows.iter().filter(|r| r.error.is_some()) {
-                println!(
-                    "  {} / {}: {}",
-                    r.scene,
-                    r.disturbance,
-                    r.error.as_deref().unwrap_or("")
-                );
-            }
+            print!("{}", tables::study_text(rows, orderings));
         }
         if let Some(dir) = &a.out {
             studies.write(dir, &summary)?;
+        }
+        if let Some(dir) = &a.results {
+            let body: String = parts
+                .iter()
+                .map(|(title, rows, orderings)| tables::study_markdown(title, rows, orderings))
+                .collect();
+            write_results(
+                dir,
+                "studies",
+                "The studies",
+                "flexloop regress --study",
+                &body,
+            )
+            .context("writing the studies' results document")?;
         }
     }
     // The suite's results stand (printed and written); a recording asked for and not made is

@@ -53,6 +53,17 @@ impl Machine {
     }
 }
 
+/// The one-minute load average (`/proc/loadavg`), where the system tells it: a timing next to
+/// it says how busy the machine was.
+pub fn load_average() -> Option<f64> {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
+}
+
 /// The UTC calendar date of `time` as `YYYY-MM-DD`.
 pub fn utc_date(time: SystemTime) -> String {
     let days = time

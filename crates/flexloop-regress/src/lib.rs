@@ -10,6 +10,7 @@ pub mod metric;
 pub mod report;
 pub mod study;
 pub mod summary;
+pub mod tables;
 
 use flexloop_experiment::grasp::GraspMetrics;
 use flexloop_log::{self as record, RecordError};
