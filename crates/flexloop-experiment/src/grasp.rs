@@ -78,68 +78,27 @@ fn centre_deflection(
 /// planner's barrier cannot hold.
 pub const CONTACT_CLEARANCE: f64 = 5e-4;
 
+/// How close two successive pushes of closing by force must come for the push to count as
+/// found, m.
+const FORCE_DEPTH_TOLERANCE: f64 = 1e-6;
+
 impl GraspPlan {
     /// Plans the grasp and its start for the scene's distribution.
     pub fn new(scene: &Scene, spec: &GraspSpec) -> Result<Self, ExperimentError> {
-        let mech = &scene.mechanism;
         let hold_height = 0.5 * spec.gap - spec.half_height() - LINK_RADIUS;
-        // Planned around the object: every spring link but the centre's (whose contact the
-        // main target sets) outside its outline moved in by `depth` (0 at the start, the
-        // squeeze for the grasp) and a clearance of CONTACT_CLEARANCE.
-        // Otherwise the spring part stays within the ceiling offset of the centre's height: it
-        // closes on the object from below instead of folding through it.
-        let plan_at = |y: f64, depth: f64, what: &'static str| -> Result<Plan, ExperimentError> {
-            let limits = if spec.protocol.plan_around_object {
-                PlannerLimits {
-                    obstacle: Some(Obstacle {
-                        exempt_link: Some(mech.control_points[spec.main_point].link),
-                        ..spec.obstacle().inset(depth + CONTACT_CLEARANCE)
-                    }),
-                    ..scene.planner_limits
-                }
-            } else {
-                PlannerLimits {
-                    ceiling: Some(y + spec.protocol.ceiling_offset),
-                    ..scene.planner_limits
-                }
-            };
-            let planner = Planner::new(mech, limits);
-            let req = PlanRequest {
-                main_point: spec.main_point,
-                main_target: Point::new(0.0, y),
-                targets: spec.targets.clone(),
-                tolerance: scene.tolerance,
-            };
-            planner
-                .plan(&req)
-                .map_err(|source| ExperimentError::Plan { what, source })
+        let (depth, grasp) = match spec.squeeze_force {
+            None => (
+                spec.squeeze,
+                plan_at(
+                    scene,
+                    spec,
+                    hold_height + spec.squeeze,
+                    spec.squeeze,
+                    "grasp",
+                )?,
+            ),
+            Some(force) => close_by_force(scene, spec, hold_height, force)?,
         };
-        // Closing by force: the push δ past first contact at which the model's centre point,
-        // loaded by the squeeze N along the squeeze axis, comes back to the face, the object
-        // giving N × its compliance: δ = d(δ) + c N, `d` the centre's deflection under N at
-        // the plan for δ. Fixed-point iteration from the scene's squeeze (d changes little
-        // with δ); to 1 µm.
-        let mut depth = spec.squeeze;
-        let mut grasp = plan_at(hold_height + depth, depth, "grasp")?;
-        if let Some(force) = spec.squeeze_force {
-            let mut converged = false;
-            for _ in 0..MAX_FORCE_ITERATIONS {
-                let next = centre_deflection(mech, spec.main_point, &grasp.q, force)?
-                    + spec.object_compliance() * force;
-                if (next - depth).abs() < 1e-6 {
-                    converged = true;
-                    break;
-                }
-                depth = next;
-                grasp = plan_at(hold_height + depth, depth, "grasp")?;
-            }
-            if !converged {
-                return Err(ExperimentError::Invalid(format!(
-                    "a squeeze of {force} N: no push past first contact found within {MAX_FORCE_ITERATIONS} iterations (last {:.3} mm); ask for less squeeze_force or close by position",
-                    1e3 * depth
-                )));
-            }
-        }
         let planned_stiffness = grasp
             .outcomes
             .iter()
@@ -154,7 +113,8 @@ impl GraspPlan {
                 StiffnessTarget::Matrix { .. } => None,
             })
             .collect();
-        let q_start = plan_at(hold_height - spec.approach, 0.0, "grasp's start")?.q;
+        let start_height = hold_height - spec.approach;
+        let q_start = plan_at(scene, spec, start_height, 0.0, "grasp's start")?.q;
         Ok(GraspPlan {
             q_start,
             q_grasp: grasp.q,
@@ -162,6 +122,73 @@ impl GraspPlan {
             planned_stiffness,
         })
     }
+}
+
+/// The plan holding the centre control point at height `y` with the scene's distribution.
+/// Planned around the object: every spring link but the centre's (whose contact the main target
+/// sets) outside its outline moved in by `depth` (0 at the start, the squeeze for the grasp) and
+/// a clearance of [`CONTACT_CLEARANCE`]. Otherwise the spring part stays within the ceiling
+/// offset of the centre's height: it closes on the object from below instead of folding through
+/// it.
+fn plan_at(
+    scene: &Scene,
+    spec: &GraspSpec,
+    y: f64,
+    depth: f64,
+    what: &'static str,
+) -> Result<Plan, ExperimentError> {
+    let mech = &scene.mechanism;
+    let limits = if spec.protocol.plan_around_object {
+        PlannerLimits {
+            obstacle: Some(Obstacle {
+                exempt_link: Some(mech.control_points[spec.main_point].link),
+                ..spec.obstacle().inset(depth + CONTACT_CLEARANCE)
+            }),
+            ..scene.planner_limits
+        }
+    } else {
+        PlannerLimits {
+            ceiling: Some(y + spec.protocol.ceiling_offset),
+            ..scene.planner_limits
+        }
+    };
+    let req = PlanRequest {
+        main_point: spec.main_point,
+        main_target: Point::new(0.0, y),
+        targets: spec.targets.clone(),
+        tolerance: scene.tolerance,
+    };
+    Planner::new(mech, limits)
+        .plan(&req)
+        .map_err(|source| ExperimentError::Plan { what, source })
+}
+
+/// Closing by force: the push δ past first contact at which the model's centre point, loaded by
+/// the squeeze `force` N along the squeeze axis, comes back to the face, the object giving N ×
+/// its compliance: δ = d(δ) + c N, `d` the centre's deflection under N at the plan for δ.
+/// Fixed-point iteration from the scene's squeeze (d changes little with δ), to
+/// [`FORCE_DEPTH_TOLERANCE`]. The push and its plan.
+fn close_by_force(
+    scene: &Scene,
+    spec: &GraspSpec,
+    hold_height: f64,
+    force: f64,
+) -> Result<(f64, Plan), ExperimentError> {
+    let mut depth = spec.squeeze;
+    let mut grasp = plan_at(scene, spec, hold_height + depth, depth, "grasp")?;
+    for _ in 0..MAX_FORCE_ITERATIONS {
+        let next = centre_deflection(&scene.mechanism, spec.main_point, &grasp.q, force)?
+            + spec.object_compliance() * force;
+        if (next - depth).abs() < FORCE_DEPTH_TOLERANCE {
+            return Ok((depth, grasp));
+        }
+        depth = next;
+        grasp = plan_at(scene, spec, hold_height + depth, depth, "grasp")?;
+    }
+    Err(ExperimentError::Invalid(format!(
+        "a squeeze of {force} N: no push past first contact found within {MAX_FORCE_ITERATIONS} iterations (last {:.3} mm); ask for less squeeze_force or close by position",
+        1e3 * depth
+    )))
 }
 
 /// What a grasp run measured, where the rig's observer could see it.

@@ -95,6 +95,15 @@ fn d_targets(q: &[f64], robots: usize, robot: usize, hold: Option<&[f64]>) -> Ve
         .collect()
 }
 
+/// The share of a settle the robot may spend moving, its servos free to touch their limits.
+const MOVING_SHARE: f64 = 0.8;
+
+/// The rest of the settle (`1 − MOVING_SHARE`): the robot should be at rest there.
+const RESTING_SHARE: f64 = 0.2;
+
+/// The share of the rest with some joint at its torque limit that ends the trial.
+const AT_LIMIT_SHARE: f64 = 0.5;
+
 fn protocol(
     d: &mut Driver<'_>,
     ctl: &mut OnlineController<'_>,
@@ -112,8 +121,8 @@ fn protocol(
         d.command.targets = d_targets(&q, robots, settings.robot, Some(&hold));
         // Servos may touch their torque limit while they move; one still there over the last
         // fifth of the settle cannot hold the shape.
-        let moving = d.ticks_for(0.8 * settings.settle_time);
-        let resting = d.ticks_for(0.2 * settings.settle_time);
+        let moving = d.ticks_for(MOVING_SHARE * settings.settle_time);
+        let resting = d.ticks_for(RESTING_SHARE * settings.settle_time);
         let n = d.rig.joints().len();
         // Per joint, ticks of the rest at the limit; and ticks with any joint there.
         let mut at_limit = vec![0u64; n];
@@ -130,7 +139,7 @@ fn protocol(
                 d.sample(robots, None, None)?;
             }
         }
-        if resting > 0 && any as f64 >= 0.5 * resting as f64 {
+        if resting > 0 && any as f64 >= AT_LIMIT_SHARE * resting as f64 {
             // The joint most often at its limit.
             let (j, _) = at_limit
                 .iter()

@@ -3,14 +3,14 @@
 //! is recorded against the point's displacement and the stiffness is the slope at zero of a
 //! polynomial fit.
 //!
-//! Protocol: settle ([`Phase::Settle`]: until every link turns slower than `settle_speed` for
-//! 50 ticks where the rig's observer can tell, else for `settle_max_time`), engage the gauge
-//! ([`Phase::Engage`]), read it at rest ([`Phase::Baseline`]), a first slow push that finds the
-//! travel reaching `max_force` or `max_displacement` ([`Phase::Search`]), back
-//! ([`Phase::Return`]), a second baseline, then `samples` stage positions spread over that
-//! travel, each held `hold` seconds and read over the second half ([`Phase::Sample`]). The
-//! point's displacement is read from the tracker, or, without one, as the stage's less the
-//! gauge's deflection `F/k_g` (a real gauge's compliance is known and subtracted the same way).
+//! Protocol: settle ([`Phase::Settle`]: until every link turns slower than `settle_speed` for 50
+//! ticks (`CALM_TICKS`) where the rig's observer can tell, else for `settle_max_time`), engage the
+//! gauge ([`Phase::Engage`]), read it at rest ([`Phase::Baseline`]), a first slow push that finds
+//! the travel reaching `max_force` or `max_displacement` ([`Phase::Search`]), back
+//! ([`Phase::Return`]), a second baseline, then `samples` stage positions spread over that travel,
+//! each held `hold` seconds and read over the second half ([`Phase::Sample`]). The point's
+//! displacement is read from the tracker, or, without one, as the stage's less the gauge's
+//! deflection `F/k_g` (a real gauge's compliance is known and subtracted the same way).
 
 use super::{Driver, ExperimentError, Outcome, Phase, ProbeReading, Recorder, RunKind};
 use flexloop_model::mechanism::{Mechanism, Point};
@@ -165,6 +165,16 @@ pub fn run_probe(
     result
 }
 
+/// Ticks in a row every link must turn slower than `settle_speed` for the robot to count as
+/// at rest.
+const CALM_TICKS: u32 = 50;
+
+/// Steps of the search push over `max_travel`: the travel found is within a fiftieth of it.
+const SEARCH_STEPS: f64 = 50.0;
+
+/// The fewest ticks a held stage position is averaged over (the second half of its hold).
+const MIN_HOLD_TICKS: f64 = 2.0;
+
 fn protocol(
     d: &mut Driver<'_>,
     req: &ProbeRequest<'_>,
@@ -173,181 +183,251 @@ fn protocol(
     robots: usize,
     analytic: Option<f64>,
 ) -> Result<ProbeMeasurement, ExperimentError> {
-    let period = d.rig.period();
-    let every = ((settings.sample_period / period).round() as u64).max(1);
-    let (robot, point) = (req.robot, req.point);
-
-    d.enter(Phase::Settle);
-    match d.rig.observer().is_some() {
-        true => {
-            let start = d.rig.now();
-            let mut calm = 0;
-            loop {
-                if d.rig.now() - start >= settings.settle_max_time {
-                    let speed = d.rig.observer().map_or(0.0, |o| o.largest_link_speed());
-                    return Err(ExperimentError::NotSettled {
-                        time: settings.settle_max_time,
-                        speed,
-                    });
-                }
-                d.tick()?;
-                let speed = d.rig.observer().map_or(0.0, |o| o.largest_link_speed());
-                if speed < settings.settle_speed {
-                    calm += 1;
-                    if calm >= 50 {
-                        break;
-                    }
-                } else {
-                    calm = 0;
-                }
-            }
-        }
-        false => {
-            for _ in 0..d.ticks_for(settings.settle_max_time) {
-                d.tick()?;
-            }
-        }
-    }
-
-    d.enter(Phase::Engage);
-    let tracked = d.rig.tracker().is_some();
-    let p0 = if tracked {
-        d.control_points(robot + 1)?[robot][point]
-    } else {
-        Point::zeros()
-    };
-    let phase = d.phase;
-    let k_g = gauge(d)?
-        .engage(robot, point, n)
-        .map_err(|source| ExperimentError::Rig { phase, source })?;
-    for _ in 0..d.ticks_for(settings.engage_time) {
-        d.tick()?;
-    }
-    let mut saturated = false;
-    // (gauge force, the point's displacement along n) at the stage position `stage`.
-    let read = |d: &mut Driver<'_>, stage: f64| -> Result<(f64, f64, Point), ExperimentError> {
-        let phase = d.phase;
-        let g = gauge(d)?
-            .read()
-            .map_err(|source| ExperimentError::Rig { phase, source })?;
-        let moved = if tracked {
-            // The tip follows the point along n through the frictionless tip (they agree to
-            // solver precision); the point is read directly.
-            (d.control_points(robot + 1)?[robot][point] - p0).dot(&n)
-        } else {
-            stage - g.force_n / k_g
-        };
-        Ok((g.force_n, moved, g.tip))
-    };
-    // One tick, its saturation noted and every sample period recorded.
-    let mut step = |d: &mut Driver<'_>, stage: f64| -> Result<(), ExperimentError> {
-        d.tick()?;
-        saturated |= d.state.joints.iter().any(|j| j.saturated);
-        if d.ticks % every == 0 {
-            let (force_n, moved, tip) = read(d, stage)?;
-            let reading = ProbeReading {
-                stage_m: stage,
-                force_n,
-                tip,
-                direction: n,
-                point_displacement_m: moved,
-            };
-            d.sample(robots, None, Some(&reading))?;
-        }
-        Ok(())
-    };
-    // Holds the stage for `hold` seconds and averages the reading over the second half.
-    let average = |d: &mut Driver<'_>,
-                   stage: f64,
-                   step: &mut dyn FnMut(&mut Driver<'_>, f64) -> Result<(), ExperimentError>|
-     -> Result<(f64, f64), ExperimentError> {
-        let ticks = (settings.hold / period).round().max(2.0) as u64;
-        let (mut f, mut x, mut count) = (0.0, 0.0, 0.0);
-        for i in 0..ticks {
-            step(d, stage)?;
-            if i >= ticks / 2 {
-                let (fi, xi, _) = read(d, stage)?;
-                f += fi;
-                x += xi;
-                count += 1.0;
-            }
-        }
-        Ok((f / count, x / count))
-    };
-    let move_stage = |d: &mut Driver<'_>,
-                      from: f64,
-                      to: f64,
-                      step: &mut dyn FnMut(&mut Driver<'_>, f64) -> Result<(), ExperimentError>|
-     -> Result<(), ExperimentError> {
-        let mut s = from;
-        while (to - s).abs() > 0.0 {
-            let ds = settings.stage_speed * period;
-            s = if to > s {
-                (s + ds).min(to)
-            } else {
-                (s - ds).max(to)
-            };
-            let phase = d.phase;
-            if let Some(g) = d.rig.gauge() {
-                g.set_stage(s)
-                    .map_err(|source| ExperimentError::Rig { phase, source })?;
-            }
-            step(d, s)?;
-        }
-        Ok(())
-    };
-
-    d.enter(Phase::Baseline);
-    let (f0, x0) = average(d, 0.0, &mut step)?;
-    // A first slow push finds the travel that reaches the force limit; the samples then spread
-    // evenly over it.
-    d.enter(Phase::Search);
-    let mut stage = 0.0;
-    let mut travel = settings.max_travel;
-    while stage < settings.max_travel {
-        let next = (stage + settings.max_travel / 50.0).min(settings.max_travel);
-        move_stage(d, stage, next, &mut step)?;
-        stage = next;
-        let (f, x, _) = read(d, stage)?;
-        if f - f0 >= settings.max_force || x - x0 >= settings.max_displacement {
-            travel = stage;
-            break;
-        }
-    }
-    d.enter(Phase::Return);
-    move_stage(d, stage, 0.0, &mut step)?;
-    d.enter(Phase::Baseline);
-    let (f0, x0) = {
-        let (f, x) = average(d, 0.0, &mut step)?;
-        (0.5 * (f + f0), 0.5 * (x + x0))
-    };
-    d.enter(Phase::Sample);
-    let mut samples = vec![(0.0, 0.0)];
-    let mut displacements = vec![0.0];
-    stage = 0.0;
-    for i in 1..=settings.samples {
-        let target = travel * i as f64 / settings.samples as f64;
-        move_stage(d, stage, target, &mut step)?;
-        stage = target;
-        let (f, x) = average(d, stage, &mut step)?;
-        samples.push((stage, f - f0));
-        displacements.push(x - x0);
-    }
+    settle(d, settings)?;
+    let mut run = ProbeRunState::engage(d, req, settings, n, robots)?;
+    run.d.enter(Phase::Baseline);
+    let first_baseline = run.average(0.0)?;
+    let travel = run.search(first_baseline)?;
+    run.d.enter(Phase::Baseline);
+    let (f, x) = run.average(0.0)?;
+    let baseline = (0.5 * (f + first_baseline.0), 0.5 * (x + first_baseline.1));
+    let (samples, displacements) = run.sample(travel, baseline)?;
     // The baseline sample is left out of the fit: it is taken before the tip bears load, while
     // the servos sit anywhere within one encoder count (a dead band of a few µm at the point).
     let slope = fit_slope(&displacements[1..], &samples[1..], settings.fit_degree);
-    let limit = settings.resolution_fraction * k_g;
+    let limit = settings.resolution_fraction * run.k_g;
     let beyond = !(slope.is_finite() && slope > 0.0 && slope < limit);
     Ok(ProbeMeasurement {
-        point,
+        point: req.point,
         direction: n,
         samples,
         point_displacements: displacements,
         measured_stiffness: if beyond { limit } else { slope },
         beyond_resolution: beyond,
         analytic_stiffness: analytic,
-        torque_saturated: saturated,
+        torque_saturated: run.saturated,
     })
+}
+
+/// Settle: until every link has turned slower than `settle_speed` for [`CALM_TICKS`] ticks,
+/// where the rig's observer can tell (an error after `settle_max_time`); for `settle_max_time`
+/// otherwise.
+fn settle(d: &mut Driver<'_>, settings: &ProbeSettings) -> Result<(), ExperimentError> {
+    d.enter(Phase::Settle);
+    if d.rig.observer().is_none() {
+        for _ in 0..d.ticks_for(settings.settle_max_time) {
+            d.tick()?;
+        }
+        return Ok(());
+    }
+    let start = d.rig.now();
+    let mut calm = 0;
+    loop {
+        if d.rig.now() - start >= settings.settle_max_time {
+            let speed = d.rig.observer().map_or(0.0, |o| o.largest_link_speed());
+            return Err(ExperimentError::NotSettled {
+                time: settings.settle_max_time,
+                speed,
+            });
+        }
+        d.tick()?;
+        let speed = d.rig.observer().map_or(0.0, |o| o.largest_link_speed());
+        if speed < settings.settle_speed {
+            calm += 1;
+            if calm >= CALM_TICKS {
+                return Ok(());
+            }
+        } else {
+            calm = 0;
+        }
+    }
+}
+
+/// `(stage m, gauge force N)` samples, and the point's displacement along the push at each, m.
+type Samples = (Vec<(f64, f64)>, Vec<f64>);
+
+/// What the phases of a probe share once the gauge is engaged.
+struct ProbeRunState<'r, 'd> {
+    d: &'r mut Driver<'d>,
+    settings: &'r ProbeSettings,
+    /// The robot probed, 0-based.
+    robot: usize,
+    /// The control point probed, its place in the tracker's list.
+    point: usize,
+    /// The push direction (unit).
+    n: Point,
+    /// Robots on the rig.
+    robots: usize,
+    /// Control ticks per recorded sample.
+    every: u64,
+    /// Whether the tracker reads the point (else: the stage less the gauge's deflection).
+    tracked: bool,
+    /// Where the point settled, world frame (where tracked).
+    p0: Point,
+    /// The gauge's stiffness, N/m.
+    k_g: f64,
+    /// Whether a servo reached its torque limit while the gauge pushed.
+    saturated: bool,
+}
+
+impl<'r, 'd> ProbeRunState<'r, 'd> {
+    /// Engage: the gauge's tip onto the point, then `engage_time` before the first reading.
+    fn engage(
+        d: &'r mut Driver<'d>,
+        req: &ProbeRequest<'_>,
+        settings: &'r ProbeSettings,
+        n: Point,
+        robots: usize,
+    ) -> Result<Self, ExperimentError> {
+        d.enter(Phase::Engage);
+        let (robot, point) = (req.robot, req.point);
+        let tracked = d.rig.tracker().is_some();
+        let p0 = if tracked {
+            d.control_points(robot + 1)?[robot][point]
+        } else {
+            Point::zeros()
+        };
+        let phase = d.phase;
+        let k_g = gauge(d)?
+            .engage(robot, point, n)
+            .map_err(|source| ExperimentError::Rig { phase, source })?;
+        for _ in 0..d.ticks_for(settings.engage_time) {
+            d.tick()?;
+        }
+        let every = ((settings.sample_period / d.rig.period()).round() as u64).max(1);
+        Ok(ProbeRunState {
+            d,
+            settings,
+            robot,
+            point,
+            n,
+            robots,
+            every,
+            tracked,
+            p0,
+            k_g,
+            saturated: false,
+        })
+    }
+
+    /// Search: a first slow push, in [`SEARCH_STEPS`] steps, finds the travel at which the
+    /// force or the point's displacement over the `baseline` (force, displacement) reaches its
+    /// limit; then the stage returns. The travel, m.
+    fn search(&mut self, baseline: (f64, f64)) -> Result<f64, ExperimentError> {
+        self.d.enter(Phase::Search);
+        let max_travel = self.settings.max_travel;
+        let (f0, x0) = baseline;
+        let mut stage = 0.0;
+        let mut travel = max_travel;
+        while stage < max_travel {
+            let next = (stage + max_travel / SEARCH_STEPS).min(max_travel);
+            self.move_stage(stage, next)?;
+            stage = next;
+            let (f, x, _) = self.read(stage)?;
+            if f - f0 >= self.settings.max_force || x - x0 >= self.settings.max_displacement {
+                travel = stage;
+                break;
+            }
+        }
+        self.d.enter(Phase::Return);
+        self.move_stage(stage, 0.0)?;
+        Ok(travel)
+    }
+
+    /// Sample: `samples` stage positions spread evenly over `travel`, each held and averaged.
+    /// The `(stage, force over the baseline)` samples and the point's displacements, from the
+    /// baseline's `(0, 0)`.
+    fn sample(&mut self, travel: f64, (f0, x0): (f64, f64)) -> Result<Samples, ExperimentError> {
+        self.d.enter(Phase::Sample);
+        let count = self.settings.samples;
+        let mut samples = vec![(0.0, 0.0)];
+        let mut displacements = vec![0.0];
+        let mut stage = 0.0;
+        for i in 1..=count {
+            let target = travel * i as f64 / count as f64;
+            self.move_stage(stage, target)?;
+            stage = target;
+            let (f, x) = self.average(stage)?;
+            samples.push((stage, f - f0));
+            displacements.push(x - x0);
+        }
+        Ok((samples, displacements))
+    }
+
+    /// The gauge's force, the point's displacement along `n` and the tip, at stage position
+    /// `stage`.
+    fn read(&mut self, stage: f64) -> Result<(f64, f64, Point), ExperimentError> {
+        let phase = self.d.phase;
+        let g = gauge(self.d)?
+            .read()
+            .map_err(|source| ExperimentError::Rig { phase, source })?;
+        let moved = if self.tracked {
+            // The tip follows the point along n through the frictionless tip (they agree to
+            // solver precision); the point is read directly.
+            let (robot, point) = (self.robot, self.point);
+            (self.d.control_points(robot + 1)?[robot][point] - self.p0).dot(&self.n)
+        } else {
+            stage - g.force_n / self.k_g
+        };
+        Ok((g.force_n, moved, g.tip))
+    }
+
+    /// One tick, its saturation noted and every sample period recorded.
+    fn step(&mut self, stage: f64) -> Result<(), ExperimentError> {
+        self.d.tick()?;
+        self.saturated |= self.d.state.joints.iter().any(|j| j.saturated);
+        if self.d.ticks % self.every == 0 {
+            let (force_n, moved, tip) = self.read(stage)?;
+            let reading = ProbeReading {
+                stage_m: stage,
+                force_n,
+                tip,
+                direction: self.n,
+                point_displacement_m: moved,
+            };
+            self.d.sample(self.robots, None, Some(&reading))?;
+        }
+        Ok(())
+    }
+
+    /// Holds the stage at `stage` for `hold` seconds; the reading (force, displacement)
+    /// averaged over the second half.
+    fn average(&mut self, stage: f64) -> Result<(f64, f64), ExperimentError> {
+        let ticks = (self.settings.hold / self.d.rig.period())
+            .round()
+            .max(MIN_HOLD_TICKS) as u64;
+        let (mut f, mut x, mut count) = (0.0, 0.0, 0.0);
+        for i in 0..ticks {
+            self.step(stage)?;
+            if i >= ticks / 2 {
+                let (fi, xi, _) = self.read(stage)?;
+                f += fi;
+                x += xi;
+                count += 1.0;
+            }
+        }
+        Ok((f / count, x / count))
+    }
+
+    /// Moves the stage from `from` to `to` at `stage_speed`.
+    fn move_stage(&mut self, from: f64, to: f64) -> Result<(), ExperimentError> {
+        let ds = self.settings.stage_speed * self.d.rig.period();
+        let mut s = from;
+        while (to - s).abs() > 0.0 {
+            s = if to > s {
+                (s + ds).min(to)
+            } else {
+                (s - ds).max(to)
+            };
+            let phase = self.d.phase;
+            if let Some(g) = self.d.rig.gauge() {
+                g.set_stage(s)
+                    .map_err(|source| ExperimentError::Rig { phase, source })?;
+            }
+            self.step(s)?;
+        }
+        Ok(())
+    }
 }
 
 /// The rig's force gauge, or the error that the probe needs one.
