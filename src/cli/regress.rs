@@ -72,7 +72,9 @@ pub fn run(a: &RegressArgs) -> Result<bool> {
             .context("writing the suite's results document")?;
     }
     if a.study {
+        let study_started = Instant::now();
         let studies = study::Studies::run(&files, jobs);
+        let study_elapsed = study_started.elapsed();
         let parts = [
             (
                 "The disturbance study",
@@ -89,10 +91,15 @@ pub fn run(a: &RegressArgs) -> Result<bool> {
             studies.write(dir, &summary)?;
         }
         if let Some(dir) = &a.results {
-            let body: String = parts
+            let mut body: String = parts
                 .iter()
                 .map(|(title, rows, orderings)| tables::study_markdown(title, rows, orderings))
                 .collect();
+            body.push_str(&tables::run_time_markdown(
+                study_elapsed,
+                jobs,
+                load_average(),
+            ));
             write_results(
                 dir,
                 "studies",
