@@ -146,17 +146,23 @@ pub fn suite_markdown(
             newtons(m.coulomb_bound_n),
         );
     }
+    s.push('\n');
+    s.push_str(&run_time_markdown(elapsed, jobs, load));
+    s
+}
+
+/// A results document's run-time section: the wall time on `jobs` threads and the machine's
+/// load average as the run ended, where known.
+pub fn run_time_markdown(elapsed: Duration, jobs: usize, load: Option<f64>) -> String {
     let load = load.map_or(String::new(), |l| {
         format!(", load average {l:.1} as it ended")
     });
-    let _ = writeln!(
-        s,
-        "\n## Run time\n\nThe suite took {:.1} s of wall time on {jobs} thread{}{load} (this \
-         command's own build; the first build's time is in [build.md](build.md)).",
+    format!(
+        "## Run time\n\n{:.1} s of wall time on {jobs} thread{}{load} (this command's own build; \
+         the first build's time is in [build.md](build.md)).\n",
         elapsed.as_secs_f64(),
         if jobs == 1 { "" } else { "s" }
-    );
-    s
+    )
 }
 
 /// A study as a results document's section: its orderings (margins per distribution, the
