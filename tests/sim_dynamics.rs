@@ -311,3 +311,42 @@ fn a_finely_cut_loop_is_stabilised_and_keeps_its_modes_and_energy() {
         100.0 * change
     );
 }
+
+/// `flexloop modes` reads what this file tests: at each configuration, every mode's simulated
+/// frequency within the 1 % modal contract of the model's and its simulated shape the model's
+/// (modal assurance criterion above 0.99: the shapes' mass-weighted cosine squared; the
+/// semi-implicit step and the closure's projection leave it within 1e-3 of 1 here), and
+/// `flexloop stiffness --json` carries the same model frequencies as `modes_hz`.
+#[test]
+fn flexloop_modes_puts_the_simulated_modes_beside_the_models() {
+    for q in CONFIGURATIONS_DEG {
+        let angles = q.map(|a| a.to_string()).join(",");
+        let args = ["scenes/paper-10r.toml", "--q", &angles, "--deg", "--json"];
+        let (code, out, err) = common::flexloop(&[&["modes"][..], &args].concat());
+        assert_eq!(code, 0, "{q:?}: {err}");
+        let report: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+        let modes = report["modes"].as_array().unwrap();
+        let mech = paper_scene().mechanism;
+        assert_eq!(modes.len(), mech.spring.free_count() - 2, "{q:?}");
+        for m in modes {
+            let analytic = m["analytic_hz"].as_f64().unwrap();
+            let simulated = m["simulated_hz"].as_f64().unwrap();
+            assert!((simulated / analytic - 1.0).abs() < 0.01, "{q:?}: {m}");
+            assert!(m["mac"].as_f64().unwrap() > 0.99, "{q:?}: {m}");
+        }
+        let (code, out, err) = common::flexloop(&[&["stiffness"][..], &args].concat());
+        assert_eq!(code, 0, "{err}");
+        let stiffness: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+        let listed: Vec<f64> = stiffness["modes_hz"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let from_modes: Vec<f64> = modes
+            .iter()
+            .map(|m| m["analytic_hz"].as_f64().unwrap())
+            .collect();
+        assert_eq!(listed, from_modes, "{q:?}");
+    }
+}

@@ -5,6 +5,7 @@ mod args;
 mod compare;
 mod learn;
 mod log;
+mod modes;
 mod plan;
 mod probe;
 mod regress;
@@ -34,6 +35,8 @@ struct Cli {
 enum Command {
     /// Equilibrium, internal force and stiffness at every control point for given actuator angles.
     Stiffness(stiffness::StiffnessArgs),
+    /// The spring part's small-oscillation modes with the actuators held: model and simulation.
+    Modes(modes::ModesArgs),
     /// Plan actuator angles for a stiffness distribution while holding a main control point.
     Plan(plan::PlanArgs),
     /// Measure a control point's stiffness with the simulated force gauge.
@@ -80,6 +83,7 @@ pub fn run() -> i32 {
     let result = match cli.command {
         Command::Stiffness(a) => stiffness::run(&a).map(|()| 0),
         Command::Plan(a) => plan::run(&a).map(|()| 0),
+        Command::Modes(a) => modes::run(&a).map(|()| 0),
         Command::Probe(a) => probe::run(&a).map(|()| 0),
         Command::Speed(a) => speed::run(&a).map(|()| 0),
         Command::Run(a) => run::run(&a).map(|()| 0),

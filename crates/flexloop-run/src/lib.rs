@@ -3,6 +3,8 @@
 //! the `rerun` feature, a Rerun stream). The CLI, the regression suite and the studies all run
 //! experiments through these functions, so the plan → world → rig sequence is written once.
 
+pub mod modes;
+
 use flexloop_experiment::grasp::{run_grasp, GraspPlan};
 #[cfg(not(feature = "rerun"))]
 use flexloop_experiment::NoRecorder;

@@ -30,6 +30,9 @@ pub struct StiffnessReport {
     pub method: &'static str,
     /// Per control point.
     pub control_points: Vec<ControlPointReport>,
+    /// The spring part's small-oscillation frequencies with the actuators held, lowest first,
+    /// Hz (`docs/model.md` §8); empty when the equilibrium is unstable.
+    pub modes_hz: Vec<f64>,
 }
 
 /// One control point's entry.
@@ -87,6 +90,14 @@ impl StiffnessReport {
                 })
                 .collect()
         };
+        let modes_hz = if eq.stable {
+            super::spring_part_modes(mech, eq)?
+                .iter()
+                .map(|m| m.frequency_hz)
+                .collect()
+        } else {
+            Vec::new()
+        };
         Ok(StiffnessReport {
             q: eq.q.clone(),
             theta_e: eq.theta_e.clone(),
@@ -101,6 +112,7 @@ impl StiffnessReport {
                 StiffnessMethod::PaperEq12 => "paper-eq12",
             },
             control_points,
+            modes_hz,
         })
     }
 }
@@ -145,6 +157,17 @@ impl fmt::Display for StiffnessReport {
             self.min_reduced_eigenvalue,
             self.iterations
         )?;
+        if !self.modes_hz.is_empty() {
+            writeln!(
+                f,
+                "modes, actuators held [Hz]: {}",
+                self.modes_hz
+                    .iter()
+                    .map(|h| format!("{h:.2}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )?;
+        }
         writeln!(f, "stiffness method        : {}", self.method)?;
         writeln!(
             f,
