@@ -323,27 +323,30 @@ fn bad_logs_are_refused_with_the_file_and_the_reason() {
         LogReadError::NoMetadata { .. }
     ));
 
-    let v2 = dir.join("v2.mcap");
+    // A version after this flexloop's.
+    let later = (flexloop_log::SCHEMA_VERSION + 1).to_string();
+    let v_next = dir.join("v-next.mcap");
     write_mcap(
-        &v2,
-        &[("schema_version", "2"), ("units", flexloop_log::UNITS)],
+        &v_next,
+        &[("schema_version", &later), ("units", flexloop_log::UNITS)],
     );
-    let e = read_log(&v2).unwrap_err();
+    let e = read_log(&v_next).unwrap_err();
     assert!(matches!(e, LogReadError::Version { .. }), "{e}");
     assert!(
-        e.to_string().contains("version 2") && e.to_string().contains("v2.mcap"),
+        e.to_string().contains(&format!("version {later}"))
+            && e.to_string().contains("v-next.mcap"),
         "{e}"
     );
 
     let mm = dir.join("mm.mcap");
-    write_mcap(&mm, &[("schema_version", "1"), ("units", "mm, deg")]);
+    write_mcap(&mm, &[("schema_version", "2"), ("units", "mm, deg")]);
     let e = read_log(&mm).unwrap_err();
     assert!(matches!(e, LogReadError::Units { .. }), "{e}");
     assert!(e.to_string().contains("mm, deg"), "{e}");
 
     // The CLI says the same and exits 2.
-    let (code, _, err) = flexloop(&["log", "info", path(&v2)]);
+    let (code, _, err) = flexloop(&["log", "info", path(&v_next)]);
     assert_eq!(code, 2, "{err}");
-    assert!(err.contains("schema version 2"), "{err}");
+    assert!(err.contains(&format!("schema version {later}")), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -20,7 +20,7 @@ use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
 /// One robot's centre control point under its grasp contacts.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct CentreLoad {
     /// The simulated centre point's deflection from the unloaded shape along the squeeze axis
     /// (away from the object), m.

@@ -27,7 +27,7 @@ use flexloop_scene::{GraspSpec, Scene};
 use serde::{Deserialize, Serialize};
 
 /// A stiffness target of the grasp plan and what the plan achieves (analytically, before contact).
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
 pub struct PlannedStiffness {
     /// Control point, counted from 1.
     pub point: usize,
@@ -161,7 +161,7 @@ impl GraspPlan {
 }
 
 /// What a grasp run measured, where the rig's observer could see it.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
 pub struct GraspMetrics {
     /// Whether both robots held the object at the end of the hold.
     pub held: bool,

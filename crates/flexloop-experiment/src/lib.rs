@@ -28,7 +28,9 @@ use serde::Serialize;
 use thiserror::Error;
 
 /// Where an experiment is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Phase {
     /// Moving from wherever the rig is to the start configuration.
@@ -204,7 +206,7 @@ pub struct TickRecord<'a> {
 }
 
 /// One row of a grasp's time series (every sample period).
-#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq, schemars::JsonSchema)]
 pub struct SeriesRow {
     /// Time, s.
     pub time_s: f64,
@@ -225,15 +227,17 @@ pub struct SeriesRow {
 }
 
 /// What the gauge reads at one moment of a probe measurement.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct ProbeReading {
     /// Stage displacement along the push direction from where the point settled, m.
     pub stage_m: f64,
     /// Gauge force (pushing the point along `direction`), N.
     pub force_n: f64,
     /// Where the gauge's tip is, world frame, m.
+    #[schemars(with = "[f64; 2]")]
     pub tip: Point,
     /// Push direction (unit).
+    #[schemars(with = "[f64; 2]")]
     pub direction: Point,
     /// The control point's displacement along `direction` from where it settled, m.
     pub point_displacement_m: f64,
@@ -261,7 +265,7 @@ pub struct Sample<'a> {
 }
 
 /// Something that happened in a run.
-#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, schemars::JsonSchema)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Event {
     /// A new phase began.

@@ -8,7 +8,10 @@ pub mod log;
 pub mod read;
 
 pub use files::{write_atomically, write_csv, write_json, RecordError};
-pub use log::{LogWriteError, RunLogWriter, SCHEMA_VERSION, UNITS};
+pub use log::{
+    JsonChannel, JsonMessage, LogWriteError, OutcomeMsg, RunLogWriter, JSON_CHANNELS,
+    SCHEMA_VERSION, UNITS,
+};
 pub use read::{export_csv, read_log, LogReadError, RunLog};
 
 use flexloop_experiment::grasp::{GraspMetrics, GraspRun};

@@ -1,19 +1,25 @@
-//! Run log v1: one MCAP file per run, the same schema for the model, the simulation and the real
+//! Run log v2: one MCAP file per run, the same schema for the model, the simulation and the real
 //! rig (`docs/run-log.md` describes it). Written as the run goes, in zstd-compressed chunks cut
 //! at least every half second of wall time and every second of the rig's clock, so a run killed
 //! at any point loses at most its last chunk.
 //!
 //! Channels: `/joint_states` and `/joint_commands` as ROS 2 `sensor_msgs/msg/JointState` in CDR
 //! (every control tick); the rest JSON with a JSON Schema: `/rig_state` (sequence number, both
-//! clocks, phase, saturation and fault flags per joint, every tick), `/control_points`,
-//! `/snapshot`, `/grasp`, `/probe` (every sample period, where known), `/events` and
-//! `/outcome`. A metadata record `flexloop` carries the schema version, flexloop's version, the
-//! backend, the clock, the units, the joint names and the whole scene text with its SHA-256.
+//! clocks, phase, saturation and fault flags per joint, the pull or twist set, every tick),
+//! `/control_points`, `/snapshot`, `/grasp`, `/probe` (every sample period, where known),
+//! `/events` and `/outcome`. Each JSON channel's schema is derived (schemars) from the type the
+//! writer serialises on it ([`JsonMessage`]), so the two cannot drift. A metadata record
+//! `flexloop` carries the schema version, flexloop's version, the backend, the clock, the units,
+//! the joint names and the whole scene text with its SHA-256.
 
 use super::cdr::{encode_joint_state, joint_state_schema, JointStateMsg};
-use flexloop_experiment::{Event, Outcome, Recorder, RunInfo, Sample, TickRecord};
+use flexloop_experiment::grasp::{GraspMetrics, PlannedStiffness};
+use flexloop_experiment::TickRecord;
+use flexloop_experiment::{Event, Outcome, ProbeReading, Recorder, RunInfo, Sample, SeriesRow};
 use flexloop_model::mechanism::Point;
-use serde::Serialize;
+use flexloop_rig::Snapshot;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -22,8 +28,10 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 use thiserror::Error;
 
-/// The run log's schema version.
-pub const SCHEMA_VERSION: u32 = 1;
+/// The run log's schema version: 2 since the JSON channels' schemas are derived from the
+/// messages (version 1's hand-written `/rig_state` schema lacked `pull` and `twist`; its messages
+/// are version 2's).
+pub const SCHEMA_VERSION: u32 = 2;
 
 /// The units every number of a run log is in.
 pub const UNITS: &str = "SI: s, m, rad, rad/s, N, N·m";
@@ -42,7 +50,7 @@ pub enum LogWriteError {
 }
 
 /// The per-tick flags of `/rig_state`.
-#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, JsonSchema)]
 pub struct RigStateMsg {
     /// The reading's sequence number.
     pub seq: u64,
@@ -60,6 +68,7 @@ pub struct RigStateMsg {
     pub fault: Vec<Option<flexloop_rig::FaultKind>>,
     /// The pull set on the object for the tick, `[x, y]` N, world frame (absent when none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(with = "Option<[f64; 2]>")]
     pub pull: Option<Point>,
     /// The torque set about the object's axis for the tick, N·m (absent when none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -67,59 +76,152 @@ pub struct RigStateMsg {
 }
 
 /// `/control_points`: every robot's control points, world frame.
-#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, JsonSchema)]
 pub struct ControlPointsMsg {
     /// Time, s.
     pub time: f64,
     /// Ticks since activation.
     pub tick: u64,
     /// Per robot, the control points P1.., m.
+    #[schemars(with = "Vec<Vec<[f64; 2]>>")]
     pub robots: Vec<Vec<Point>>,
 }
 
-/// The channels of a run log: topic, message encoding, schema name, schema encoding, schema.
-struct ChannelSpec {
-    topic: &'static str,
-    schema_name: &'static str,
-    json_schema: &'static str,
+/// `/outcome`: how the run ended, tagged by `kind`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, JsonSchema)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum OutcomeMsg {
+    /// A grasp.
+    Grasp {
+        /// Its metrics (`null` on a rig without an observer).
+        metrics: Option<GraspMetrics>,
+        /// The plan's stiffness targets and planned values.
+        planned_stiffness: Vec<PlannedStiffness>,
+        /// When it ended, s.
+        time_s: f64,
+    },
+    /// A probe measurement.
+    Probe {
+        /// The stiffness the gauge measured, N/m.
+        measured_stiffness: f64,
+        /// The model's, N/m, where known.
+        analytic_stiffness: Option<f64>,
+        /// Whether the push stayed within the encoders' resolution.
+        beyond_resolution: bool,
+        /// Whether a servo reached its torque limit.
+        torque_saturated: bool,
+        /// `[displacement m, force N]` per sample.
+        samples: Vec<[f64; 2]>,
+    },
+    /// A learning trial.
+    Trial {
+        /// The trial, from 0.
+        trial: usize,
+        /// Its largest tracking error, m.
+        max_error_m: f64,
+        /// The error at each trajectory point, `[x, y]` m.
+        #[schemars(with = "Vec<[f64; 2]>")]
+        errors: Vec<Point>,
+    },
 }
 
-const JSON_CHANNELS: [ChannelSpec; 7] = [
-    ChannelSpec {
-        topic: "/rig_state",
-        schema_name: "flexloop.RigState",
-        json_schema: r#"{"type":"object","properties":{"seq":{"type":"integer"},"tick":{"type":"integer"},"host_time":{"type":"number"},"rig_time":{"type":"number"},"phase":{"type":"string"},"saturated":{"type":"array","items":{"type":"boolean"}},"fault":{"type":"array","items":{"type":["string","null"]}}}}"#,
-    },
-    ChannelSpec {
-        topic: "/control_points",
-        schema_name: "flexloop.ControlPoints",
-        json_schema: r#"{"type":"object","properties":{"time":{"type":"number"},"tick":{"type":"integer"},"robots":{"type":"array","items":{"type":"array","items":{"type":"array","items":{"type":"number"}}}}}}"#,
-    },
-    ChannelSpec {
-        topic: "/snapshot",
-        schema_name: "flexloop.Snapshot",
-        json_schema: r#"{"type":"object","properties":{"time":{"type":"number"},"step":{"type":"integer"},"robots":{"type":"array"},"objects":{"type":"array"},"contacts":{"type":"array"}}}"#,
-    },
-    ChannelSpec {
-        topic: "/grasp",
-        schema_name: "flexloop.GraspSample",
-        json_schema: r#"{"type":"object","properties":{"time_s":{"type":"number"},"phase":{"type":"string"},"pull_n":{"type":"number"},"object_x_m":{"type":"number"},"object_y_m":{"type":"number"},"slip_m":{"type":"number"},"lower_contact_n":{"type":"number"},"upper_contact_n":{"type":"number"}}}"#,
-    },
-    ChannelSpec {
-        topic: "/probe",
-        schema_name: "flexloop.ProbeReading",
-        json_schema: r#"{"type":"object","properties":{"stage_m":{"type":"number"},"force_n":{"type":"number"},"tip":{"type":"array","items":{"type":"number"}},"direction":{"type":"array","items":{"type":"number"}},"point_displacement_m":{"type":"number"}}}"#,
-    },
-    ChannelSpec {
-        topic: "/events",
-        schema_name: "flexloop.Event",
-        json_schema: r#"{"type":"object","properties":{"kind":{"type":"string"},"time":{"type":"number"}}}"#,
-    },
-    ChannelSpec {
-        topic: "/outcome",
-        schema_name: "flexloop.Outcome",
-        json_schema: r#"{"type":"object","properties":{"kind":{"type":"string"}}}"#,
-    },
+impl OutcomeMsg {
+    /// The message of an experiment's outcome.
+    pub fn of(outcome: &Outcome<'_>) -> OutcomeMsg {
+        match outcome {
+            Outcome::Grasp(r) => OutcomeMsg::Grasp {
+                metrics: r.metrics.clone(),
+                planned_stiffness: r.planned_stiffness.clone(),
+                time_s: r.time_s,
+            },
+            Outcome::Probe(m) => OutcomeMsg::Probe {
+                measured_stiffness: m.measured_stiffness,
+                analytic_stiffness: m.analytic_stiffness,
+                beyond_resolution: m.beyond_resolution,
+                torque_saturated: m.torque_saturated,
+                samples: m.samples.iter().map(|&(d, f)| [d, f]).collect(),
+            },
+            Outcome::Trial(t) => OutcomeMsg::Trial {
+                trial: t.trial,
+                max_error_m: t.max_error,
+                errors: t.errors.clone(),
+            },
+        }
+    }
+}
+
+/// A message of a JSON channel: the type fixes the channel it is written on, and the channel's
+/// schema is derived from the type.
+pub trait JsonMessage: Serialize + JsonSchema {
+    /// The channel's topic.
+    const TOPIC: &'static str;
+    /// The name of its schema record.
+    const SCHEMA_NAME: &'static str;
+}
+
+macro_rules! json_message {
+    ($($t:ty => $topic:literal, $name:literal;)*) => {
+        $(impl JsonMessage for $t {
+            const TOPIC: &'static str = $topic;
+            const SCHEMA_NAME: &'static str = $name;
+        })*
+    };
+}
+
+json_message! {
+    RigStateMsg => "/rig_state", "flexloop.RigState";
+    ControlPointsMsg => "/control_points", "flexloop.ControlPoints";
+    Snapshot => "/snapshot", "flexloop.Snapshot";
+    SeriesRow => "/grasp", "flexloop.GraspSample";
+    ProbeReading => "/probe", "flexloop.ProbeReading";
+    Event => "/events", "flexloop.Event";
+    OutcomeMsg => "/outcome", "flexloop.Outcome";
+}
+
+/// A JSON channel of the run log: its topic, its schema record's name and its JSON Schema.
+#[derive(Debug, Clone, Copy)]
+pub struct JsonChannel {
+    /// The topic.
+    pub topic: &'static str,
+    /// The schema record's name.
+    pub schema_name: &'static str,
+    schema: fn() -> schemars::Schema,
+}
+
+impl JsonChannel {
+    /// The channel of message type `T`.
+    const fn of<T: JsonMessage>() -> JsonChannel {
+        JsonChannel {
+            topic: T::TOPIC,
+            schema_name: T::SCHEMA_NAME,
+            schema: serialised_schema::<T>,
+        }
+    }
+
+    /// Its JSON Schema (draft 2020-12), derived from the message type.
+    pub fn schema(&self) -> schemars::Schema {
+        (self.schema)()
+    }
+}
+
+/// `T`'s JSON Schema (draft 2020-12) as `T` is serialised (not as it would be read back, which
+/// may default what the writer always writes).
+fn serialised_schema<T: JsonSchema>() -> schemars::Schema {
+    schemars::generate::SchemaSettings::draft2020_12()
+        .for_serialize()
+        .into_generator()
+        .into_root_schema_for::<T>()
+}
+
+/// Every JSON channel of a run log, in the order they are declared.
+pub const JSON_CHANNELS: [JsonChannel; 7] = [
+    JsonChannel::of::<RigStateMsg>(),
+    JsonChannel::of::<ControlPointsMsg>(),
+    JsonChannel::of::<Snapshot>(),
+    JsonChannel::of::<SeriesRow>(),
+    JsonChannel::of::<ProbeReading>(),
+    JsonChannel::of::<Event>(),
+    JsonChannel::of::<OutcomeMsg>(),
 ];
 
 /// Seconds to MCAP nanoseconds.
@@ -228,10 +330,11 @@ impl RunLogWriter {
         self.with_writer(|w| w.write_to_known_channel(&header, data));
     }
 
-    fn write_json<T: Serialize>(&mut self, topic: &'static str, time: f64, value: &T) {
+    /// Writes `value` on its type's channel, with the rig's time `rig_time` as publish time.
+    fn write_json<T: JsonMessage>(&mut self, host_time: f64, rig_time: f64, value: &T) {
         match serde_json::to_vec(value) {
-            Ok(bytes) => self.write(topic, time, time, &bytes),
-            Err(e) => self.fail(format!("cannot encode a {topic} message: {e}")),
+            Ok(bytes) => self.write(T::TOPIC, host_time, rig_time, &bytes),
+            Err(e) => self.fail(format!("cannot encode a {} message: {e}", T::TOPIC)),
         }
     }
 
@@ -293,7 +396,8 @@ impl Recorder for RunLogWriter {
                 ids.push((topic, w.add_channel(js, topic, "cdr", &BTreeMap::new())?));
             }
             for c in &JSON_CHANNELS {
-                let s = w.add_schema(c.schema_name, "jsonschema", c.json_schema.as_bytes())?;
+                let schema = serde_json::to_vec(&c.schema()).expect("a schema is plain JSON");
+                let s = w.add_schema(c.schema_name, "jsonschema", &schema)?;
                 ids.push((
                     c.topic,
                     w.add_channel(s, c.topic, "json", &BTreeMap::new())?,
@@ -348,33 +452,27 @@ impl Recorder for RunLogWriter {
             pull: t.pull,
             twist: t.twist,
         };
-        match serde_json::to_vec(&flags) {
-            Ok(bytes) => self.write("/rig_state", s.host_time, s.rig_time, &bytes),
-            Err(e) => self.fail(format!("cannot encode /rig_state: {e}")),
-        }
+        self.write_json(s.host_time, s.rig_time, &flags);
         self.maybe_flush(s.host_time);
     }
 
     fn sample(&mut self, s: &Sample<'_>) {
         if !s.control_points.is_empty() {
-            self.write_json(
-                "/control_points",
-                s.time,
-                &ControlPointsMsg {
-                    time: s.time,
-                    tick: s.tick,
-                    robots: s.control_points.to_vec(),
-                },
-            );
+            let points = ControlPointsMsg {
+                time: s.time,
+                tick: s.tick,
+                robots: s.control_points.to_vec(),
+            };
+            self.write_json(s.time, s.time, &points);
         }
         if let Some(snapshot) = s.snapshot {
-            self.write_json("/snapshot", s.time, snapshot);
+            self.write_json(s.time, s.time, snapshot);
         }
         if let Some(row) = s.grasp {
-            self.write_json("/grasp", s.time, row);
+            self.write_json(s.time, s.time, row);
         }
         if let Some(p) = s.probe {
-            self.write_json("/probe", s.time, p);
+            self.write_json(s.time, s.time, p);
         }
     }
 
@@ -386,7 +484,7 @@ impl Recorder for RunLogWriter {
             | Event::Skipped { time, .. }
             | Event::Failed { time, .. } => *time,
         };
-        self.write_json("/events", time, e);
+        self.write_json(time, time, e);
         // A failure is the last thing a run says: it reaches the disk at once.
         if matches!(e, Event::Failed { .. }) {
             self.with_writer(|w| w.flush());
@@ -394,56 +492,11 @@ impl Recorder for RunLogWriter {
     }
 
     fn finish(&mut self, outcome: &Outcome<'_>) {
-        #[derive(Serialize)]
-        #[serde(tag = "kind", rename_all = "snake_case")]
-        enum OutcomeMsg<'a> {
-            Grasp {
-                metrics: Option<&'a flexloop_experiment::grasp::GraspMetrics>,
-                planned_stiffness: &'a [flexloop_experiment::grasp::PlannedStiffness],
-                time_s: f64,
-            },
-            Probe {
-                measured_stiffness: f64,
-                analytic_stiffness: Option<f64>,
-                beyond_resolution: bool,
-                torque_saturated: bool,
-                samples: Vec<[f64; 2]>,
-            },
-            Trial {
-                trial: usize,
-                max_error_m: f64,
-                errors: Vec<Point>,
-            },
-        }
-        let (time, msg) = match outcome {
-            Outcome::Grasp(r) => (
-                r.time_s,
-                OutcomeMsg::Grasp {
-                    metrics: r.metrics.as_ref(),
-                    planned_stiffness: &r.planned_stiffness,
-                    time_s: r.time_s,
-                },
-            ),
-            Outcome::Probe(m) => (
-                self.last_time,
-                OutcomeMsg::Probe {
-                    measured_stiffness: m.measured_stiffness,
-                    analytic_stiffness: m.analytic_stiffness,
-                    beyond_resolution: m.beyond_resolution,
-                    torque_saturated: m.torque_saturated,
-                    samples: m.samples.iter().map(|&(d, f)| [d, f]).collect(),
-                },
-            ),
-            Outcome::Trial(t) => (
-                self.last_time,
-                OutcomeMsg::Trial {
-                    trial: t.trial,
-                    max_error_m: t.max_error,
-                    errors: t.errors.clone(),
-                },
-            ),
+        let time = match outcome {
+            Outcome::Grasp(r) => r.time_s,
+            Outcome::Probe(_) | Outcome::Trial(_) => self.last_time,
         };
-        self.write_json("/outcome", time, &msg);
+        self.write_json(time, time, &OutcomeMsg::of(outcome));
         self.with_writer(|w| w.flush());
     }
 }

@@ -37,8 +37,8 @@ pub enum LogReadError {
         /// The file.
         path: PathBuf,
     },
-    /// Another schema version.
-    #[error("{path}: run log schema version {found}, but this flexloop reads version {SCHEMA_VERSION}; convert it or use the flexloop that wrote it")]
+    /// A schema version this reader does not read.
+    #[error("{path}: run log schema version {found}, but this flexloop reads versions {OLDEST_READ_VERSION} to {SCHEMA_VERSION}; convert it or use the flexloop that wrote it")]
     Version {
         /// The file.
         path: PathBuf,
@@ -66,6 +66,10 @@ pub enum LogReadError {
         reason: String,
     },
 }
+
+/// The oldest schema version the reader reads: version 1's messages are version 2's (only its
+/// schema records differ, hand-written and without `/rig_state`'s `pull` and `twist`).
+pub const OLDEST_READ_VERSION: u32 = 1;
 
 /// A joint-state or command message with its two times.
 #[derive(Debug, Clone, PartialEq)]
@@ -204,7 +208,10 @@ pub fn read_log(path: &Path) -> Result<RunLog, LogReadError> {
             path: path.to_path_buf(),
         });
     };
-    if version != &SCHEMA_VERSION.to_string() {
+    let readable = version
+        .parse::<u32>()
+        .is_ok_and(|v| (OLDEST_READ_VERSION..=SCHEMA_VERSION).contains(&v));
+    if !readable {
         return Err(LogReadError::Version {
             path: path.to_path_buf(),
             found: version.clone(),

@@ -231,7 +231,7 @@ impl std::fmt::Display for LimitKind {
 }
 
 /// A sensor a rig may have.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum SensorKind {
     /// A tracker of the control points' positions.

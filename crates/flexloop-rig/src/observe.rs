@@ -3,21 +3,24 @@
 //! angles, the internal force, and snapshots of the whole scene as plain geometry for pictures.
 
 use flexloop_model::mechanism::{Placement, Point};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// One link–object contact: where, and the force on the object.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct ContactForce {
     /// The robot whose link touches, 0-based.
     pub robot: usize,
     /// Contact point, world frame, m.
+    #[schemars(with = "[f64; 2]")]
     pub position: Point,
     /// Force on the object, world frame, N.
+    #[schemars(with = "[f64; 2]")]
     pub force: Point,
 }
 
 /// Contact of one control point's link with the object.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, JsonSchema)]
 pub struct PointContact {
     /// Robot, from 0 (lower).
     pub robot: usize,
@@ -30,20 +33,25 @@ pub struct PointContact {
 }
 
 /// One robot as geometry, world frame.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct RobotSnapshot {
     /// Its name (`lower`, `upper`, `robot0`, ..).
     pub name: String,
     /// Where its mechanism frame sits.
     #[serde(with = "placement_serde")]
+    #[schemars(with = "placement_serde::Plain")]
     pub placement: Placement,
     /// The left actuator chain's joints from the ground pivot to the tip, m.
+    #[schemars(with = "Vec<[f64; 2]>")]
     pub left_chain: Vec<Point>,
     /// The right actuator chain's joints, m.
+    #[schemars(with = "Vec<[f64; 2]>")]
     pub right_chain: Vec<Point>,
     /// The spring part's elastic joints J1 .. JNe, m.
+    #[schemars(with = "Vec<[f64; 2]>")]
     pub spring_part: Vec<Point>,
     /// The control points P1 .., m.
+    #[schemars(with = "Vec<[f64; 2]>")]
     pub control_points: Vec<Point>,
     /// The servo targets, rad.
     pub targets: Vec<f64>,
@@ -52,20 +60,22 @@ pub struct RobotSnapshot {
     /// The elastic angles θE1..θENe, rad.
     pub elastic_angles: Vec<f64>,
     /// The internal force λ in the robot's frame, N.
+    #[schemars(with = "[f64; 2]")]
     pub internal_force: Point,
 }
 
 /// An object as outlines, world frame (a sponge: one outline per lattice cell).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct ObjectSnapshot {
     /// Its name (`octagon`, `sponge`, ..).
     pub name: String,
     /// Closed outlines, m.
+    #[schemars(with = "Vec<Vec<[f64; 2]>>")]
     pub outlines: Vec<Vec<Point>>,
 }
 
 /// The whole scene at one moment, as plain geometry: what pictures and viewers draw.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Snapshot {
     /// Time, s.
     pub time: f64,
@@ -83,8 +93,10 @@ mod placement_serde {
     use flexloop_model::mechanism::{Placement, Point};
     use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-    #[derive(Serialize, Deserialize)]
-    struct Plain {
+    /// A placement as the log writes it: `origin` `[x, y]` m, `angle` rad.
+    #[derive(Serialize, Deserialize, schemars::JsonSchema)]
+    #[schemars(rename = "Placement")]
+    pub struct Plain {
         origin: [f64; 2],
         angle: f64,
     }
