@@ -83,13 +83,15 @@ fn runs_are_identical_across_repeats_and_job_counts() {
 fn temp_dir(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("flexloop-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(d.join("scenes")).unwrap();
+    std::fs::create_dir_all(d.join("scenes/mechanisms")).unwrap();
     std::fs::create_dir_all(d.join("assets")).unwrap();
-    std::fs::copy(
-        crate_path("assets/materials.toml"),
-        d.join("assets/materials.toml"),
-    )
-    .unwrap();
+    // The files the scenes name, at the same places relative to them.
+    for part in [
+        "assets/materials.toml",
+        "scenes/mechanisms/prototype-10r.toml",
+    ] {
+        std::fs::copy(crate_path(part), d.join(part)).unwrap();
+    }
     d
 }
 
@@ -426,13 +428,13 @@ fn the_disturbance_study_keeps_coulomb_and_heads_the_report() {
     // The octagon scenes under the study's four disturbances: the tangential row is the scene's
     // own regression run (the same margin), every run that slid stays within Coulomb's bound
     // where it started to slide, and the report opens with the paper's-finding table.
-    use flexloop_regress::study::{disturbance_study, orderings, Disturbance};
+    use flexloop_regress::study::{disturbance_study, orderings, StudyCase};
     let files: Vec<PathBuf> = ["grasp-octagon-i", "grasp-octagon-ii"]
         .iter()
         .map(|n| crate_path(&format!("scenes/{n}.toml")))
         .collect();
     let rows = disturbance_study(&files, 2);
-    assert_eq!(rows.len(), 2 * Disturbance::ALL.len());
+    assert_eq!(rows.len(), 2 * StudyCase::ALL.len());
     let summary = run_suite(&files, None, 2, None, &|_| {}).unwrap();
     for r in &rows {
         let m = r
@@ -447,19 +449,19 @@ fn the_disturbance_study_keeps_coulomb_and_heads_the_report() {
                 r.disturbance
             );
         }
-        if r.disturbance == Disturbance::Tangential.label() {
+        if r.disturbance == StudyCase::Tangential.label() {
             assert_eq!(m.grasp_margin_n, margin(&summary, &r.scene), "{}", r.scene);
         }
     }
     let order = orderings(&rows);
-    assert_eq!(order.len(), Disturbance::ALL.len());
+    assert_eq!(order.len(), StudyCase::ALL.len());
     assert!(order
         .iter()
         .all(|o| o.margins.len() == 2 && o.paper == flexloop_regress::Distribution::Ii));
     // The tie band is half a tick's pull growth of the scenes' (shared) pull rate and control
     // rate.
     let scene = flexloop_scene::load(&files[0]).unwrap();
-    let tick_growth = scene.grasp.unwrap().pull_rate / scene.control_rate;
+    let tick_growth = scene.grasp.unwrap().load_rate / scene.control_rate;
     assert!(order.iter().all(|o| o.tie_band_n == 0.5 * tick_growth));
     let html =
         flexloop_regress::report::report_html_with_studies(&summary, Some((&rows, &order)), None);

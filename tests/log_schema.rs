@@ -13,6 +13,8 @@
 mod common;
 
 use common::{crate_path, flexloop};
+use flexloop_model::mechanism::Point;
+use flexloop_scene::Disturbance;
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -28,25 +30,27 @@ fn path(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-/// A simulated octagon grasp logged to `dir` under `name`, with the scene's grasp changed by
-/// `disturb`.
-fn grasp_log(
-    dir: &Path,
-    name: &str,
-    disturb: impl Fn(&flexloop_scene::GraspSpec) -> flexloop_scene::GraspSpec,
-) -> PathBuf {
+/// A simulated octagon grasp under `disturbance`, logged to `dir` under `name`.
+fn grasp_log(dir: &Path, name: &str, disturbance: Disturbance) -> PathBuf {
     let mut scene = flexloop_scene::load(crate_path("scenes/grasp-octagon-ii.toml")).unwrap();
     scene.name = name.into();
-    let grasp = disturb(scene.grasp.as_ref().unwrap());
+    let mut grasp = scene.grasp.clone().unwrap();
+    grasp.disturbance = disturbance;
     flexloop_run::run_recorded(&scene, &grasp, Some(dir), None).unwrap();
     dir.join(format!("{name}.mcap"))
 }
 
 /// The logs checked: every JSON channel has messages in one of them.
 fn logs(dir: &Path) -> Vec<PathBuf> {
-    use flexloop_regress::study::Disturbance;
-    let pulled = grasp_log(dir, "pulled", |g| Disturbance::Tangential.apply(g));
-    let twisted = grasp_log(dir, "twisted", |g| Disturbance::Twist.apply(g));
+    let along_the_pads = Point::new(1.0, 0.0);
+    let pulled = grasp_log(
+        dir,
+        "pulled",
+        Disturbance::Pull {
+            direction: along_the_pads,
+        },
+    );
+    let twisted = grasp_log(dir, "twisted", Disturbance::Twist);
     let scene = crate_path("scenes/paper-10r.toml");
     let probe = [
         "probe",

@@ -11,13 +11,15 @@ use toml::Spanned;
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SceneFile {
-    /// `[scene]`: name and description.
-    pub scene: SceneInfo,
-    /// `[mechanism]`: the elastic closed-loop robot.
-    pub mechanism: MechanismSpec,
-    /// `[actuators]`: motor, gear and encoder data (defaults: the paper's prototype).
+    /// `[scene]`: name, description and the shared mechanism file it uses.
+    pub scene: Spanned<SceneInfo>,
+    /// `[mechanism]`: the elastic closed-loop robot, when the scene defines it itself.
     #[serde(default)]
-    pub actuators: ActuatorSpec,
+    pub mechanism: Option<Spanned<MechanismSpec>>,
+    /// `[actuators]`: motor, gear and encoder data, when the scene defines its mechanism itself
+    /// (absent: the paper's prototype).
+    #[serde(default)]
+    pub actuators: Option<Spanned<ActuatorSpec>>,
     /// `[control]`: planner limits and named stiffness distributions.
     #[serde(default)]
     pub control: ControlSpec,
@@ -32,19 +34,30 @@ pub struct SceneFile {
     pub objects: Vec<ObjectSpec>,
     /// `[grasp]`: a two-robot grasp with its protocol.
     #[serde(default)]
-    pub grasp: Option<GraspSpecFile>,
+    pub grasp: Option<Spanned<GraspSpecFile>>,
     /// `[expect]`: what a regression run must measure.
     #[serde(default)]
     pub expect: Option<toml::Table>,
+}
+
+/// A shared mechanism file: a mechanism with its drive, written as a scene writes them inline.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MechanismFile {
+    /// `[mechanism]`: the elastic closed-loop robot.
+    pub mechanism: MechanismSpec,
+    /// `[actuators]`: motor, gear and encoder data (defaults: the paper's prototype).
+    #[serde(default)]
+    pub actuators: ActuatorSpec,
 }
 
 /// `[grasp]`.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GraspSpecFile {
-    /// The materials file, relative to the scene file.
-    #[serde(default = "default_materials")]
-    pub materials: String,
+    /// The materials file, relative to the scene file's folder (absent: [`DEFAULT_MATERIALS`]).
+    #[serde(default)]
+    pub materials: Option<Spanned<String>>,
     /// `sponge-cube` or `octagon`.
     pub object: Spanned<String>,
     /// A material of the materials file.
@@ -75,24 +88,32 @@ pub struct GraspSpecFile {
     pub approach: NonNegative,
     /// Duration of closing, s.
     pub close_time: Positive,
-    /// Duration of holding before the pull, s.
+    /// Duration of holding before the disturbance, s.
     pub hold_time: Positive,
-    /// Direction of the pull on the object.
-    pub pull_direction: [Finite; 2],
-    /// Ramp rate of the pull force, N/s.
+    /// How the held object is disturbed: `pull` (the default), `shake` or `twist` (the
+    /// `Disturbance` of the validated scene).
+    #[serde(default)]
+    pub disturbance: Option<Spanned<String>>,
+    /// Direction of a pull or a shake on the object (a twist has none).
+    #[serde(default)]
+    pub pull_direction: Option<Spanned<[Finite; 2]>>,
+    /// Ramp rate of the disturbance's load, N/s: the pull's force, the shake's amplitude, the
+    /// twist's torque over the object's half-height.
     pub pull_rate: Positive,
-    /// Largest pull force, N.
+    /// Largest load, N.
     pub pull_max: Positive,
     /// Slip (relative to the pads) that ends the grasp, m.
     pub slip_distance: Positive,
-    /// A shake instead of a steady pull: the pull oscillates at this frequency, Hz, its
-    /// amplitude ramping at `pull_rate` (0, the default: a steady pull).
+    /// A shake's frequency, Hz (only with `disturbance = "shake"`, which needs it).
     #[serde(default)]
-    pub pull_shake_hz: NonNegative,
-    /// A twist instead of a pull: a torque about the object's axis of the pull force times
-    /// the object's half-height toward the robots (false, the default: a pull).
+    pub shake_hz: Option<Spanned<Positive>>,
+    /// Retired: a shake is now `disturbance = "shake"` with `shake_hz`; refused with that
+    /// spelling.
     #[serde(default)]
-    pub pull_twist: bool,
+    pub pull_shake_hz: Option<Spanned<toml::Value>>,
+    /// Retired: a twist is now `disturbance = "twist"`; refused with that spelling.
+    #[serde(default)]
+    pub pull_twist: Option<Spanned<toml::Value>>,
     /// How far above the centre control point's planned height the rest of the spring part may
     /// rise, m (0.003).
     #[serde(default = "default_ceiling_offset")]
@@ -105,7 +126,10 @@ pub struct GraspSpecFile {
     /// Time at the start configuration before closing, s (0.3).
     #[serde(default = "default_settle_time")]
     pub settle_time: NonNegative,
-    /// Time the pull stays at its maximum before the margin counts as capped, s (0.5).
+    /// Speed of the approach to the start, a share of the slowest joint's speed limit (0.1).
+    #[serde(default = "default_approach_speed_share")]
+    pub approach_speed_share: ShareOfLimit,
+    /// Time the load stays at its maximum before the margin counts as capped, s (0.5).
     #[serde(default = "default_overshoot_time")]
     pub overshoot_time: NonNegative,
     /// Period of the recorded series and snapshots, s (0.01).
@@ -128,6 +152,9 @@ fn default_ceiling_offset() -> NonNegative {
 fn default_settle_time() -> NonNegative {
     NonNegative(0.3)
 }
+fn default_approach_speed_share() -> ShareOfLimit {
+    ShareOfLimit(0.1)
+}
 fn default_overshoot_time() -> NonNegative {
     NonNegative(0.5)
 }
@@ -144,9 +171,9 @@ fn default_sponge_damping() -> NonNegative {
     NonNegative(0.3)
 }
 
-fn default_materials() -> String {
-    "../assets/materials.toml".into()
-}
+/// The materials file a `[grasp]` without a `materials` key reads, relative to the scene file's
+/// folder: the bundled materials, seen from `scenes/`.
+pub const DEFAULT_MATERIALS: &str = "../assets/materials.toml";
 
 fn default_setting() -> Spanned<String> {
     Spanned::new(0..0, "table".into())
@@ -353,6 +380,10 @@ pub struct SceneInfo {
     /// Free text.
     #[serde(default)]
     pub description: String,
+    /// A shared mechanism file holding the scene's `[mechanism]` and `[actuators]`, relative
+    /// to the scene file's folder; absent when the scene defines them itself.
+    #[serde(default)]
+    pub mechanism: Option<Spanned<String>>,
 }
 
 /// `[mechanism]`.
