@@ -9,7 +9,7 @@ mod common;
 
 use common::{crate_path, flexloop};
 use flexloop_log::compare::{compare, read_bag, signals, CompareError, Trace};
-use flexloop_log::{read_log, RunLogWriter};
+use flexloop_log::{read_log, OutcomeMsg, RunLogWriter};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -65,8 +65,10 @@ fn replay_is_the_run(scene: &Path, stem: &str, dir: &Path) {
         assert_eq!(x.log_time.to_bits(), y.log_time.to_bits());
     }
     assert_eq!(a.control_points, b.control_points);
-    assert_eq!(a.meta("backend"), Some("sim"));
-    assert_eq!(b.meta("kind"), Some("replay"));
+    let (ma, mb) = (a.metadata.as_ref().unwrap(), b.metadata.as_ref().unwrap());
+    assert_eq!(ma.backend, flexloop_rig::Backend::Sim);
+    assert_eq!(mb.kind, flexloop_experiment::RunKind::Replay);
+    assert_eq!(mb.control_period_s, ma.control_period_s);
 }
 
 #[test]
@@ -536,11 +538,19 @@ fn a_probe_runs_log_carries_the_stiffness_it_measured() {
     let measured: serde_json::Value = serde_json::from_str(&out).unwrap();
     let log = dir.join("paper-10r-probe-P3.mcap");
     let l = read_log(&log).unwrap();
-    assert_eq!(l.meta("kind"), Some("probe"));
+    let meta = l.metadata.as_ref().unwrap();
+    assert_eq!(meta.kind, flexloop_experiment::RunKind::Probe);
+    assert_eq!(meta.schema_version, flexloop_log::SCHEMA_VERSION);
     assert!(!l.probe.is_empty());
+    let Some(OutcomeMsg::Probe {
+        measured_stiffness, ..
+    }) = l.outcome
+    else {
+        panic!("a probe's outcome: {:?}", l.outcome)
+    };
     assert_eq!(
-        l.outcome.as_ref().unwrap()["measured_stiffness"],
-        measured["measured_stiffness"]
+        Some(measured_stiffness),
+        measured["measured_stiffness"].as_f64()
     );
     let (code, out, err) = flexloop(&["compare", path(&log), path(&log)]);
     assert_eq!(code, 0, "{err}");

@@ -1,14 +1,16 @@
-//! The run log's JSON channels against the schemas the log carries: real logs (a simulated grasp
+//! The run log's JSON channels against the schemas the log carries. Real logs (a simulated grasp
 //! pulled along the pads, the same grasp twisted, a simulated probe and a model-rig learning
-//! trial) are read with the `mcap` crate, and every message of every JSON channel is checked
-//! with Python's `jsonschema` (Draft 2020-12; `FLEXLOOP_PYTHON`, which `tests/run` sets) — a
-//! validator independent of the schemars derivation that writes the schemas, and one that leaves
-//! the test build's Rust dependencies as the main build's — against its channel's schema with
-//! every object closed to the properties the schema names: no field the writer emits is missing
-//! from its schema. The other way round,
-//! every property the schema names for what a message is (the variant of a tagged union it
-//! takes, the branch of an optional it fills) is emitted by some message: no field in a schema
-//! that the writer never writes.
+//! trial) are read with the `mcap` crate; each JSON channel's embedded schema must be the one
+//! derived from its message type, and every message of every JSON channel is checked with
+//! Python's `jsonschema` (Draft 2020-12; `FLEXLOOP_PYTHON`, which `tests/run` sets, else
+//! `.venv/bin/python`) — a validator independent of the schemars derivation that writes the
+//! schemas, and one that leaves the test build's Rust dependencies as the main build's —
+//! against its channel's schema with every object closed to the properties the schema names
+//! (`additionalProperties: false`): no field the writer emits is missing from its schema. The
+//! other way round, every property the schema names for what a message is (the variant of a
+//! tagged union it takes, the branch of an optional it fills) is emitted by some message: no
+//! field in a schema that the writer never writes. A version 1 log's messages are valid against
+//! version 2's schemas, and docs/run-log.md names every field.
 
 mod common;
 
@@ -95,17 +97,23 @@ fn logs(dir: &Path) -> Vec<PathBuf> {
     ]
 }
 
-/// The Python that validates: `FLEXLOOP_PYTHON`, with `jsonschema` installed.
+/// The Python that validates: `FLEXLOOP_PYTHON`, else the project's `.venv` (which
+/// `tests/run` makes, with `jsonschema` in it). Neither is a failure that says how to get one.
 fn python() -> String {
-    std::env::var("FLEXLOOP_PYTHON")
+    if let Some(p) = std::env::var("FLEXLOOP_PYTHON")
         .ok()
         .filter(|s| !s.is_empty())
-        .unwrap_or_else(|| {
-            panic!(
-                "FLEXLOOP_PYTHON is not set: run the tests through tests/run, which installs \
-                 Python's jsonschema into .venv, or point FLEXLOOP_PYTHON at a Python that has it"
-            )
-        })
+    {
+        return p;
+    }
+    let venv = crate_path(".venv/bin/python");
+    assert!(
+        venv.exists(),
+        "FLEXLOOP_PYTHON is not set and there is no {}: run the tests through tests/run, which \
+         installs Python's jsonschema into .venv, or point FLEXLOOP_PYTHON at a Python that has it",
+        venv.display()
+    );
+    venv.to_str().unwrap().to_string()
 }
 
 /// Reads `{"schemas": [..], "instances": [[schema index, instance], ..]}` and writes, per
@@ -143,7 +151,7 @@ fn validate(schemas: &[Value], instances: &[(usize, Value)]) -> Vec<Vec<String>>
     writer.join().unwrap().unwrap();
     assert!(
         out.status.success(),
-        "{python} with jsonschema: {}",
+        "{python} could not validate (is jsonschema installed? tests/run installs it): {}",
         String::from_utf8_lossy(&out.stderr)
     );
     serde_json::from_slice(&out.stdout).unwrap()
@@ -260,8 +268,13 @@ fn walk(root: &Value, schema: &Value, value: &Value, at: &str, out: &mut BTreeMa
 
 /// The JSON channels' schemas of `files` (topic, schema; each distinct one once) and every
 /// message of those channels (the index of its channel's schema, the message).
-fn json_messages(files: &[PathBuf]) -> (Vec<(String, Value)>, Vec<(usize, Value)>) {
-    let mut schemas: Vec<(String, Value)> = Vec::new();
+/// A channel's topic and its schema.
+type TopicSchema = (String, Value);
+/// A message and the index of its channel's schema.
+type Instance = (usize, Value);
+
+fn json_messages(files: &[PathBuf]) -> (Vec<TopicSchema>, Vec<Instance>) {
+    let mut schemas: Vec<TopicSchema> = Vec::new();
     let mut messages = Vec::new();
     for file in files {
         let bytes = std::fs::read(file).unwrap();
@@ -276,7 +289,11 @@ fn json_messages(files: &[PathBuf]) -> (Vec<(String, Value)>, Vec<(usize, Value)
         {
             let s = c.schema.as_ref().expect("a JSON channel has a schema");
             assert_eq!(s.encoding, "jsonschema", "{}", c.topic);
-            let entry = (c.topic.clone(), serde_json::from_slice(&s.data).unwrap());
+            let embedded: Value = serde_json::from_slice(&s.data).unwrap();
+            // The schema the log carries is the one derived from the channel's message type.
+            let derived = derived_schema(&c.topic);
+            assert_eq!(embedded, derived, "{}: the embedded schema", c.topic);
+            let entry = (c.topic.clone(), embedded);
             let i = match schemas.iter().position(|x| *x == entry) {
                 Some(i) => i,
                 None => {
@@ -303,6 +320,15 @@ fn json_messages(files: &[PathBuf]) -> (Vec<(String, Value)>, Vec<(usize, Value)
         }
     }
     (schemas, messages)
+}
+
+/// The schema this flexloop derives for `topic`'s message type.
+fn derived_schema(topic: &str) -> Value {
+    let channel = flexloop_log::JSON_CHANNELS
+        .iter()
+        .find(|c| c.topic == topic)
+        .unwrap_or_else(|| panic!("{topic}: not a JSON channel of the run log"));
+    serde_json::to_value(channel.schema()).unwrap()
 }
 
 #[test]
@@ -375,4 +401,120 @@ fn a_field_the_schema_lacks_or_a_missing_field_is_caught() {
     let top = &fields[""];
     let unwritten: Vec<_> = top.declared.difference(&top.emitted).collect();
     assert_eq!(unwritten, ["pull"]);
+}
+
+#[test]
+fn a_version_1_logs_messages_are_valid_against_version_2s_schemas() {
+    // Version 2 changed the schema records only: the messages of a log written before it (its
+    // schemas hand-written) are valid against the derived ones, closed, so the reader reads
+    // both with one set of message types.
+    let file = crate_path("tests/data/run-log-v1-learning-trial.mcap");
+    let bytes = std::fs::read(&file).unwrap();
+    let mut topics: Vec<String> = Vec::new();
+    let mut instances = Vec::new();
+    for message in mcap::MessageStream::new(&bytes).unwrap() {
+        let message = message.unwrap();
+        if message.channel.message_encoding != "json" {
+            continue;
+        }
+        let topic = &message.channel.topic;
+        let i = match topics.iter().position(|t| t == topic) {
+            Some(i) => i,
+            None => {
+                topics.push(topic.clone());
+                topics.len() - 1
+            }
+        };
+        instances.push((i, serde_json::from_slice(&message.data).unwrap()));
+    }
+    let schemas: Vec<Value> = topics.iter().map(|t| closed(derived_schema(t))).collect();
+    let errors = validate(&schemas, &instances);
+    for ((i, value), errors) in instances.iter().zip(&errors) {
+        assert!(errors.is_empty(), "{}: {errors:?}\n{value}", topics[*i]);
+    }
+    let mut sorted = topics.clone();
+    sorted.sort();
+    assert_eq!(
+        sorted,
+        ["/control_points", "/events", "/outcome", "/rig_state"],
+        "the version 1 log's JSON channels with messages"
+    );
+    println!(
+        "{} version 1 messages valid against version 2's schemas",
+        instances.len()
+    );
+}
+
+/// Every property name in `schema`, its `$defs` included.
+fn property_names(schema: &Value, out: &mut BTreeSet<String>) {
+    match schema {
+        Value::Object(map) => {
+            if let Some(Value::Object(props)) = map.get("properties") {
+                out.extend(props.keys().cloned());
+            }
+            map.values().for_each(|v| property_names(v, out));
+        }
+        Value::Array(items) => items.iter().for_each(|v| property_names(v, out)),
+        _ => {}
+    }
+}
+
+#[test]
+fn the_run_log_document_names_every_field_of_every_json_channel() {
+    // docs/run-log.md has a section per channel (`#### `/topic``); each field of the channel's
+    // derived schema appears in it as `field`.
+    let doc = std::fs::read_to_string(crate_path("docs/run-log.md")).unwrap();
+    for c in &flexloop_log::JSON_CHANNELS {
+        let heading = format!("#### `{}`", c.topic);
+        let at = doc
+            .find(&heading)
+            .unwrap_or_else(|| panic!("docs/run-log.md has no section {heading}"));
+        let rest = &doc[at + heading.len()..];
+        let section = &rest[..rest.find("\n#").unwrap_or(rest.len())];
+        let mut names = BTreeSet::new();
+        property_names(&derived_schema(c.topic), &mut names);
+        assert!(names.len() >= 3, "{}: {names:?}", c.topic);
+        let missing: Vec<_> = names
+            .iter()
+            .filter(|n| !section.contains(&format!("`{n}`")))
+            .collect();
+        assert!(
+            missing.is_empty(),
+            "docs/run-log.md's {heading} does not name {missing:?}"
+        );
+    }
+}
+
+#[test]
+fn the_fault_kinds_schema_names_what_serde_writes() {
+    // FaultKind comes from the no_std protocol crate without a derived schema; the host states
+    // its names. Every fault kind serialises to a name of the schema, and each name once.
+    use flexloop_rig::FaultKindSchema;
+    let written: Vec<Value> = FaultKindSchema::ALL
+        .iter()
+        .map(|f| serde_json::to_value(f).unwrap())
+        .collect();
+    let names: Vec<Value> = FaultKindSchema::ALL
+        .iter()
+        .map(|&f| Value::from(FaultKindSchema::name(f)))
+        .collect();
+    assert_eq!(written, names);
+    let schema = derived_schema("/rig_state");
+    let listed = &schema["$defs"]["FaultKind"]["enum"];
+    assert_eq!(listed, &Value::Array(names.clone()), "{schema}");
+    let unique: BTreeSet<String> = names.iter().map(|n| n.to_string()).collect();
+    assert_eq!(unique.len(), names.len());
+    // And a message carrying each is valid against /rig_state's schema, closed.
+    let msg = |fault: Value| {
+        serde_json::json!({"seq": 1, "tick": 1, "host_time": 0.0, "rig_time": 0.0,
+            "phase": "hold", "saturated": [false], "fault": [fault]})
+    };
+    let mut cases: Vec<(usize, Value)> = names.iter().map(|n| (0, msg(n.clone()))).collect();
+    cases.push((0, msg(Value::Null)));
+    cases.push((0, msg(Value::from("melted"))));
+    let errors = validate(&[closed(schema)], &cases);
+    let valid: Vec<bool> = errors.iter().map(Vec::is_empty).collect();
+    let mut expected = vec![true; names.len() + 1];
+    expected.push(false);
+    assert_eq!(valid, expected, "{errors:?}");
 }

@@ -130,13 +130,21 @@ fn a_grasp_run_logs_every_joint_at_every_control_tick() {
     assert!(close.len() > 1000 && close.first() != close.last());
     // Provenance.
     let text = std::fs::read_to_string(crate_path("scenes/grasp-sponge-i.toml")).unwrap();
-    assert_eq!(log.meta("scene_text"), Some(text.as_str()));
-    assert_eq!(log.meta("backend"), Some("sim"));
-    assert_eq!(log.meta("clock"), Some("simulation"));
-    assert_eq!(log.meta("scene_sha256").map(str::len), Some(64));
+    let meta = log.metadata.as_ref().unwrap();
+    assert_eq!(meta.schema_version, flexloop_log::SCHEMA_VERSION);
+    assert_eq!(meta.scene.text, text);
+    assert_eq!(meta.scene.name, "grasp-sponge-i");
+    assert_eq!(meta.backend, flexloop_rig::Backend::Sim);
+    assert_eq!(meta.clock, flexloop_rig::ClockKind::Simulation);
+    assert_eq!(meta.kind, flexloop_experiment::RunKind::Grasp);
+    assert_eq!(meta.scene.sha256.len(), 64);
+    assert_eq!(meta.joints, log.joints);
+    assert_eq!(meta.joint_limits.len(), log.joints.len());
     // The outcome carries the same metrics as SCENE.json.
-    let outcome = log.outcome.as_ref().unwrap();
-    assert_eq!(outcome["metrics"], summary["metrics"]);
+    let Some(flexloop_log::OutcomeMsg::Grasp { metrics, .. }) = &log.outcome else {
+        panic!("a grasp's outcome: {:?}", log.outcome)
+    };
+    assert_eq!(serde_json::to_value(metrics).unwrap(), summary["metrics"]);
     // The series, a snapshot every 10 ms (80 steps of 0.125 ms).
     assert_eq!(log.grasp.len(), log.snapshots.len());
     assert!(log.grasp.len() >= steps / 80);
@@ -296,6 +304,90 @@ fn write_mcap(path: &Path, meta: &[(&str, &str)]) {
     w.finish().unwrap();
 }
 
+fn write_mcap_owned(path: &Path, meta: &[(String, String)]) {
+    let borrowed: Vec<(&str, &str)> = meta.iter().map(|(k, v)| (k.as_str(), v.as_str())).collect();
+    write_mcap(path, &borrowed);
+}
+
+/// A whole metadata record of this version, as the writer writes one.
+fn full_metadata() -> Vec<(String, String)> {
+    let meta = flexloop_log::RunMetadata {
+        schema_version: flexloop_log::SCHEMA_VERSION,
+        flexloop_version: "0.1.0".into(),
+        kind: flexloop_experiment::RunKind::Grasp,
+        backend: flexloop_rig::Backend::Rig,
+        clock: flexloop_rig::ClockKind::Monotonic,
+        control_period_s: 0.001,
+        joints: vec!["lower/L1".into()],
+        joint_limits: Vec::new(),
+        robots: vec!["lower".into()],
+        main_point: None,
+        scene: flexloop_log::LoggedScene {
+            name: "x".into(),
+            path: "x.toml".into(),
+            sha256: "0".repeat(64),
+            text: "[scene]\nname = \"x\"\n".into(),
+        },
+    };
+    meta.to_record().into_iter().collect()
+}
+
+/// A run log written by flexloop 0.1.0 before version 2 (its `flexloop learn --backend model`,
+/// one trial of 4 points, `--settle 0.05`): version 1's schema records, the same messages.
+const V1_LOG: &str = "tests/data/run-log-v1-learning-trial.mcap";
+
+#[test]
+fn a_version_1_log_reads_with_its_metadata_and_outcome() {
+    let path = crate_path(V1_LOG);
+    // It is a version 1 file: its /rig_state schema is the hand-written one, without `pull`.
+    let bytes = std::fs::read(&path).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let rig_state = summary
+        .channels
+        .values()
+        .find(|c| c.topic == "/rig_state")
+        .unwrap();
+    let schema = String::from_utf8(rig_state.schema.as_ref().unwrap().data.to_vec()).unwrap();
+    assert!(
+        schema.contains("\"saturated\"") && !schema.contains("\"pull\""),
+        "{schema}"
+    );
+
+    let log = read_log(&path).unwrap();
+    assert!(log.truncated.is_none());
+    let meta = log.metadata.as_ref().unwrap();
+    assert_eq!(meta.schema_version, 1);
+    assert_eq!(meta.kind, flexloop_experiment::RunKind::Learning);
+    assert_eq!(meta.backend, flexloop_rig::Backend::Model);
+    assert_eq!(meta.clock, flexloop_rig::ClockKind::Simulation);
+    assert_eq!(meta.control_period_s, 0.00025);
+    assert_eq!(meta.scene.name, "paper-10r");
+    assert_eq!(meta.joints, ["L1", "L2", "R1", "R2"]);
+    assert_eq!(log.joints, meta.joints);
+    assert_eq!(meta.joint_limits.len(), 4);
+    assert_eq!(log.states.len(), 800);
+    assert_eq!(log.rig_state.len(), 800);
+    assert!(!log.control_points.is_empty() && !log.events.is_empty());
+    let Some(flexloop_log::OutcomeMsg::Trial {
+        trial,
+        max_error_m,
+        errors,
+    }) = &log.outcome
+    else {
+        panic!("a learning trial's outcome: {:?}", log.outcome)
+    };
+    assert_eq!(*trial, 0);
+    assert_eq!(errors.len(), 4);
+    assert!(*max_error_m > 0.0 && *max_error_m < 1e-4, "{max_error_m}");
+    // The CLI reads it too.
+    let (code, out, err) = flexloop(&["log", "info", path.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.contains("schema_version     1") && out.contains("kind               learning"),
+        "{out}"
+    );
+}
+
 #[test]
 fn bad_logs_are_refused_with_the_file_and_the_reason() {
     let dir = scratch("bad");
@@ -336,6 +428,56 @@ fn bad_logs_are_refused_with_the_file_and_the_reason() {
         e.to_string().contains(&format!("version {later}"))
             && e.to_string().contains("v-next.mcap"),
         "{e}"
+    );
+
+    let v0 = dir.join("v0.mcap");
+    write_mcap(
+        &v0,
+        &[("schema_version", "0"), ("units", flexloop_log::UNITS)],
+    );
+    assert!(matches!(
+        read_log(&v0).unwrap_err(),
+        LogReadError::Version { .. }
+    ));
+
+    // This version's metadata with one entry missing, then one that does not read.
+    let full = full_metadata();
+    let entries = |skip: &str, replace: Option<(&str, &str)>| -> Vec<(String, String)> {
+        full.iter()
+            .filter(|(k, _)| k != skip)
+            .map(|(k, v)| match replace {
+                Some((rk, rv)) if rk == k => (k.clone(), rv.to_string()),
+                _ => (k.clone(), v.clone()),
+            })
+            .collect()
+    };
+    let no_clock = dir.join("no-clock.mcap");
+    write_mcap_owned(&no_clock, &entries("clock", None));
+    let e = read_log(&no_clock).unwrap_err();
+    assert!(matches!(e, LogReadError::Metadata { .. }), "{e}");
+    assert_eq!(
+        e.to_string(),
+        format!(
+            "{}: the `flexloop` metadata record's `clock` is missing",
+            no_clock.display()
+        )
+    );
+    let bad_backend = dir.join("bad-backend.mcap");
+    write_mcap_owned(&bad_backend, &entries("", Some(("backend", "hardware"))));
+    let e = read_log(&bad_backend).unwrap_err();
+    assert!(
+        e.to_string().contains("bad-backend.mcap")
+            && e.to_string()
+                .contains("`backend` is `hardware`, not one of model, sim, rig"),
+        "{e}"
+    );
+    // And the whole record reads.
+    let whole = dir.join("whole.mcap");
+    write_mcap_owned(&whole, &full);
+    let meta = read_log(&whole).unwrap().metadata.unwrap();
+    assert_eq!(
+        meta.to_record(),
+        full.into_iter().collect::<BTreeMap<_, _>>()
     );
 
     let mm = dir.join("mm.mcap");

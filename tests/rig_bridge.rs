@@ -145,8 +145,9 @@ fn a_grasp_through_the_emulator_completes_with_its_log() {
     assert_eq!(stats.corrupt, 0);
     let log = read_log(&path).unwrap();
     assert!(log.truncated.is_none());
-    assert_eq!(log.meta("backend"), Some("rig"));
-    assert_eq!(log.meta("clock"), Some("monotonic"));
+    let meta = log.metadata.as_ref().unwrap();
+    assert_eq!(meta.backend, flexloop_rig::Backend::Rig);
+    assert_eq!(meta.clock, flexloop_rig::ClockKind::Monotonic);
     assert_eq!(log.states.len() as u64, ticks);
     assert_eq!(log.joints.len(), 8);
     // The tracker's control points arrive with the states.

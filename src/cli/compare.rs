@@ -5,7 +5,7 @@ use super::args;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use flexloop_log::compare::{compare, read_bag, signals, Comparison};
-use flexloop_log::{read_log, RunLog};
+use flexloop_log::{read_log, OutcomeMsg, RunLog};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -194,11 +194,11 @@ pub fn compare_logs(a: &CompareArgs) -> Result<bool> {
             }
         }
         // Probe runs: the stiffness each log measured.
-        let stiffness = |l: &RunLog| {
-            l.outcome
-                .as_ref()
-                .filter(|o| o["kind"] == "probe")
-                .and_then(|o| o["measured_stiffness"].as_f64())
+        let stiffness = |l: &RunLog| match l.outcome {
+            Some(OutcomeMsg::Probe {
+                measured_stiffness, ..
+            }) => Some(measured_stiffness),
+            _ => None,
         };
         if let (Some(ka), Some(kb)) = (stiffness(&la), stiffness(&lb)) {
             println!(

@@ -2,6 +2,7 @@
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
+use flexloop_log::meta::name_of;
 use flexloop_log::{export_csv, read_log, RunLog};
 use std::path::PathBuf;
 
@@ -44,17 +45,19 @@ pub fn run(a: &LogArgs) -> Result<()> {
         LogCommand::Info { log } => {
             let l = read_log(log)?;
             warn_truncated(&l);
-            for key in [
-                "scene_name",
-                "kind",
-                "backend",
-                "clock",
-                "schema_version",
-                "flexloop_version",
-                "control_period_s",
-                "scene_sha256",
-            ] {
-                println!("{key:<18} {}", l.meta(key).unwrap_or("-"));
+            if let Some(m) = &l.metadata {
+                for (key, value) in [
+                    ("scene_name", m.scene.name.clone()),
+                    ("kind", name_of(&m.kind)),
+                    ("backend", m.backend.to_string()),
+                    ("clock", name_of(&m.clock)),
+                    ("schema_version", m.schema_version.to_string()),
+                    ("flexloop_version", m.flexloop_version.clone()),
+                    ("control_period_s", m.control_period_s.to_string()),
+                    ("scene_sha256", m.scene.sha256.clone()),
+                ] {
+                    println!("{key:<18} {value}");
+                }
             }
             println!("{:<18} {}", "joints", l.joints.join(", "));
             let counts = [

@@ -289,6 +289,7 @@ pub enum Event {
         /// The joint.
         joint: String,
         /// The fault.
+        #[schemars(with = "flexloop_rig::FaultKindSchema")]
         fault: flexloop_rig::FaultKind,
     },
     /// A part of the protocol was skipped.

@@ -477,6 +477,5 @@ pub fn read_bag(
         ));
     }
     log.joints = scene_joints.to_vec();
-    log.metadata.insert("backend".into(), "ros2 bag".into());
     Ok(log)
 }

@@ -5,6 +5,7 @@ pub mod cdr;
 pub mod compare;
 mod files;
 pub mod log;
+pub mod meta;
 pub mod read;
 pub mod results;
 
@@ -13,7 +14,8 @@ pub use log::{
     JsonChannel, JsonMessage, LogWriteError, OutcomeMsg, RunLogWriter, JSON_CHANNELS,
     SCHEMA_VERSION, UNITS,
 };
-pub use read::{export_csv, read_log, LogReadError, RunLog};
+pub use meta::{LoggedJoint, LoggedScene, MetadataError, RunMetadata};
+pub use read::{export_csv, read_log, LogReadError, RunLog, OLDEST_READ_VERSION};
 
 use flexloop_experiment::grasp::{GraspMetrics, GraspRun};
 use serde::Serialize;

@@ -13,6 +13,7 @@
 //! the joint names and the whole scene text with its SHA-256.
 
 use super::cdr::{encode_joint_state, joint_state_schema, JointStateMsg};
+use super::meta::{RunMetadata, METADATA_NAME};
 use flexloop_experiment::grasp::{GraspMetrics, PlannedStiffness};
 use flexloop_experiment::TickRecord;
 use flexloop_experiment::{Event, Outcome, ProbeReading, Recorder, RunInfo, Sample, SeriesRow};
@@ -20,7 +21,6 @@ use flexloop_model::mechanism::Point;
 use flexloop_rig::Snapshot;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
@@ -65,6 +65,7 @@ pub struct RigStateMsg {
     /// Per joint: at its torque limit.
     pub saturated: Vec<bool>,
     /// Per joint: a fault, or `null`.
+    #[schemars(with = "Vec<Option<flexloop_rig::FaultKindSchema>>")]
     pub fault: Vec<Option<flexloop_rig::FaultKind>>,
     /// The pull set on the object for the tick, `[x, y]` N, world frame (absent when none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -351,40 +352,12 @@ impl RunLogWriter {
 
 impl Recorder for RunLogWriter {
     fn start(&mut self, info: &RunInfo<'_>) {
-        self.joint_names = info.joints.iter().map(|j| j.name.clone()).collect();
-        let scene = info.scene;
-        let hash = Sha256::digest(scene.text.as_bytes());
-        let hex: String = hash.iter().map(|b| format!("{b:02x}")).collect();
-        fn text<T: Serialize + ?Sized>(v: &T) -> String {
-            serde_json::to_string(v).unwrap_or_default()
-        }
-        let meta: BTreeMap<String, String> = [
-            ("schema_version", SCHEMA_VERSION.to_string()),
-            ("flexloop_version", env!("CARGO_PKG_VERSION").to_string()),
-            ("backend", info.backend.to_string()),
-            ("clock", text(&info.clock).trim_matches('"').to_string()),
-            ("kind", text(&info.kind).trim_matches('"').to_string()),
-            ("units", UNITS.to_string()),
-            ("control_period_s", info.period.to_string()),
-            ("joints", text(&self.joint_names)),
-            ("joint_limits", text(&info.joints)),
-            ("robots", text(&info.robots)),
-            (
-                "main_point",
-                info.main_point
-                    .map_or(String::new(), |p| (p + 1).to_string()),
-            ),
-            ("scene_name", scene.name.clone()),
-            ("scene_path", scene.path.display().to_string()),
-            ("scene_sha256", hex),
-            ("scene_text", scene.text.clone()),
-        ]
-        .into_iter()
-        .map(|(k, v)| (k.to_string(), v))
-        .collect();
+        let meta = RunMetadata::of_run(info);
+        self.joint_names = meta.joints.clone();
+        let meta = meta.to_record();
         self.with_writer(|w| {
             w.write_metadata(&mcap::records::Metadata {
-                name: "flexloop".into(),
+                name: METADATA_NAME.into(),
                 metadata: meta,
             })
         });

@@ -4,7 +4,8 @@
 
 use super::cdr::{decode_joint_state, JointStateMsg};
 use super::files::{write_csv, RecordError};
-use super::log::{ControlPointsMsg, RigStateMsg, SCHEMA_VERSION, UNITS};
+use super::log::{ControlPointsMsg, OutcomeMsg, RigStateMsg, SCHEMA_VERSION, UNITS};
+use super::meta::{MetadataError, RunMetadata, METADATA_NAME};
 use flexloop_experiment::{Event, ProbeReading, SeriesRow};
 use flexloop_rig::Snapshot;
 use serde::Serialize;
@@ -53,6 +54,14 @@ pub enum LogReadError {
         /// The units found.
         found: String,
     },
+    /// A metadata entry that is missing or cannot be read.
+    #[error("{path}: the `flexloop` metadata record's {source}")]
+    Metadata {
+        /// The file.
+        path: PathBuf,
+        /// The entry and what is wrong with it.
+        source: MetadataError,
+    },
     /// A message that cannot be decoded.
     #[error("{path}: channel {topic}, message {index}: {reason}")]
     Message {
@@ -87,9 +96,11 @@ pub struct Stamped<T> {
 pub struct RunLog {
     /// The file.
     pub path: PathBuf,
-    /// The `flexloop` metadata record.
-    pub metadata: BTreeMap<String, String>,
-    /// The joints' names.
+    /// The `flexloop` metadata record; `None` for a ROS 2 bag read as a log
+    /// ([`read_bag`](crate::compare::read_bag)), which has none.
+    pub metadata: Option<RunMetadata>,
+    /// The joints' names, in the order of every joint message (the metadata's, or the scene's
+    /// for a bag).
     pub joints: Vec<String>,
     /// `/joint_states`.
     pub states: Vec<Stamped<JointStateMsg>>,
@@ -107,8 +118,8 @@ pub struct RunLog {
     pub probe: Vec<ProbeReading>,
     /// `/events`.
     pub events: Vec<Event>,
-    /// `/outcome`, as JSON.
-    pub outcome: Option<serde_json::Value>,
+    /// `/outcome`: how the run ended (`None` for a run cut off before it ended).
+    pub outcome: Option<OutcomeMsg>,
     /// Why reading stopped before the file's end, if it did (a run cut off).
     pub truncated: Option<String>,
 }
@@ -118,7 +129,7 @@ impl RunLog {
     pub fn empty(path: &Path) -> Self {
         RunLog {
             path: path.to_path_buf(),
-            metadata: BTreeMap::new(),
+            metadata: None,
             joints: Vec::new(),
             states: Vec::new(),
             commands: Vec::new(),
@@ -131,11 +142,6 @@ impl RunLog {
             outcome: None,
             truncated: None,
         }
-    }
-
-    /// A metadata value.
-    pub fn meta(&self, key: &str) -> Option<&str> {
-        self.metadata.get(key).map(String::as_str)
     }
 }
 
@@ -153,6 +159,7 @@ pub fn read_log(path: &Path) -> Result<RunLog, LogReadError> {
     let records = mcap::read::ChunkFlattener::new_with_options(&buf, options)
         .map_err(|e| not_mcap(e.to_string()))?;
     let mut log = RunLog::empty(path);
+    let mut flexloop_record: Option<BTreeMap<String, String>> = None;
     let mut topics: HashMap<u16, String> = HashMap::new();
     let mut counts: HashMap<u16, usize> = HashMap::new();
     let mut seen_any = false;
@@ -171,7 +178,7 @@ pub fn read_log(path: &Path) -> Result<RunLog, LogReadError> {
         seen_any = true;
         use mcap::records::Record;
         match record {
-            Record::Metadata(m) if m.name == "flexloop" => log.metadata = m.metadata,
+            Record::Metadata(m) if m.name == METADATA_NAME => flexloop_record = Some(m.metadata),
             Record::DataEnd(_) | Record::Footer(_) => ended = true,
             Record::Channel(c) => {
                 topics.insert(c.id, c.topic);
@@ -203,7 +210,10 @@ pub fn read_log(path: &Path) -> Result<RunLog, LogReadError> {
     if !ended && log.truncated.is_none() {
         log.truncated = Some("the file ends without MCAP's data end and footer".into());
     }
-    let Some(version) = log.metadata.get("schema_version") else {
+    let Some(version) = flexloop_record
+        .as_ref()
+        .and_then(|r| r.get("schema_version"))
+    else {
         return Err(LogReadError::NoMetadata {
             path: path.to_path_buf(),
         });
@@ -217,17 +227,20 @@ pub fn read_log(path: &Path) -> Result<RunLog, LogReadError> {
             found: version.clone(),
         });
     }
-    let units = log.meta("units").unwrap_or("");
+    let record = flexloop_record.unwrap_or_default();
+    let units = record.get("units").map_or("", String::as_str);
     if units != UNITS {
         return Err(LogReadError::Units {
             path: path.to_path_buf(),
             found: units.to_string(),
         });
     }
-    log.joints = log
-        .meta("joints")
-        .and_then(|j| serde_json::from_str(j).ok())
-        .unwrap_or_default();
+    let metadata = RunMetadata::from_record(&record).map_err(|source| LogReadError::Metadata {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    log.joints = metadata.joints.clone();
+    log.metadata = Some(metadata);
     Ok(log)
 }
 

@@ -10,7 +10,6 @@ use core::fmt;
     derive(serde::Serialize, serde::Deserialize),
     serde(rename_all = "snake_case")
 )]
-#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub enum FaultKind {
     /// The joint does not move although its motor pushes.
     Stall,

@@ -17,9 +17,8 @@
 //! [`DecodeError::OverCapacity`] naming the count.
 //!
 //! The error types implement `core::error::Error` (the same trait as `std::error::Error`), so
-//! no `std` feature is needed. The feature `serde` (off by default) derives serialisation for
-//! [`FaultKind`], in `snake_case` as the host's run logs write it; `schemars` (off by default,
-//! host builds only: it needs `alloc`) derives its JSON Schema for the run log's channels.
+//! no `std` feature is needed. The one feature, `serde` (off by default), derives
+//! serialisation for [`FaultKind`], in `snake_case` as the host's run logs write it.
 
 #![no_std]
 #![forbid(unsafe_code)]

@@ -164,6 +164,48 @@ impl JointCommand {
 /// A fault a joint reports (the wire protocol defines it, so the rig and the host share it).
 pub use flexloop_rig_protocol::FaultKind;
 
+/// [`FaultKind`]'s JSON Schema, for the run log's channels (`#[schemars(with =
+/// "FaultKindSchema")]`): the protocol crate, `no_std` and allocation-free for the firmware,
+/// derives none, so the host states it here — a string, one of the names serde writes.
+pub struct FaultKindSchema;
+
+impl FaultKindSchema {
+    /// Every fault kind, in the wire codes' order.
+    pub const ALL: [FaultKind; 4] = [
+        FaultKind::Stall,
+        FaultKind::Stuck,
+        FaultKind::OverTorque,
+        FaultKind::Encoder,
+    ];
+
+    /// The name a log writes for `f` (serde's `snake_case`; `tests/log_schema.rs` checks the
+    /// two agree). The match is exhaustive, so a new fault kind does not compile until it is
+    /// named here and added to [`ALL`](Self::ALL).
+    pub fn name(f: FaultKind) -> &'static str {
+        match f {
+            FaultKind::Stall => "stall",
+            FaultKind::Stuck => "stuck",
+            FaultKind::OverTorque => "over_torque",
+            FaultKind::Encoder => "encoder",
+        }
+    }
+}
+
+impl schemars::JsonSchema for FaultKindSchema {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        "FaultKind".into()
+    }
+
+    fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        let names: Vec<&str> = Self::ALL.iter().map(|&f| Self::name(f)).collect();
+        schemars::json_schema!({
+            "description": "A fault a joint reports.",
+            "type": "string",
+            "enum": names,
+        })
+    }
+}
+
 /// One joint's reading.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct JointReading {

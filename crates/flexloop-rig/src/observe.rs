@@ -97,7 +97,9 @@ mod placement_serde {
     #[derive(Serialize, Deserialize, schemars::JsonSchema)]
     #[schemars(rename = "Placement")]
     pub struct Plain {
+        /// World position of the mechanism frame's origin, m.
         origin: [f64; 2],
+        /// Rotation of the mechanism frame, rad.
         angle: f64,
     }
 

@@ -198,8 +198,8 @@ pub enum ReplayError {
         /// The scene's.
         scene_joints: String,
     },
-    /// The log has no control period.
-    #[error("{0}: the log's metadata has no control_period_s")]
+    /// The log has no control period: a ROS 2 bag, without flexloop's metadata.
+    #[error("{0}: no flexloop metadata, so no control period to replay at (a ROS 2 bag?); replay a flexloop run log")]
     NoPeriod(PathBuf),
     /// Building or running the replay.
     #[error(transparent)]
@@ -215,9 +215,10 @@ pub fn replay_log(
     name: &str,
 ) -> Result<flexloop_experiment::replay::ReplayRun, ReplayError> {
     use flexloop_experiment::replay::{replay, RecordedTick};
-    let period: f64 = log
-        .meta("control_period_s")
-        .and_then(|p| p.parse().ok())
+    let period = log
+        .metadata
+        .as_ref()
+        .map(|m| m.control_period_s)
         .ok_or_else(|| ReplayError::NoPeriod(log.path.clone()))?;
     let names: Vec<String> = match &scene.grasp {
         Some(_) => flexloop_sim::GRASP_ROBOTS.map(String::from).to_vec(),
