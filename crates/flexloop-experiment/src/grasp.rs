@@ -31,9 +31,10 @@ use flexloop_scene::{GraspSpec, Scene};
 use serde::{Deserialize, Serialize};
 
 /// A stiffness target of the grasp plan and what the plan achieves (analytically, before contact).
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
 pub struct PlannedStiffness {
     /// The control point (serialised as its number, from 1).
+    #[schemars(with = "std::num::NonZeroUsize")]
     pub point: ControlPointId,
     /// Target probe stiffness, N/m.
     pub target_n_per_m: f64,
@@ -192,7 +193,7 @@ fn close_by_force(
 }
 
 /// What a grasp run measured, where the rig's observer could see it.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
 pub struct GraspMetrics {
     /// Whether both robots held the object at the end of the hold.
     pub held: bool,

@@ -5,12 +5,17 @@ pub mod cdr;
 pub mod compare;
 mod files;
 pub mod log;
+pub mod meta;
 pub mod read;
 pub mod results;
 
 pub use files::{write_atomically, write_csv, write_json, RecordError};
-pub use log::{LogWriteError, RunLogWriter, SCHEMA_VERSION, UNITS};
-pub use read::{export_csv, read_log, LogReadError, RunLog};
+pub use log::{
+    JsonChannel, JsonMessage, LogWriteError, OutcomeMsg, RunLogWriter, JSON_CHANNELS,
+    SCHEMA_VERSION, UNITS,
+};
+pub use meta::{LoggedJoint, LoggedScene, MetadataError, RunMetadata};
+pub use read::{export_csv, read_log, LogReadError, RunLog, OLDEST_READ_VERSION};
 
 use flexloop_experiment::grasp::{GraspMetrics, GraspRun};
 use serde::Serialize;
