@@ -56,7 +56,6 @@ fn logs(dir: &Path) -> Vec<PathBuf> {
     let scene = crate_path("scenes/paper-10r.toml");
     let probe = [
         "probe",
-        "--scene",
         path(&scene),
         "--q",
         "90,-30,90,30",
@@ -70,7 +69,6 @@ fn logs(dir: &Path) -> Vec<PathBuf> {
     assert_eq!(code, 0, "{err}");
     let learn = [
         "learn",
-        "--scene",
         path(&scene),
         "--distribution",
         "i",
