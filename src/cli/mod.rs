@@ -42,7 +42,8 @@ enum Command {
     Render(render::RenderArgs),
     /// Read run logs: `log info LOG`, `log export LOG --csv DIR`.
     Log(log::LogArgs),
-    /// The rig: `rig emulate --scene SCENE` serves a simulated rig behind the rig protocol.
+    /// The rig: `rig emulate --scene SCENE` serves a simulated rig behind the rig protocol;
+    /// `rig check --backend rig=…` checks a rig against the protocol.
     Rig(rig::RigArgs),
     /// On-line flexibility control with the learning correction, trial after trial.
     Learn(learn::LearnArgs),
@@ -79,7 +80,8 @@ pub fn run() -> i32 {
         Command::Run(a) => run::run(&a).map(|()| 0),
         Command::Render(a) => render::run(&a).map(|()| 0),
         Command::Log(a) => log::run(&a).map(|()| 0),
-        Command::Rig(a) => rig::run(&a).map(|()| 0),
+        // A rig check with a failing row exits 1.
+        Command::Rig(a) => rig::run(&a),
         Command::Learn(a) => learn::run(&a).map(|()| 0),
         Command::Replay(a) => compare::replay(&a).map(|()| 0),
         // A difference beyond a --max exits 1.

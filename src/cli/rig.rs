@@ -1,9 +1,11 @@
 //! `flexloop rig emulate`: the rig emulator, serving the rig protocol over TCP or a
-//! pseudo-terminal, in real time.
+//! pseudo-terminal, in real time. `flexloop rig check`: a conformance run of the protocol
+//! against any rig (`flexloop_rig::conformance`).
 
 use super::args;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
+use flexloop_rig::conformance::{self, CheckSettings};
 use flexloop_rig::transport::{FdTransport, Transport};
 use flexloop_sim::emulator::{emulate, EmulatorReport, EmulatorSettings, FaultPlan};
 use std::path::PathBuf;
@@ -20,6 +22,88 @@ pub struct RigArgs {
 enum RigCommand {
     /// Serve the simulated rig of a scene behind the rig protocol, in real time at 1 kHz.
     Emulate(EmulateArgs),
+    /// Check a rig against the rig protocol: one row per requirement of docs/rig-protocol.md,
+    /// with pass or fail and the figure measured; exits 1 when a row fails.
+    Check(CheckArgs),
+}
+
+#[derive(Debug, Args)]
+struct CheckArgs {
+    /// The rig: `rig=tcp://HOST:PORT` or `rig=serial:///dev/ttyX?baud=N`.
+    #[arg(long, value_name = "BACKEND")]
+    backend: args::Backend,
+    /// Print the report as JSON (for scripts) instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// The watchdog to configure, ms (default: 10, or eight of the rig's periods if longer).
+    #[arg(long)]
+    watchdog_ms: Option<u16>,
+    /// How long the rate is measured, s (at least 50 periods).
+    #[arg(long, default_value_t = 2.0)]
+    rate_seconds: f64,
+    /// A current at or below this counts as zero output, mA.
+    #[arg(long, default_value_t = 10.0)]
+    zero_current_ma: f64,
+    /// The step the e-stop and fault rows command, rad (keep the rig clear of its travel's
+    /// ends by this much).
+    #[arg(long, default_value_t = 0.05)]
+    step_rad: f64,
+    /// A joint (by the rig's name for it) that holds still whatever is commanded, for the
+    /// stuck fault (e.g. `flexloop rig emulate --stick robot0/L1@0`).
+    #[arg(long, value_name = "JOINT")]
+    stuck: Option<String>,
+}
+
+/// The conformance run; exit status 1 when a row fails.
+fn check(c: &CheckArgs) -> Result<i32> {
+    let args::Backend::Rig(address) = &c.backend else {
+        bail!("--backend: rig check needs a rig, rig=tcp://HOST:PORT or rig=serial:///dev/ttyX?baud=N");
+    };
+    if !(c.rate_seconds.is_finite() && c.rate_seconds > 0.0 && c.rate_seconds <= 600.0) {
+        bail!(
+            "--rate-seconds {}: give more than 0 and at most 600 s",
+            c.rate_seconds
+        );
+    }
+    if !(c.step_rad.is_finite() && c.step_rad > 0.0 && c.step_rad <= 0.5) {
+        bail!(
+            "--step-rad {}: give more than 0 and at most 0.5 rad",
+            c.step_rad
+        );
+    }
+    if !(c.zero_current_ma.is_finite() && c.zero_current_ma >= 0.0) {
+        bail!("--zero-current-ma {}: give 0 mA or more", c.zero_current_ma);
+    }
+    let link = flexloop_rig::transport::open(address)
+        .with_context(|| format!("cannot open the rig at {address}"))?;
+    let settings = CheckSettings {
+        watchdog_ms: c.watchdog_ms,
+        rate_seconds: c.rate_seconds,
+        zero_current_ma: c.zero_current_ma,
+        step_rad: c.step_rad,
+        stuck_joint: c.stuck.clone(),
+    };
+    let report = conformance::check(link, &address.to_string(), settings);
+    if c.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!("{}\n", report.describe_rig());
+        print!("{}", report.table());
+        println!(
+            "\n{} in {:.1} s",
+            if report.passed() {
+                "conforms"
+            } else {
+                "does NOT conform"
+            },
+            report.seconds
+        );
+    }
+    Ok(if report.passed() {
+        0
+    } else {
+        super::EXIT_FAILURE
+    })
 }
 
 #[derive(Debug, Args)]
@@ -88,8 +172,14 @@ fn print_report(r: &EmulatorReport) {
     );
 }
 
-pub fn run(a: &RigArgs) -> Result<()> {
-    let RigCommand::Emulate(e) = &a.command;
+pub fn run(a: &RigArgs) -> Result<i32> {
+    match &a.command {
+        RigCommand::Emulate(e) => emulate_rig(e).map(|()| 0),
+        RigCommand::Check(c) => check(c),
+    }
+}
+
+fn emulate_rig(e: &EmulateArgs) -> Result<()> {
     let scene = args::load_scene(&e.scene)?;
     for (flag, p) in [("--drop", e.drop), ("--corrupt", e.corrupt)] {
         if !(0.0..=1.0).contains(&p) {

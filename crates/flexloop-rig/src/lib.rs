@@ -11,6 +11,7 @@
 //! clock on hardware. [`RigPort::tick`] lets one control period pass.
 
 pub mod bridge;
+pub mod conformance;
 mod lifecycle;
 mod model;
 pub mod observe;
