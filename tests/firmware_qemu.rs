@@ -3,9 +3,10 @@
 //! (`RigBridge` on `serial:///dev/pts/N`) at the firmware's stated period (50 ms; a
 //! COMMAND/STATE exchange took 20-30 ms on the loaded 2-core test machine): the handshake,
 //! CONFIGURE, ENABLE, a joint trajectory tracked within its bound, a joint-count mismatch
-//! refused; then, frame by frame over the same pty: the firmware's watchdog zeroing the outputs
+//! refused; the bridge through a relay that corrupts every fifth STATE, each dropped and
+//! counted; then, frame by frame over the same pty: the firmware's watchdog zeroing the outputs
 //! after the host goes silent (in the firmware's time), ESTOP latching until REARM, corrupt and
-//! cut-off frames dropped; then `flexloop rig check` against a fresh QEMU. `tests/run` installs
+//! cut-off frames dropped (never acted on); then `flexloop rig check` against a fresh QEMU. `tests/run` installs
 //! `qemu-system-arm` and the target; a missing one fails this test, it never skips. QEMU is
 //! killed by its PID whatever happens (a guard's `Drop`).
 //!
@@ -19,12 +20,14 @@ mod rig_check;
 use common::crate_path;
 use flexloop_rig::conformance::{state_of, FrameLink, StateView};
 use flexloop_rig::protocol::{kind, Message, Mode, PerJoint, Refusal};
-use flexloop_rig::transport::{self, RigAddress};
+use flexloop_rig::transport::{self, RigAddress, Transport};
 use flexloop_rig::{joints_of, BridgeSettings, JointCommand, RigBridge, RigError, RigPort};
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// The firmware's stated control period under QEMU, s (`firmware/src/config.rs`).
@@ -325,6 +328,7 @@ fn the_qemu_firmware_serves_the_protocol_through_the_bridge() {
     );
     assert!(worst > 0.0 && worst < 0.045, "{worst}");
     assert!(hold < 1e-3, "{hold}");
+    corrupt_states_counted(&qemu, &scene, settings);
     frame_by_frame(&mut raw);
     drop(raw);
     drop(qemu);
@@ -369,6 +373,130 @@ fn the_qemu_firmware_serves_the_protocol_through_the_bridge() {
         write_results(&report);
     }
     println!("whole test: {:.1} s", t_all.elapsed().as_secs_f64());
+}
+
+/// A relay between the bridge (on a pty pair of its own) and QEMU's pty that flips one bit in
+/// every fifth `STATE` the firmware sends from the tenth on (the handshake's answers pass
+/// untouched).
+struct Relay {
+    path: String,
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<u64>>,
+    _slave: serialport::TTYPort,
+}
+
+impl Relay {
+    fn start(qemu_pty: &str) -> Relay {
+        let (master, slave) = serialport::TTYPort::pair().expect("a pty pair");
+        let path = serialport::SerialPort::name(&slave).expect("its name");
+        let qemu = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(qemu_pty)
+            .expect("QEMU's pty opens");
+        let stop = Arc::new(AtomicBool::new(false));
+        let s = stop.clone();
+        let thread = std::thread::spawn(move || {
+            let mut host = transport::FdTransport::new(master);
+            let mut rig = transport::FdTransport::new(qemu);
+            let (mut states, mut flipped) = (0u64, 0u64);
+            let mut frame = Vec::new();
+            let mut buf = [0u8; 1024];
+            let wait = Duration::from_micros(500);
+            while !s.load(Ordering::SeqCst) {
+                match host.recv(&mut buf, wait) {
+                    Ok(up) if up > 0 => {
+                        let _ = rig.send(&buf[..up]);
+                    }
+                    Ok(_) => {}
+                    // The bridge has let go of its end: nothing to carry up.
+                    Err(_) => std::thread::sleep(wait),
+                }
+                let Ok(n) = rig.recv(&mut buf, wait) else {
+                    std::thread::sleep(wait);
+                    continue;
+                };
+                for &b in &buf[..n] {
+                    frame.push(b);
+                    if b != 0 {
+                        continue;
+                    }
+                    // COBS keeps the type byte (0x84, not zero) right after the first code.
+                    if frame.get(1) == Some(&kind::STATE) {
+                        states += 1;
+                        if states >= 10 && states % 5 == 0 {
+                            // A middle byte (never the closing zero), flipped so that it does
+                            // not become a zero: one bad frame, not two.
+                            let i = frame.len() / 2;
+                            frame[i] ^= if frame[i] == 0x01 { 0x02 } else { 0x01 };
+                            flipped += 1;
+                        }
+                    }
+                    let _ = host.send(&frame);
+                    frame.clear();
+                }
+            }
+            flipped
+        });
+        Relay {
+            path,
+            stop,
+            thread: Some(thread),
+            _slave: slave,
+        }
+    }
+
+    /// Stops it; how many STATEs it corrupted.
+    fn stop(mut self) -> u64 {
+        self.stop.store(true, Ordering::SeqCst);
+        self.thread.take().map_or(0, |t| t.join().unwrap_or(0))
+    }
+}
+
+/// The bridge through the relay, holding the joints for 40 periods (2 s): every corrupted
+/// STATE is dropped and counted (one bad frame each), its command counted unanswered, and the
+/// run goes on (never three in a row).
+fn corrupt_states_counted(qemu: &Qemu, scene: &flexloop_scene::Scene, settings: BridgeSettings) {
+    let relay = Relay::start(&qemu.pty);
+    let address = RigAddress::Serial {
+        path: relay.path.clone(),
+        baud: 1_000_000,
+    };
+    let mut rig = RigBridge::connect(
+        &address,
+        joints_of(&scene.mechanism, &scene.drive, &["robot0".to_string()]),
+        &scene.drive,
+        settings,
+    )
+    .unwrap();
+    rig.configure().unwrap();
+    rig.activate().unwrap();
+    let hold: Vec<f64> = rig
+        .read()
+        .unwrap()
+        .joints
+        .iter()
+        .map(|j| j.position)
+        .collect();
+    for k in 0..40 {
+        if let Err(e) = rig
+            .write(&JointCommand::positions(hold.clone()))
+            .and_then(|()| rig.tick())
+        {
+            panic!("tick {k} through the relay: {e}; {:?}", rig.stats());
+        }
+    }
+    rig.shutdown().unwrap();
+    let stats = rig.stats().clone();
+    drop(rig);
+    let flipped = relay.stop();
+    println!(
+        "corrupt STATEs: {flipped} corrupted by the relay, {} dropped and counted by the bridge, {} commands unanswered",
+        stats.corrupt, stats.missed
+    );
+    assert!(flipped >= 6, "{flipped}");
+    assert_eq!(stats.corrupt, flipped);
+    assert!(stats.missed >= flipped, "{stats:?}");
 }
 
 /// A round trip longer than this is a stall of the loaded machine (QEMU descheduled), not the

@@ -999,24 +999,24 @@ impl Checker {
     fn crc(&mut self) -> Outcome {
         self.link.stray.clear();
         let mut seqs = Vec::new();
-        // An ESTOP with its CRC off by one bit.
+        // An ESTOP with its CRC off by one bit, then one cut off halfway and a zero.
         let s = self.link.next_seq();
         seqs.push(s);
-        let bad = raw_frame(kind::ESTOP, s, &[], 1);
-        // An ESTOP cut off halfway, then a zero.
+        let mut bytes = raw_frame(kind::ESTOP, s, &[], 1);
         let (s, whole) = self.link.frame(&Message::EmergencyStop);
         seqs.push(s);
-        let mut cut = whole[..whole.len() / 2].to_vec();
-        cut.push(0);
-        // An ESTOP of more than 1 024 bytes (a valid CRC).
+        bytes.extend_from_slice(&whole[..whole.len() / 2]);
+        bytes.push(0);
+        self.link.send_bytes(&bytes)?;
+        let short = self.heartbeat()?;
+        // An ESTOP of more than 1 024 bytes (a valid CRC). Over a slow link (QEMU's USART
+        // carries about 2 bytes a ms) its carriage may outlast the watchdog, which invalid
+        // bytes do not feed: the rig may then be disabled by its watchdog, never e-stopped.
         let s = self.link.next_seq();
         seqs.push(s);
         let long = raw_frame(kind::ESTOP, s, &[0x55; 1030], 0);
-        let mut bytes = bad;
-        bytes.extend_from_slice(&cut);
-        bytes.extend_from_slice(&long);
         let t0 = Instant::now();
-        self.link.send_bytes(&bytes)?;
+        self.link.send_bytes(&long)?;
         let after = self.heartbeat()?;
         let took = t0.elapsed();
         let answered = self
@@ -1029,21 +1029,35 @@ impl Checker {
                 _ => false,
             })
             .count();
-        let ok = answered == 0 && after.mode == Mode::Enabled;
+        let watchdog_share = ms(took) / f64::from(self.watchdog_ms);
+        let long_ok =
+            after.mode == Mode::Enabled || (after.mode == Mode::Disabled && watchdog_share >= 0.5);
+        let ok = answered == 0 && short.mode == Mode::Enabled && long_ok;
+        let figure = format!(
+            "ESTOPs with a bad CRC and cut off: mode {:?} after; one of 1 039 bytes: mode {:?} after, the next HEARTBEAT answered in {:.1} ms{}; {answered} of the three answered",
+            short.mode,
+            after.mode,
+            ms(took),
+            if after.mode == Mode::Disabled {
+                " (its carriage outlasted the watchdog)"
+            } else {
+                ""
+            }
+        );
+        self.ensure_enabled()?;
+        self.heartbeat()?;
         Ok((
             verdict(ok),
-            format!(
-                "ESTOPs with a bad CRC, cut off, of 1 039 bytes: {answered} answered, mode {:?} after; the next HEARTBEAT answered in {:.1} ms",
-                after.mode,
-                ms(took)
-            ),
-            vec![("answered", answered as f64), ("resync_ms", ms(took))],
+            figure,
+            vec![("answered", answered as f64), ("long_frame_ms", ms(took))],
         ))
     }
 
     fn rate(&mut self) -> Outcome {
         let period = self.period();
         let n = ((self.settings.rate_seconds / period.as_secs_f64()).ceil() as usize).max(50);
+        self.ensure_enabled()?;
+        self.heartbeat()?;
         let hold = self.present();
         let cmd = Self::command(&hold);
         let (mut answered, mut missed_row, mut longest_row, mut refused) = (0usize, 0u32, 0u32, 0);
