@@ -1533,3 +1533,63 @@ impl Checker {
         )
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn decoded(wire: &[u8]) -> Result<(u32, Message), protocol::DecodeError> {
+        // The splitter's view: the bytes before the closing zero.
+        let (last, body) = wire.split_last().expect("a frame");
+        assert_eq!(*last, 0);
+        protocol::decode(body)
+    }
+
+    #[test]
+    fn frames_built_by_hand_are_what_they_claim() {
+        // A valid CRC: the codec reads an ESTOP of sequence number 7.
+        assert_eq!(
+            decoded(&raw_frame(kind::ESTOP, 7, &[], 0)),
+            Ok((7, Message::EmergencyStop))
+        );
+        // One bit of the CRC off, an unknown type, a body too long: all refused by the codec.
+        assert!(decoded(&raw_frame(kind::ESTOP, 7, &[], 1)).is_err());
+        assert!(decoded(&raw_frame(0x7E, 7, &[], 0)).is_err());
+        let long = raw_frame(kind::ESTOP, 7, &[0x55; 1030], 0);
+        assert!(long.len() > protocol::MAX_FRAME);
+        assert!(decoded(&long).is_err());
+    }
+
+    #[test]
+    fn quantiles_by_nearest_rank() {
+        let v: Vec<f64> = (1..=100).map(f64::from).collect();
+        assert_eq!(quantile(&v, 0.5), 50.0);
+        assert_eq!(quantile(&v, 0.99), 99.0);
+        assert_eq!(quantile(&v[..50], 0.99), 50.0);
+        assert!(quantile(&[], 0.5).is_nan());
+    }
+
+    #[test]
+    fn a_report_fails_on_one_failing_row_not_on_rows_not_run() {
+        let row = |status| Row {
+            id: "x",
+            requirement: "r",
+            status,
+            figure: "a | b".into(),
+            values: BTreeMap::new(),
+        };
+        let mut r = Report {
+            address: "tcp://h:1".into(),
+            rig: None,
+            watchdog_ms: 10,
+            rows: vec![row(Status::Pass), row(Status::NotRun)],
+            seconds: 0.0,
+        };
+        assert!(r.passed());
+        // The figure's bar does not break the table.
+        assert!(r.table().contains("| r | not run | a / b |"));
+        r.rows.push(row(Status::Fail));
+        assert!(!r.passed());
+        assert!(r.table().contains("| r | FAIL | a / b |"));
+    }
+}
