@@ -405,6 +405,12 @@ pub fn read_bag(
     for m in stream {
         let m = match m {
             Ok(m) => m,
+            Err(mcap::McapError::UnsupportedCompression(compression)) => {
+                return Err(LogReadError::Compressed {
+                    path: path.to_path_buf(),
+                    compression,
+                })
+            }
             Err(e) => {
                 log.truncated = Some(e.to_string());
                 break;

@@ -242,6 +242,21 @@ pub struct RunLogWriter {
     last_time: f64,
 }
 
+/// The log's chunks compressed with zstd, on the writing thread (the `compression` feature).
+#[cfg(feature = "compression")]
+fn chunk_options(options: mcap::WriteOptions) -> mcap::WriteOptions {
+    options
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_threads(0)
+}
+
+/// Without the `compression` feature the chunks are stored as they are (the file stays a valid
+/// MCAP that every reader takes, a few times larger).
+#[cfg(not(feature = "compression"))]
+fn chunk_options(options: mcap::WriteOptions) -> mcap::WriteOptions {
+    options.compression(None)
+}
+
 impl RunLogWriter {
     /// Creates the log file (and its directory).
     pub fn create(path: &Path) -> Result<Self, LogWriteError> {
@@ -253,9 +268,7 @@ impl RunLogWriter {
             std::fs::create_dir_all(dir).map_err(|e| io(e.to_string()))?;
         }
         let file = File::create(path).map_err(|e| io(e.to_string()))?;
-        let writer = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .compression_threads(0)
+        let writer = chunk_options(mcap::WriteOptions::new())
             .chunk_size(Some(256 * 1024))
             .profile("ros2")
             .create(BufWriter::new(file))

@@ -24,6 +24,14 @@ pub enum LogReadError {
         /// The I/O error.
         reason: std::io::Error,
     },
+    /// Compressed chunks, and this build reads none.
+    #[error("{path}: its chunks are compressed with {compression}, and this flexloop was built without the `compression` feature; build it with `--features compression` (a default feature)")]
+    Compressed {
+        /// The file.
+        path: PathBuf,
+        /// The chunks' compression.
+        compression: String,
+    },
     /// Not an MCAP file, or cut before anything could be read.
     #[error("{path}: not a readable MCAP run log: {reason}")]
     NotMcap {
@@ -167,6 +175,12 @@ pub fn read_log(path: &Path) -> Result<RunLog, LogReadError> {
     for record in records {
         let record = match record {
             Ok(r) => r,
+            Err(mcap::McapError::UnsupportedCompression(compression)) => {
+                return Err(LogReadError::Compressed {
+                    path: path.to_path_buf(),
+                    compression,
+                })
+            }
             Err(e) => {
                 if !seen_any {
                     return Err(not_mcap(e.to_string()));

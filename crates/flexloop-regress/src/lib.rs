@@ -471,8 +471,10 @@ fn draw_picture(_: &flexloop_viz::Frame, png: &Path) -> Result<(), String> {
 }
 
 /// The size of a run's picture in the suite's output, pixels.
+#[cfg(feature = "render")]
 const PICTURE_WIDTH: u32 = 800;
 /// See [`PICTURE_WIDTH`].
+#[cfg(feature = "render")]
 const PICTURE_HEIGHT: u32 = 600;
 
 #[cfg(test)]
