@@ -19,7 +19,7 @@ impl Emulator {
     /// Serves `scenes/paper-10r.toml` with the extra `args` (faults).
     pub fn start(args: &[&str]) -> Emulator {
         let mut child = Command::new(env!("CARGO_BIN_EXE_flexloop"))
-            .args(["rig", "emulate", "--scene", "scenes/paper-10r.toml"])
+            .args(["rig", "emulate", "scenes/paper-10r.toml"])
             .args(["--listen", "127.0.0.1:0", "--once"])
             .args(args)
             .current_dir(env!("CARGO_MANIFEST_DIR"))
