@@ -150,7 +150,15 @@ impl EnergyRecord {
     }
 }
 
+/// The steps of the energy table, s.
+const ENERGY_STEPS: [f64; 4] = [2.5e-4, 5e-4, 1e-3, 2e-3];
+
 fn released_energy(mech: &Mechanism, q: &[f64], timestep: f64) -> EnergyRecord {
+    released_energy_in(mech, q, timestep, false)
+}
+
+/// [`released_energy`], the step corrected to the momentum form when `momentum`.
+fn released_energy_in(mech: &Mechanism, q: &[f64], timestep: f64, momentum: bool) -> EnergyRecord {
     let load = PointLoad {
         point: ControlPointId::new(3).unwrap(),
         force: Point::new(0.3, -0.5),
@@ -158,6 +166,7 @@ fn released_energy(mech: &Mechanism, q: &[f64], timestep: f64) -> EnergyRecord {
     let shape = solve(mech, q, Start::Scratch, &[load], &SolveOptions::default()).unwrap();
     let rest = solve(mech, q, Start::Scratch, &[], &SolveOptions::default()).unwrap();
     let (mut sim, r) = locked_loop(mech, &shape, timestep);
+    sim.robots[r].set_momentum_form(momentum);
     let (mut first, mut last, mut nf, mut nl) = (0.0, 0.0, 0, 0);
     let mut kinetic_max: f64 = 0.0;
     while sim.time < 10.0 {
@@ -209,46 +218,113 @@ fn undamped_spring_part_keeps_its_total_energy() {
     );
 }
 
+/// The oscillation-energy change over 10 s at each configuration and each of [`ENERGY_STEPS`],
+/// with the step in velocity form (flexloop's) or corrected to the momentum form.
+fn energy_table(mech: &Mechanism, momentum: bool) -> Vec<([f64; 4], Vec<f64>)> {
+    CONFIGURATIONS_DEG
+        .iter()
+        .map(|&q_deg| {
+            let q = deg(&q_deg);
+            let changes = ENERGY_STEPS
+                .iter()
+                .map(|&dt| {
+                    let e = released_energy_in(mech, &q, dt, momentum);
+                    assert!(
+                        e.kinetic_max > 0.1 * (e.first - e.rest),
+                        "the spring part must actually move"
+                    );
+                    e.oscillation_change()
+                })
+                .collect();
+            (q_deg, changes)
+        })
+        .collect()
+}
+
+/// The table as markdown rows, one per configuration.
+fn energy_rows(table: &[([f64; 4], Vec<f64>)]) -> String {
+    let mut out = String::from(
+        "| configuration (q, deg) | 0.25 ms | 0.5 ms | 1 ms | 2 ms |\n|---|---|---|---|---|\n",
+    );
+    for (q, changes) in table {
+        let angles: Vec<String> = q.iter().map(|a| a.to_string()).collect();
+        let cells: Vec<String> = changes
+            .iter()
+            .map(|c| format!("{:+.3} %", 100.0 * c))
+            .collect();
+        let row = format!("| ({}) | {} |\n", angles.join(", "), cells.join(" | "));
+        out += &row.replace('-', "−");
+    }
+    out
+}
+
 #[test]
 fn undamped_spring_part_keeps_its_oscillation_energy() {
-    // The energy table of the README: the oscillation energy (the total less the rest shape's
-    // spring energy) of the undamped, actuator-locked loop released from a 0.58 N load on P3,
-    // its last second of 10 s against its first, at three configurations and three steps.
-    // Asserted at the robot and sponge scenes' 0.25 ms step and the octagon scenes' 0.5 ms:
-    // within 1 % at every configuration. Before the internal-force pair, the velocity-product
-    // correction and the closure tangent energy (src/sim/robot.rs, src/sim/inertia.rs) the
-    // first configuration gained 44 % at 0.25 ms and 582 % at 1 ms.
+    // The energy table of docs/simulation.md: the oscillation energy (the total less the rest
+    // shape's spring energy) of the undamped, actuator-locked loop released from a 0.58 N load
+    // on P3, its last second of 10 s against its first, at three configurations and four
+    // steps. Asserted at the robot and sponge scenes' 0.25 ms step and the octagon scenes'
+    // 0.5 ms: within 1 % at every configuration; at 1 ms within 2.5 % (measured at most
+    // +1.98 %: a guard against it growing, not a contract). Before the internal-force pair,
+    // the velocity-product correction and the closure tangent energy (src/sim/robot.rs,
+    // src/sim/inertia.rs) the first configuration gained 44 % at 0.25 ms and 582 % at 1 ms.
+    // With FLEXLOOP_WRITE_RESULTS=1 it also measures the step corrected to the momentum form
+    // and writes both tables to docs/results/sim-dynamics.md.
     let scene = paper_scene();
     let mut mech = scene.mechanism.clone();
     mech.spring.joint_damping = 0.0;
-    println!("| configuration (deg) | 0.25 ms | 0.5 ms | 1 ms |");
-    for q_deg in CONFIGURATIONS_DEG {
-        let q = deg(&q_deg);
-        let changes: Vec<f64> = [2.5e-4, 5e-4, 1e-3]
-            .iter()
-            .map(|&dt| {
-                let e = released_energy(&mech, &q, dt);
-                assert!(
-                    e.kinetic_max > 0.1 * (e.first - e.rest),
-                    "the spring part must actually move"
-                );
-                e.oscillation_change()
-            })
-            .collect();
-        println!(
-            "| {q_deg:?} | {:+.3} % | {:+.3} % | {:+.3} % |",
-            100.0 * changes[0],
-            100.0 * changes[1],
-            100.0 * changes[2]
-        );
-        for (change, step) in changes.iter().zip(["0.25 ms", "0.5 ms"]) {
+    let start = std::time::Instant::now();
+    let table = energy_table(&mech, false);
+    let seconds = start.elapsed().as_secs_f64();
+    let rows = energy_rows(&table);
+    println!("{rows}({seconds:.1} s)");
+    for (q_deg, changes) in &table {
+        for (change, (step, bound)) in
+            changes
+                .iter()
+                .zip([("0.25 ms", 0.01), ("0.5 ms", 0.01), ("1 ms", 0.025)])
+        {
             assert!(
-                change.abs() < 0.01,
+                change.abs() < bound,
                 "at {q_deg:?} the oscillation energy changed by {:+.2} % in 10 s at {step}",
                 100.0 * change
             );
         }
     }
+    if std::env::var_os("FLEXLOOP_WRITE_RESULTS").is_some() {
+        let momentum = energy_rows(&energy_table(&mech, true));
+        println!("momentum form:\n{momentum}");
+        write_energy_results(&rows, &momentum, seconds);
+    }
+}
+
+/// Writes docs/results/sim-dynamics.md: both energy tables.
+fn write_energy_results(velocity: &str, momentum: &str, seconds: f64) {
+    let body = format!(
+        "## Energy against the step\n\n\
+The undamped, actuator-locked prototype loop released from a 0.58 N load on P3 (its shape under \
+that load, at rest); the change of its oscillation energy (the total, kinetic and spring, less \
+the rest shape's spring energy) from the mean of the first second to that of the last second \
+of 10 s. Asserted: within 1 % at 0.25 and 0.5 ms, within 2.5 % at 1 ms. The twelve runs took \
+{seconds:.1} s.\n\n\
+### flexloop's step (velocity form, the default)\n\n{velocity}\n\
+### The step corrected to the momentum form (`SimRobot::set_momentum_form`, experimental)\n\n\
+The generalised force `∂T/∂q(v*) + c(v*) − dt² c(â)` before rapier's step and the velocity \
+map `v ← M(qₙ₊₁)⁻¹ M(qₙ) v` after it (crates/flexloop-sim/src/inertia.rs, \"Momentum form\"). \
+It removes the sign pattern that follows the configurations' mass-matrix curvature but leaves \
+a gain of the same size at every configuration, so it is not the default:\n\n{momentum}\n\
+See [../simulation.md](../simulation.md), \"How the step keeps the energy\", for what was \
+measured and what remains. The modal frequencies and the refined loops' modes and energy are \
+printed by the file's other tests (`cargo test --test sim_dynamics -- --nocapture`).\n"
+    );
+    flexloop_log::results::write_results(
+        &common::crate_path("docs/results"),
+        "sim-dynamics",
+        "The simulated spring part's energy against the step",
+        "FLEXLOOP_WRITE_RESULTS=1 cargo test --test sim_dynamics oscillation_energy -- --nocapture",
+        &body,
+    )
+    .expect("docs/results/sim-dynamics.md written");
 }
 
 #[test]

@@ -30,6 +30,21 @@
 //! normal component `v_n = M⁻¹Jᵀ(J M⁻¹ Jᵀ)⁻¹ J v` itself before the step and scales the
 //! remaining, tangential velocity so that `½ vᵀ M v` is unchanged, `M` the multibody's mass
 //! matrix at its present pose and `J` the relative velocity of the closing joint's anchors.
+//!
+//! **Momentum form** (experimental, off: [`crate::SimRobot::set_momentum_form`]). The corrected
+//! step `M(qₙ)(v′ − vₙ) = dt [f − c(qₙ, vₙ)]` is symplectic Euler only while `M` is constant.
+//! For `H = ½ pᵀ M(q)⁻¹ p + U` symplectic Euler steps the momentum `p = M v`:
+//! `pₙ₊₁ = pₙ + dt [f(qₙ) + ½ vᵀ (∂M/∂q) v]`, `qₙ₊₁ = qₙ + dt M(qₙ)⁻¹ pₙ₊₁`, `v` in the
+//! bracket being `M(qₙ)⁻¹ pₙ₊₁`, the step's new velocity (Lagrange's `M v̇ + c = f` with
+//! `c = Ṁ v − ½ vᵀ (∂M/∂q) v`). With it on, [`LoopInertia::correct`] applies
+//! `τ = ∂T/∂q(v*) + c(v*) − dt² c(â)`, `v* = vₙ + dt â`, in place of `dt C′(v) â`; rapier's
+//! `(M + dt C′(vₙ)) a = f + τ − c(vₙ)` is then `M(qₙ) a = f + ½ v*ᵀ (∂M/∂q) v* + O(dt²)`, so
+//! `M(qₙ) v′ = pₙ₊₁`, and rapier moves `q` with `v′`. [`LoopInertia::carry_momentum`] then
+//! sets `vₙ₊₁ = M(qₙ₊₁)⁻¹ M(qₙ) v′` (and the bodies' velocities with it); the next step's
+//! closure projection, M-weighted, is the momentum projection. Measured it takes away the
+//! configuration-dependent drift but gains about 6 % over 10 s at 1 ms at every configuration
+//! (docs/simulation.md, "How the step keeps the energy"), so the velocity form stays the
+//! default.
 
 use nalgebra::{DMatrix, DVector, DVectorView};
 use rapier2d_f64::prelude::*;
@@ -56,6 +71,12 @@ pub(crate) struct LoopInertia {
     /// The links children first (deepest paths first), for the composite bodies' sums.
     upward: Vec<usize>,
     ndofs: usize,
+    /// `M(qₙ)` of the step under way (with armature, kinematic dofs out), for
+    /// [`LoopInertia::carry_momentum`].
+    mass_before: Option<DMatrix<f64>>,
+    /// Whether the step is corrected to the momentum form (see the module documentation,
+    /// "Momentum form"); off by default.
+    pub(crate) momentum_form: bool,
 }
 
 /// The pose-dependent part: joint positions, centres of mass, which dofs are kinematic.
@@ -156,20 +177,27 @@ impl LoopInertia {
     /// torque `τ` on a joint's link and `−τ` on its parent is the generalised force `τ` on that
     /// joint's coordinate alone. `at` is the closing joint's world position.
     pub(crate) fn correct(
-        &self,
+        &mut self,
         mb: &mut Multibody,
         bodies: &mut RigidBodySet,
         at: Vector,
         dt: f64,
     ) {
+        self.mass_before = None;
         if mb.ndofs() != self.ndofs {
             return;
         }
         let pose = self.pose(mb, bodies);
-        self.restore_tangent_energy(mb, &pose, at);
+        let mass = self.free_mass_matrix(mb, &pose);
+        self.restore_tangent_energy(mb, &pose, &mass, at);
         let v = pose.free(mb.generalized_velocity());
         let a = pose.free(mb.generalized_acceleration());
         if v.iter().chain(&a).any(|x| !x.is_finite()) {
+            return;
+        }
+        if self.momentum_form {
+            self.momentum_force(bodies, &pose, &v, &a, dt);
+            self.mass_before = Some(mass);
             return;
         }
         let sum: Vec<f64> = v.iter().zip(&a).map(|(p, q)| p + q).collect();
@@ -178,18 +206,124 @@ impl LoopInertia {
             self.velocity_product(&pose, &v),
             self.velocity_product(&pose, &a),
         );
+        let tau: Vec<f64> = (0..self.ndofs)
+            // C′(v) â = c(v + â) − c(v) − c(â), c being quadratic.
+            .map(|d| dt * (cs[d] - cv[d] - ca[d]))
+            .collect();
+        self.apply_generalised(bodies, &pose, &tau);
+    }
+
+    /// `τ` as joint torques on the bodies: a torque `τ` on a joint's link and `−τ` on its
+    /// parent is the generalised force `τ` on that joint's coordinate alone. Kinematic dofs
+    /// take none.
+    fn apply_generalised(&self, bodies: &mut RigidBodySet, pose: &TreePose, tau: &[f64]) {
         for l in 0..self.bodies.len() {
             let Some(d) = self.dofs[l] else { continue };
             if pose.kinematic[d] {
                 continue;
             }
-            // C′(v) â = c(v + â) − c(v) − c(â), c being quadratic.
-            let tau = dt * (cs[d] - cv[d] - ca[d]);
-            bodies[self.bodies[l]].add_torque(tau, false);
+            bodies[self.bodies[l]].add_torque(tau[d], false);
             if let Some(parent) = self.parents[l] {
-                bodies[self.bodies[parent]].add_torque(-tau, false);
+                bodies[self.bodies[parent]].add_torque(-tau[d], false);
             }
         }
+    }
+
+    /// See the module documentation, "Momentum form": the generalised force
+    /// `τ = ∂T/∂q(v*) + c(v*) − dt² c(â)`, `v* = vₙ + dt â`, after which rapier's
+    /// `(M + dt C′(vₙ)) a = f + τ − c(vₙ)` is `M a = f + ½ v*ᵀ (∂M/∂q) v* + O(dt²)`
+    /// (`c` is quadratic: `c(v*) = c(vₙ) + dt C′(vₙ) â + dt² c(â)`).
+    fn momentum_force(
+        &self,
+        bodies: &mut RigidBodySet,
+        pose: &TreePose,
+        v: &[f64],
+        a: &[f64],
+        dt: f64,
+    ) {
+        let predicted: Vec<f64> = v.iter().zip(a).map(|(v, a)| v + dt * a).collect();
+        let (g, cp, ca) = (
+            self.kinetic_gradient(pose, &predicted),
+            self.velocity_product(pose, &predicted),
+            self.velocity_product(pose, a),
+        );
+        let tau: Vec<f64> = (0..self.ndofs)
+            .map(|d| g[d] + cp[d] - dt * dt * ca[d])
+            .collect();
+        self.apply_generalised(bodies, pose, &tau);
+    }
+
+    /// After the step: `vₙ₊₁ = M(qₙ₊₁)⁻¹ M(qₙ) v′`, the momentum `pₙ₊₁ = M(qₙ) v′` of rapier's
+    /// step carried to the new pose; the links' body velocities follow.
+    pub(crate) fn carry_momentum(&mut self, mb: &mut Multibody, bodies: &mut RigidBodySet) {
+        let Some(before) = self.mass_before.take() else {
+            return;
+        };
+        if mb.ndofs() != self.ndofs {
+            return;
+        }
+        let pose = self.pose(mb, bodies);
+        let after = self.free_mass_matrix(mb, &pose);
+        let v = DVector::from_vec(pose.free(mb.generalized_velocity()));
+        if v.iter().any(|x| !x.is_finite()) {
+            return;
+        }
+        let Some(chol) = after.clone().cholesky() else {
+            return;
+        };
+        let new = chol.solve(&(&before * &v));
+        let delta: Vec<f64> = (0..self.ndofs)
+            .map(|d| {
+                if pose.kinematic[d] {
+                    0.0
+                } else {
+                    new[d] - v[d]
+                }
+            })
+            .collect();
+        let mut gv = mb.generalized_velocity_mut();
+        for d in 0..self.ndofs {
+            gv[d] += delta[d];
+        }
+        // Each link's body: Δω_i = Σ_{j∈P(i)} Δu_j, Δṗ_i = Σ_{j∈P(i)} Δu_j ⊥(p_i − o_j).
+        for (i, path) in self.paths.iter().enumerate() {
+            let (mut dw, mut dp) = (0.0, Vector::ZERO);
+            for &(j, d) in path {
+                dw += delta[d];
+                dp += delta[d] * (pose.centres[i] - pose.joints[j]).perp();
+            }
+            let b = &mut bodies[self.bodies[i]];
+            let (w, lin) = (b.angvel() + dw, b.linvel() + dp);
+            b.set_angvel(w, false);
+            b.set_linvel(lin, false);
+        }
+    }
+
+    /// The kinetic energy's gradient at fixed generalised velocity `u`,
+    /// `∂T/∂q_k = ½ uᵀ (∂M/∂q_k) u = Σ_{i: k∈P(i)} m_i ṗ_i · ∂ṗ_i/∂q_k` (a link's angular
+    /// velocity does not depend on `q`). Turning joint `k` turns everything after it about
+    /// `o_k`, so `∂(p_i − o_j)/∂q_k = ⊥(p_i − o_max(j,k))` and
+    /// `∂ṗ_i/∂q_k = −[Ω_k (p_i − o_k) + Σ_{j∈P(i), j after k} u_j (p_i − o_j)]`, with
+    /// `Ω_k = Σ_{j up to k} u_j` and `ṗ_i = Σ_{j∈P(i)} u_j ⊥(p_i − o_j)`.
+    fn kinetic_gradient(&self, pose: &TreePose, u: &[f64]) -> Vec<f64> {
+        let mut g = vec![0.0; self.ndofs];
+        for (i, path) in self.paths.iter().enumerate() {
+            let p = pose.centres[i];
+            let velocity: Vector = path
+                .iter()
+                .map(|&(j, d)| u[d] * (p - pose.joints[j]).perp())
+                .sum();
+            let weighted = self.masses[i] * velocity;
+            let mut omega: f64 = path.iter().map(|&(_, d)| u[d]).sum();
+            let mut after = Vector::ZERO;
+            for &(k, d) in path.iter().rev() {
+                let r = p - pose.joints[k];
+                g[d] -= weighted.dot(omega * r + after);
+                after += u[d] * r;
+                omega -= u[d];
+            }
+        }
+        g
     }
 
     /// The velocity-product generalised forces `c(u)` at generalised velocity `u`.
@@ -258,10 +392,30 @@ impl LoopInertia {
         mass
     }
 
-    /// See the module documentation, "Closure projection". Kinematic dofs keep their velocity.
-    fn restore_tangent_energy(&self, mb: &mut Multibody, pose: &TreePose, at: Vector) {
-        let n = self.ndofs;
+    /// The mass matrix with armature, a kinematic dof's row and column those of the identity
+    /// (it does not move with the others).
+    fn free_mass_matrix(&self, mb: &Multibody, pose: &TreePose) -> DMatrix<f64> {
         let mut mass = self.mass_matrix(pose);
+        for d in 0..self.ndofs {
+            mass[(d, d)] += mb.armature()[d];
+            if pose.kinematic[d] {
+                mass.row_mut(d).fill(0.0);
+                mass.column_mut(d).fill(0.0);
+                mass[(d, d)] = 1.0;
+            }
+        }
+        mass
+    }
+
+    /// See the module documentation, "Closure projection". Kinematic dofs keep their velocity.
+    fn restore_tangent_energy(
+        &self,
+        mb: &mut Multibody,
+        pose: &TreePose,
+        mass: &DMatrix<f64>,
+        at: Vector,
+    ) {
+        let n = self.ndofs;
         let mut jac = DMatrix::<f64>::zeros(2, n);
         for (end, sign) in [(self.ends.0, 1.0), (self.ends.1, -1.0)] {
             for &(j, d) in &self.paths[end] {
@@ -271,18 +425,13 @@ impl LoopInertia {
             }
         }
         for d in 0..n {
-            mass[(d, d)] += mb.armature()[d];
             if pose.kinematic[d] {
-                // A kinematic dof does not move with the others: out of M and J.
-                mass.row_mut(d).fill(0.0);
-                mass.column_mut(d).fill(0.0);
-                mass[(d, d)] = 1.0;
                 jac.column_mut(d).fill(0.0);
             }
         }
         let v = DVector::from_vec(pose.free(mb.generalized_velocity()));
-        let total_energy = 0.5 * v.dot(&(&mass * &v));
-        let Some(chol) = mass.cholesky() else {
+        let total_energy = 0.5 * v.dot(&(mass * &v));
+        let Some(chol) = mass.clone().cholesky() else {
             return;
         };
         let minv_jt = chol.solve(&jac.transpose()); // M⁻¹ Jᵀ

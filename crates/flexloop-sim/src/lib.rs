@@ -274,7 +274,7 @@ impl Simulation {
         }
         let substep = self.substep();
         for r in &mut self.robots {
-            r.absorb_closing_force(&self.world, substep);
+            r.absorb_closing_force(&mut self.world, substep);
         }
         self.time += dt;
         self.steps += 1;

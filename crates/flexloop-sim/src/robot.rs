@@ -542,9 +542,22 @@ impl SimRobot {
         Vector::new(c * local.x - s * local.y, s * local.x + c * local.y)
     }
 
-    /// After a step: the closing joint's force of that step becomes the applied force pair of
-    /// the next (see [`SimRobot::apply_spring_torques`]).
-    pub(crate) fn absorb_closing_force(&mut self, world: &PhysicsWorld, substep: f64) {
+    /// Whether the step is corrected to the momentum form (the multibody's momentum `M v`
+    /// stepped instead of its velocity, see `inertia.rs`). Off by default: measured, it moves
+    /// the undamped loop's energy further than the velocity form (docs/results/sim-dynamics.md).
+    pub fn set_momentum_form(&mut self, on: bool) {
+        self.inertia.momentum_form = on;
+    }
+
+    /// After a step: the momentum form's `M(qₙ₊₁)⁻¹ M(qₙ)` velocity map (when on), then the
+    /// closing joint's force of that step becomes the applied force pair of the next (see
+    /// [`SimRobot::apply_spring_torques`]).
+    pub(crate) fn absorb_closing_force(&mut self, world: &mut PhysicsWorld, substep: f64) {
+        if let Some(link) = world.multibody_joints.rigid_body_link(self.ground).copied() {
+            if let Some(mb) = world.multibody_joints.get_multibody_mut(link.multibody) {
+                self.inertia.carry_momentum(mb, &mut world.bodies);
+            }
+        }
         let residual = self.closing_impulse_force(world, substep);
         if residual.x.is_finite() && residual.y.is_finite() {
             self.closing_force += residual;
@@ -634,7 +647,7 @@ impl SimRobot {
     /// `dt λ`, which pumps energy into the lowest mode. Applied as a force, the internal force
     /// takes the spring torques' path, and the closing joint corrects only its change over
     /// one step.
-    pub fn apply_spring_torques(&self, world: &mut PhysicsWorld) {
+    pub fn apply_spring_torques(&mut self, world: &mut PhysicsWorld) {
         let last = *self.spring_links.last().unwrap();
         let tip = *self.right_links.last().unwrap();
         let len = *self
