@@ -14,7 +14,7 @@ pub use log::{
     JsonChannel, JsonMessage, LogWriteError, OutcomeMsg, RunLogWriter, JSON_CHANNELS,
     SCHEMA_VERSION, UNITS,
 };
-pub use meta::{LoggedJoint, LoggedScene, MetadataError, RunMetadata};
+pub use meta::{LoggedScene, MetadataError, RunMetadata};
 pub use read::{export_csv, read_log, LogReadError, RunLog, OLDEST_READ_VERSION};
 
 use flexloop_experiment::grasp::{GraspMetrics, GraspRun};

@@ -9,7 +9,7 @@ use flexloop_experiment::{RunInfo, RunKind};
 use flexloop_model::mechanism::ControlPointId;
 use flexloop_rig::{Backend, ClockKind, JointInfo};
 use serde::de::DeserializeOwned;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -26,36 +26,6 @@ pub struct MetadataError {
     pub key: &'static str,
     /// What is wrong with it.
     pub problem: String,
-}
-
-/// A joint as the metadata's `joint_limits` records it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct LoggedJoint {
-    /// Name, e.g. `L1`, or `lower/L1` when the rig has several robots.
-    pub name: String,
-    /// Lowest commandable angle, rad.
-    pub min: f64,
-    /// Highest commandable angle, rad.
-    pub max: f64,
-    /// Joint torque limit of the drive, N·m.
-    pub torque_limit: f64,
-    /// Joint speed limit of the drive, rad/s.
-    pub speed_limit: f64,
-    /// Encoder resolution, rad per count.
-    pub resolution: f64,
-}
-
-impl From<&JointInfo> for LoggedJoint {
-    fn from(j: &JointInfo) -> Self {
-        LoggedJoint {
-            name: j.name.clone(),
-            min: j.min,
-            max: j.max,
-            torque_limit: j.torque_limit,
-            speed_limit: j.speed_limit,
-            resolution: j.resolution,
-        }
-    }
 }
 
 /// The scene a run was made in, as the log keeps it.
@@ -89,7 +59,7 @@ pub struct RunMetadata {
     /// The joints' names, in the order of every joint message.
     pub joints: Vec<String>,
     /// The joints with their limits.
-    pub joint_limits: Vec<LoggedJoint>,
+    pub joint_limits: Vec<JointInfo>,
     /// The robots' names, in the joints' order.
     pub robots: Vec<String>,
     /// The main control point, where the experiment holds one (its number in the log, from 1).
@@ -124,7 +94,7 @@ impl RunMetadata {
             clock: info.clock,
             control_period_s: info.period,
             joints: info.joints.iter().map(|j| j.name.clone()).collect(),
-            joint_limits: info.joints.iter().map(LoggedJoint::from).collect(),
+            joint_limits: info.joints.to_vec(),
             robots: info.robots.to_vec(),
             main_point: info.main_point,
             scene: LoggedScene {
@@ -254,7 +224,7 @@ mod tests {
             clock: ClockKind::Simulation,
             control_period_s: 0.00025,
             joints: vec!["L1".into(), "R1".into()],
-            joint_limits: vec![LoggedJoint {
+            joint_limits: vec![JointInfo {
                 name: "L1".into(),
                 min: -1.5,
                 max: 1.5,

@@ -94,8 +94,9 @@ impl std::fmt::Display for Backend {
     }
 }
 
-/// One actuated joint as the rig declares it: its scene name and limits.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// One actuated joint as the rig declares it: its scene name and limits (the run log's
+/// `joint_limits` records it as it is).
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct JointInfo {
     /// Name, e.g. `L1`, or `lower/L1` when a rig has several robots.
     pub name: String,
