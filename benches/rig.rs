@@ -222,13 +222,7 @@ fn soak() {
     .unwrap();
     rig.configure().unwrap();
     rig.activate().unwrap();
-    let q: Vec<f64> = rig
-        .read()
-        .unwrap()
-        .joints
-        .iter()
-        .map(|j| j.position)
-        .collect();
+    let q: Vec<f64> = rig.read().unwrap().positions();
     let cmd = JointCommand::positions(q);
     let ticks = (seconds * 1000.0).round() as usize;
     let mut periods = Vec::with_capacity(ticks);

@@ -203,7 +203,7 @@ fn ask(link: &mut FrameLink, msg: &Message) -> Message {
 /// The trajectory through the bridge: its worst tracking error and the hold error at the end,
 /// rad; or the bridge's error.
 fn trajectory(rig: &mut RigBridge) -> Result<(f64, f64), RigError> {
-    let start: Vec<f64> = rig.read()?.joints.iter().map(|j| j.position).collect();
+    let start: Vec<f64> = rig.read()?.positions();
     // 0.1 rad at 0.5 Hz on every joint for 2 s, then 0.5 s of hold. The STATE that answers a
     // command is sampled when it arrives: the rig has been following the previous target for
     // one period T, lagging it by v/Kp (the position loop's gain Kp = 20/s), so the error is
@@ -471,13 +471,7 @@ fn corrupt_states_counted(qemu: &Qemu, scene: &flexloop_scene::Scene, settings: 
     .unwrap();
     rig.configure().unwrap();
     rig.activate().unwrap();
-    let hold: Vec<f64> = rig
-        .read()
-        .unwrap()
-        .joints
-        .iter()
-        .map(|j| j.position)
-        .collect();
+    let hold: Vec<f64> = rig.read().unwrap().positions();
     for k in 0..40 {
         if let Err(e) = rig
             .write(&JointCommand::positions(hold.clone()))

@@ -108,7 +108,7 @@ fn active(scene: &Scene, emulator: &Emulator, settings: BridgeSettings) -> RigBr
 /// Holds the present targets for `ticks` ticks; the first error, if any.
 fn hold(rig: &mut RigBridge, ticks: usize) -> Result<(), RigError> {
     let start = rig.read()?;
-    let cmd = JointCommand::positions(start.joints.iter().map(|j| j.position).collect());
+    let cmd = JointCommand::positions(start.positions());
     for _ in 0..ticks {
         rig.write(&cmd)?;
         rig.tick()?;
@@ -276,13 +276,7 @@ fn a_sticking_joint_is_detected_and_named() {
         },
     );
     let mut rig = active(&scene, &emulator, tolerant(&scene));
-    let start: Vec<f64> = rig
-        .read()
-        .unwrap()
-        .joints
-        .iter()
-        .map(|j| j.position)
-        .collect();
+    let start: Vec<f64> = rig.read().unwrap().positions();
     // Turn L1 slowly by 0.1 rad over 0.5 s; the stuck joint cannot follow.
     let mut err = None;
     for i in 0..1000 {
@@ -336,13 +330,7 @@ fn limits_are_refused_before_anything_is_sent() {
     let scene = scene("paper-10r");
     let emulator = Emulator::start(&scene, FaultPlan::default());
     let mut rig = active(&scene, &emulator, tolerant(&scene));
-    let q: Vec<f64> = rig
-        .read()
-        .unwrap()
-        .joints
-        .iter()
-        .map(|j| j.position)
-        .collect();
+    let q: Vec<f64> = rig.read().unwrap().positions();
     let sent = rig.stats().sent;
     let mut beyond = q.clone();
     beyond[1] = 3.2;

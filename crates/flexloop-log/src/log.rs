@@ -403,7 +403,7 @@ impl Recorder for RunLogWriter {
             stamp: s.rig_time,
             frame_id: String::new(),
             name: self.joint_names.clone(),
-            position: s.joints.iter().map(|j| j.position).collect(),
+            position: s.positions(),
             velocity: s.joints.iter().map(|j| j.velocity).collect(),
             effort: s.joints.iter().map(|j| j.effort).collect(),
         };

@@ -238,6 +238,13 @@ pub struct JointState {
     pub joints: Vec<JointReading>,
 }
 
+impl JointState {
+    /// Every joint's measured angle, rad, in the order of [`RigPort::joints`].
+    pub fn positions(&self) -> Vec<f64> {
+        self.joints.iter().map(|j| j.position).collect()
+    }
+}
+
 /// Which of a joint's limits a command broke.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

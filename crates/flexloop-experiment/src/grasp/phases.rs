@@ -112,7 +112,7 @@ impl GraspRunState<'_, '_> {
     /// there).
     fn approach(&mut self, q_start: &[f64]) -> Result<(), ExperimentError> {
         self.d.enter(Phase::Approach);
-        let from: Vec<f64> = self.d.state.joints.iter().map(|j| j.position).collect();
+        let from: Vec<f64> = self.d.state.positions();
         let joints = self.d.rig.joints();
         let speed = self.spec.protocol.approach_speed_share
             * joints
