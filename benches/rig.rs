@@ -210,7 +210,8 @@ fn soak() {
     });
     // The soak counts unanswered periods instead of ending at the third in a row.
     let settings = BridgeSettings {
-        missed_replies: u32::MAX,
+        stale_after: u32::MAX,
+        missed_reply_budget: u64::MAX,
         ..BridgeSettings::for_drive(&scene.drive)
     };
     let mut rig = RigBridge::connect(
@@ -234,10 +235,12 @@ fn soak() {
     for _ in 0..ticks {
         rig.write(&cmd).unwrap();
         match rig.tick() {
-            Ok(()) => {}
-            Err(flexloop_rig::RigError::Refused { .. }) => {
+            Ok(_) => {}
+            Err(flexloop_rig::RigError::StoppedByRig {
+                stop: flexloop_rig::RigStop::Disabled,
+                ..
+            }) => {
                 rig_watchdog_trips += 1;
-                rig.deactivate().unwrap();
                 rig.activate().unwrap();
             }
             Err(e) => panic!("{e}"),

@@ -132,3 +132,65 @@ fn bad_probe_and_speed_input_exits_2() {
         assert_eq!(err.trim().lines().count(), 1, "{err}");
     }
 }
+
+/// `flexloop rig emulate` says at start how much of each period a scene's simulation leaves,
+/// and refuses in real time a scene whose period costs more than the period, naming
+/// `--lockstep`; in lockstep it serves it. The sponge costs about 1.2 periods per period on
+/// this 2-core machine, the prototype alone about a tenth: both sides of the rule are checked
+/// on whichever side each scene falls here.
+#[test]
+fn the_emulator_states_its_headroom_and_refuses_what_it_cannot_serve_in_time() {
+    use std::io::{BufRead, BufReader};
+    use std::process::{Command, Stdio};
+    let emulate = |scene: &str, lockstep: bool| {
+        let mut args = vec!["rig", "emulate", scene, "--once", "--listen", "127.0.0.1:0"];
+        if lockstep {
+            args.push("--lockstep");
+        }
+        let mut child = Command::new(env!("CARGO_BIN_EXE_flexloop"))
+            .args(&args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Until it serves (its stdout's first line) or exits.
+        let mut err = String::new();
+        let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+        let served = loop {
+            let Some(Ok(line)) = lines.next() else {
+                break false;
+            };
+            err.push_str(&line);
+            err.push('\n');
+            if line.starts_with("headroom:") || line.starts_with("lockstep:") {
+                break true;
+            }
+        };
+        let exited = child.try_wait().unwrap();
+        let _ = child.kill();
+        let status = child.wait().unwrap();
+        (served, exited.or(Some(status)).unwrap(), err)
+    };
+    for scene in ["scenes/paper-10r.toml", "scenes/grasp-sponge-ii.toml"] {
+        let (said, status, err) = emulate(scene, false);
+        if said {
+            // Served: the ratio it states is at least 1.
+            let ratio: f64 = err
+                .lines()
+                .find(|l| l.starts_with("headroom:"))
+                .and_then(|l| l.split("; ").next())
+                .and_then(|l| l.rsplit(", ").next())
+                .and_then(|r| r.trim_end_matches('x').parse().ok())
+                .unwrap_or_else(|| panic!("{err}"));
+            assert!(ratio >= 1.0, "{err}");
+        } else {
+            assert!(!status.success(), "{err}");
+            assert!(err.contains("cannot be served in real time"), "{err}");
+            assert!(err.contains("--lockstep"), "{err}");
+            // In lockstep the same scene is served.
+            let (said, _, err) = emulate(scene, true);
+            assert!(said, "{err}");
+        }
+    }
+}

@@ -384,7 +384,7 @@ fn stiffer_rig_trial(dir: &Path) -> Mismatch {
             // This test compares logs, not the link's deadlines: a stall of this shared 2-core
             // machine (tens of ms, seen in the soak) must not zero the rig's outputs and end
             // the trial (the watchdogs have tests of their own, in tests/rig_bridge.rs).
-            missed_replies: 50,
+            missed_reply_budget: u64::MAX,
             rig_watchdog_ms: 250,
             ..BridgeSettings::for_drive(&scene.drive)
         },

@@ -257,7 +257,7 @@ impl RigPort for DeadRig {
         self.readings -= 1;
         self.rig.read()
     }
-    fn tick(&mut self) -> Result<(), RigError> {
+    fn tick(&mut self) -> Result<flexloop_rig::Tick, RigError> {
         self.rig.tick()
     }
     fn period(&self) -> f64 {

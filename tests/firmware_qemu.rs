@@ -21,7 +21,7 @@ use common::crate_path;
 use flexloop_rig::conformance::{state_of, FrameLink, StateView};
 use flexloop_rig::protocol::{kind, Message, Mode, PerJoint, Refusal};
 use flexloop_rig::transport::{self, RigAddress, Transport};
-use flexloop_rig::{joints_of, BridgeSettings, JointCommand, RigBridge, RigError, RigPort};
+use flexloop_rig::{joints_of, BridgeSettings, JointCommand, RigBridge, RigError, RigPort, Tick};
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
@@ -200,6 +200,11 @@ fn ask(link: &mut FrameLink, msg: &Message) -> Message {
     link.ask(msg, "a request", ANSWER).unwrap()
 }
 
+/// The longest round trip from a command to its answer so far, s.
+fn longest_round_trip(rig: &RigBridge) -> f64 {
+    rig.stats().round_trips.iter().copied().fold(0.0, f64::max)
+}
+
 /// The trajectory through the bridge: its worst tracking error and the hold error at the end,
 /// rad; or the bridge's error.
 fn trajectory(rig: &mut RigBridge) -> Result<(f64, f64), RigError> {
@@ -217,11 +222,16 @@ fn trajectory(rig: &mut RigBridge) -> Result<(f64, f64), RigError> {
     let hold = (0.5 / PERIOD) as usize;
     let mut worst: f64 = 0.0;
     let mut end = 0.0;
-    for k in 0..ticks + hold {
+    let mut k = 0;
+    while k < ticks + hold {
         let t = k.min(ticks) as f64 * PERIOD;
         let q: Vec<f64> = start.iter().map(|s| s + a * (w * t).sin()).collect();
         rig.write(&JointCommand::positions(q.clone()))?;
-        rig.tick()?;
+        // A stale state is waited out, the target held, as the experiments do.
+        if rig.tick()? != Tick::Fresh {
+            continue;
+        }
+        k += 1;
         let s = rig.read()?;
         if k > (0.25 / PERIOD) as usize && k < ticks {
             for (j, target) in s.joints.iter().zip(&q) {
@@ -309,11 +319,15 @@ fn the_qemu_firmware_serves_the_protocol_through_the_bridge() {
                 result = Some(r);
                 break;
             }
-            // Three periods (150 ms) without an answer: a stall of this loaded machine, as
-            // measured; retried once.
-            Err(RigError::Timeout { waited_s }) if attempt == 0 => {
+            // A stall of this loaded machine, measured: an answer that took more than three
+            // periods (150 ms), after which the firmware's 400 ms watchdog may rightly have
+            // zeroed its outputs, or the host given the silent rig up. Retried once.
+            Err(e @ (RigError::StoppedByRig { .. } | RigError::Silent { .. }))
+                if attempt == 0 && longest_round_trip(&rig) > 3.0 * PERIOD =>
+            {
                 println!(
-                    "trajectory: no answer for {waited_s:.3} s, a stall; retrying once; {:?}",
+                    "trajectory: {e}, after a stall of {:.3} s; retrying once; {:?}",
+                    longest_round_trip(&rig),
                     rig.stats()
                 );
             }

@@ -1,7 +1,9 @@
 //! The hardware bridge against the rig emulator over loopback (TCP and a pseudo-terminal pair):
 //! a grasp completes with its log; every injected fault is handled as the protocol states; limits
 //! are refused before anything is sent; a rig that does not match the scene is not enabled; the
-//! emergency stop latches. The tests of this file run one at a time (the emulator is real time).
+//! emergency stop latches; a stale state is waited out, a rig that stops itself ends the run with
+//! its own account, the budget of missed replies holds; a scene served in lockstep needs no
+//! timing. The tests of this file run one at a time (the emulator is real time).
 
 mod common;
 
@@ -14,6 +16,7 @@ use flexloop_rig::protocol::{self, Message};
 use flexloop_rig::transport::{FdTransport, RigAddress, Transport};
 use flexloop_rig::{
     joints_of, BridgeSettings, FaultKind, JointCommand, LimitKind, RigBridge, RigError, RigPort,
+    RigStop, Tick,
 };
 use flexloop_scene::Scene;
 use flexloop_sim::emulator::{emulate, EmulatorReport, EmulatorSettings, FaultPlan};
@@ -33,14 +36,24 @@ struct Emulator {
 }
 
 impl Emulator {
-    /// Serves `scene`'s emulated world on a free loopback port.
+    /// Serves `scene`'s emulated world in real time on a free loopback port.
     fn start(scene: &Scene, faults: FaultPlan) -> Emulator {
+        Self::serve(scene, faults, false)
+    }
+
+    /// Serves `scene`'s emulated world in lockstep on a free loopback port.
+    fn lockstep(scene: &Scene) -> Emulator {
+        Self::serve(scene, FaultPlan::default(), true)
+    }
+
+    fn serve(scene: &Scene, faults: FaultPlan, lockstep: bool) -> Emulator {
         let listener = TcpListener::bind("127.0.0.1:0").unwrap();
         let address = RigAddress::Tcp(listener.local_addr().unwrap().to_string());
         let stop = Arc::new(AtomicBool::new(false));
         let rig = flexloop_run::emulated_world(scene).unwrap();
         let mut settings = EmulatorSettings::new(scene.drive.joint_torque_per_amp());
         settings.faults = faults;
+        settings.lockstep = lockstep;
         let s = stop.clone();
         let thread = std::thread::spawn(move || {
             let (stream, _) = listener.accept().unwrap();
@@ -91,7 +104,7 @@ fn bridge(
 /// full test run) must not end a learning trial. The watchdogs' own test uses the defaults.
 fn tolerant(scene: &Scene) -> BridgeSettings {
     BridgeSettings {
-        missed_replies: 50,
+        missed_reply_budget: u64::MAX,
         rig_watchdog_ms: 250,
         ..BridgeSettings::for_drive(&scene.drive)
     }
@@ -105,13 +118,18 @@ fn active(scene: &Scene, emulator: &Emulator, settings: BridgeSettings) -> RigBr
     rig
 }
 
-/// Holds the present targets for `ticks` ticks; the first error, if any.
+/// Holds the present targets for `ticks` fresh ticks (a stale one, where the rig has not
+/// answered for a while, does not count: the experiments wait it out the same way); the first
+/// error, if any.
 fn hold(rig: &mut RigBridge, ticks: usize) -> Result<(), RigError> {
     let start = rig.read()?;
     let cmd = JointCommand::positions(start.positions());
-    for _ in 0..ticks {
+    let mut fresh = 0;
+    while fresh < ticks {
         rig.write(&cmd)?;
-        rig.tick()?;
+        if rig.tick()? == Tick::Fresh {
+            fresh += 1;
+        }
     }
     Ok(())
 }
@@ -204,13 +222,33 @@ fn corrupt_and_lost_frames_are_dropped_counted_and_survived() {
     assert!(stats.missed >= report.dropped);
 }
 
+/// When the host last had an answer, when it first called the state stale, and the error that
+/// ended the run: holding the targets until the run ends.
+fn hold_until_it_ends(rig: &mut RigBridge) -> (Instant, Option<Instant>, RigError) {
+    let cmd = JointCommand::positions(rig.read().unwrap().positions());
+    let (mut answered, mut stale) = (Instant::now(), None);
+    loop {
+        let missed = rig.stats().missed;
+        let tick = rig.write(&cmd).and_then(|()| rig.tick());
+        match tick {
+            Err(e) => return (answered, stale, e),
+            Ok(Tick::Stale { .. }) => {
+                stale.get_or_insert_with(Instant::now);
+            }
+            Ok(Tick::Fresh) if rig.stats().missed == missed => answered = Instant::now(),
+            Ok(Tick::Fresh) => {}
+        }
+    }
+}
+
 #[test]
 fn a_stalled_rig_trips_the_watchdogs_on_both_sides_in_time() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let scene = scene("paper-10r");
-    // This machine can stall a thread for 3 ms now and then (the soak benchmark counts it);
-    // the host's watchdog then rightly ends the run before the injected stall. Such a run says
-    // nothing about the stall: it is run again, at most three times.
+    let settings = BridgeSettings::for_drive(&scene.drive);
+    // This machine can stall a thread for tens of ms now and then (the soak benchmark counts
+    // it); the run may then rightly end before the injected stall. Such a run says nothing
+    // about the stall: it is run again, at most three times.
     for attempt in 0..3 {
         let stall_at = 0.1;
         let emulator = Emulator::start(
@@ -220,33 +258,47 @@ fn a_stalled_rig_trips_the_watchdogs_on_both_sides_in_time() {
                 ..FaultPlan::default()
             },
         );
-        let mut rig = active(&scene, &emulator, BridgeSettings::for_drive(&scene.drive));
+        let mut rig = active(&scene, &emulator, settings);
         let t0 = Instant::now();
-        let err = hold(&mut rig, 5_000).unwrap_err();
-        let ran = t0.elapsed().as_secs_f64();
-        let RigError::Timeout { waited_s } = err else {
-            panic!("{err}")
-        };
-        if ran < stall_at {
-            println!(
-                "attempt {attempt}: a {:.1} ms stall of the machine before the injected one",
-                waited_s * 1e3
-            );
+        let (answered, stale, err) = hold_until_it_ends(&mut rig);
+        if answered.duration_since(t0).as_secs_f64() < stall_at {
+            println!("attempt {attempt}: the run ended before the injected stall: {err}");
             emulator.report();
             continue;
         }
         // Three missed replies at 1 kHz: the state goes stale at the end of the third period
-        // without an answer, 3 to 4 ms after the last answer (which came somewhere in its
-        // period); half a period more for the operating system's scheduling.
-        println!(
-            "host marked the state stale {:.2} ms after the last answer",
-            waited_s * 1e3
+        // without an answer, 3 ms after the tick that had the last one (each tick ends on its
+        // deadline), and half a period more for the operating system's scheduling.
+        let stale_after = stale
+            .expect("the state went stale")
+            .duration_since(answered);
+        println!("host marked the state stale {stale_after:?} after the last answer");
+        assert!(
+            (0.0025..=0.0035).contains(&stale_after.as_secs_f64()),
+            "{stale_after:?}"
         );
-        assert!((0.003..=0.0045).contains(&waited_s), "{waited_s}");
+        // Silent past the rig's watchdog and the margin: the rig is given up, the motors
+        // disabled from the host's side too.
+        let RigError::Silent {
+            silent_s,
+            watchdog_s,
+            ..
+        } = err
+        else {
+            panic!("{err}")
+        };
+        let give_up = watchdog_s + f64::from(flexloop_rig::bridge::SILENCE_MARGIN_PERIODS) * 1e-3;
+        println!(
+            "host gave the rig up {:.2} ms after its last answer",
+            silent_s * 1e3
+        );
+        assert!(
+            silent_s > give_up && silent_s <= give_up + 1.5e-3,
+            "{silent_s}"
+        );
         assert_eq!(rig.lifecycle(), flexloop_rig::Lifecycle::Inactive);
         // The rig's own watchdog zeroes its outputs within 10 ms of the last valid frame (2 ms
         // more when the emulator itself overran a period meanwhile).
-        std::thread::sleep(Duration::from_millis(30));
         let report = emulator.report();
         println!(
             "rig zeroed its outputs {:?} s after the last valid frame ({} overruns)",
@@ -262,6 +314,180 @@ fn a_stalled_rig_trips_the_watchdogs_on_both_sides_in_time() {
         return;
     }
     panic!("three runs ended before the injected stall");
+}
+
+#[test]
+fn a_rig_that_answers_again_before_its_watchdog_resumes_the_run() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let scene = scene("paper-10r");
+    // Deaf for 5 ms: five commands lost, the state stale for two or three periods, and the
+    // rig's 10 ms watchdog (which trips 2 periods early) not reached.
+    let emulator = Emulator::start(
+        &scene,
+        FaultPlan {
+            deaf: Some((0.1, 0.005)),
+            ..FaultPlan::default()
+        },
+    );
+    let settings = BridgeSettings {
+        missed_reply_budget: u64::MAX,
+        ..BridgeSettings::for_drive(&scene.drive)
+    };
+    let mut rig = active(&scene, &emulator, settings);
+    hold(&mut rig, 300).unwrap();
+    let stats = rig.stats().clone();
+    rig.shutdown().unwrap();
+    let report = emulator.report();
+    println!(
+        "{} lost, {} unanswered, {} periods stale, runs of misses {:?}",
+        report.dropped, stats.missed, stats.stale_periods, stats.gaps
+    );
+    assert!(report.dropped >= 4, "{}", report.dropped);
+    assert!(stats.stale_periods >= 1);
+    assert_eq!(report.watchdog_trips, 0);
+}
+
+#[test]
+fn a_rig_whose_watchdog_tripped_ends_the_run_saying_so() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let scene = scene("paper-10r");
+    // Deaf for 14 ms: the rig's 10 ms watchdog trips (2 periods early), and its answers resume
+    // before the host gives it up (10 ms and 10 periods after its last answer).
+    let (from, length) = (0.1, 0.014);
+    let emulator = Emulator::start(
+        &scene,
+        FaultPlan {
+            deaf: Some((from, length)),
+            ..FaultPlan::default()
+        },
+    );
+    let settings = BridgeSettings {
+        missed_reply_budget: u64::MAX,
+        ..BridgeSettings::for_drive(&scene.drive)
+    };
+    let mut rig = active(&scene, &emulator, settings);
+    let first = rig.read().unwrap().rig_time;
+    let err = hold(&mut rig, 5_000).unwrap_err();
+    let report = emulator.report();
+    println!("{err}");
+    let RigError::StoppedByRig {
+        stop: RigStop::Disabled,
+        rig_time_s,
+    } = err
+    else {
+        panic!("{err}")
+    };
+    assert_eq!(report.watchdog_trips, 1);
+    assert_eq!(rig.lifecycle(), flexloop_rig::Lifecycle::Inactive);
+    // The STATE that said so came after the deaf window, before the host would give up (10 ms
+    // and 10 periods after its last answer). The window counts from the rig's first frame,
+    // which comes before the first state by the handshake (four round trips of 100 µs and
+    // the host's scheduling: within 2 ms).
+    let t = rig_time_s - first;
+    assert!(t >= from + length - 2e-3 && t <= from + 0.02 + 1e-3, "{t}");
+}
+
+#[test]
+fn a_rig_side_emergency_stop_ends_the_run_at_once_naming_the_rig_time() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let scene = scene("paper-10r");
+    let estop_at = 0.1;
+    let emulator = Emulator::start(
+        &scene,
+        FaultPlan {
+            estop_at: Some(estop_at),
+            ..FaultPlan::default()
+        },
+    );
+    let mut rig = active(&scene, &emulator, tolerant(&scene));
+    let first = rig.read().unwrap().rig_time;
+    let err = hold(&mut rig, 5_000).unwrap_err();
+    emulator.report();
+    let RigError::StoppedByRig {
+        stop: RigStop::EmergencyStop,
+        rig_time_s,
+    } = err
+    else {
+        panic!("{err}")
+    };
+    assert!(err.to_string().contains("emergency-stopped"), "{err}");
+    // Latched on the host too, as after its own e-stop.
+    assert_eq!(rig.lifecycle(), flexloop_rig::Lifecycle::EmergencyStopped);
+    // The next answer after the e-stop says so: within a few periods of rig time. The e-stop's
+    // time counts from the rig's first frame, before the first state by the handshake (within
+    // 2 ms).
+    let t = rig_time_s - first;
+    assert!(t >= estop_at - 2e-3 && t <= estop_at + 5e-3, "{t}");
+}
+
+#[test]
+fn the_missed_reply_budget_ends_the_run() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let scene = scene("paper-10r");
+    // Deaf for 30 ms: thirty commands in a row lost, the budget of 20 spent at the 21st, long
+    // before the rig's watchdog (250 ms here) would make it silent.
+    let emulator = Emulator::start(
+        &scene,
+        FaultPlan {
+            deaf: Some((0.1, 0.03)),
+            ..FaultPlan::default()
+        },
+    );
+    let settings = BridgeSettings {
+        missed_reply_budget: 20,
+        ..tolerant(&scene)
+    };
+    let mut rig = active(&scene, &emulator, settings);
+    let err = hold(&mut rig, 5_000).unwrap_err();
+    emulator.report();
+    let RigError::ErrorBudget { missed, budget, .. } = err else {
+        panic!("{err}")
+    };
+    assert_eq!((missed, budget), (21, 20));
+    assert_eq!(rig.lifecycle(), flexloop_rig::Lifecycle::Inactive);
+    assert!(err.to_string().contains("--lockstep"), "{err}");
+}
+
+#[test]
+fn the_sponge_grasp_completes_through_the_emulator_in_lockstep() {
+    // The sponge's simulation runs slower than real time on this machine (the emulator refuses
+    // to serve it in real time, see tests/cli_sim.rs): in lockstep the rig advances one period
+    // per command, whatever the host and the simulation cost.
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let scene = scene("grasp-sponge-ii");
+    let grasp = scene.grasp.clone().unwrap();
+    let emulator = Emulator::lockstep(&scene);
+    let plan = GraspPlan::new(&scene, &grasp).unwrap();
+    let settings = BridgeSettings {
+        // No real-time deadline: every command must be answered.
+        missed_reply_budget: 0,
+        ..BridgeSettings::for_drive(&scene.drive)
+    };
+    let mut rig = bridge(&scene, &emulator, &flexloop_sim::GRASP_ROBOTS, settings);
+    let run = run_grasp(
+        &scene,
+        &grasp,
+        &plan,
+        &mut rig,
+        &mut flexloop_experiment::NoRecorder,
+    )
+    .unwrap();
+    assert!(rig.lockstep());
+    rig.shutdown().unwrap();
+    let stats = rig.stats().clone();
+    let report = emulator.report();
+    let p = grasp.protocol;
+    let ticks = ((p.settle_time + grasp.close_time + grasp.hold_time) * 1000.0).round() as u64;
+    assert_eq!(run.ticks, ticks);
+    assert_eq!(report.commands, ticks);
+    assert_eq!(stats.missed, 0);
+    // The rig's clock is its periods: one per command.
+    assert!(
+        (report.rig_time - ticks as f64 * 1e-3).abs() < 1e-9,
+        "{}",
+        report.rig_time
+    );
+    assert_eq!(report.overruns, 0);
 }
 
 #[test]
@@ -566,7 +792,8 @@ fn learning_trials_run_on_the_emulated_rig() {
     use flexloop_control::{LearningGains, OnlineController, StiffnessStep};
     use flexloop_experiment::learning::{run_trial, TrialSettings};
     let scene = scene("paper-10r");
-    let emulator = Emulator::start(&scene, FaultPlan::default());
+    // The trial needs no timing: in lockstep a loaded machine cannot end it.
+    let emulator = Emulator::lockstep(&scene);
     let q0 = scene.robots[0].q.clone();
     let trajectory = common::trajectory_from(
         &scene.mechanism,

@@ -163,6 +163,34 @@ impl std::str::FromStr for Backend {
     }
 }
 
+/// What the bridge says after a run on a rig: what the operating system granted its exchange
+/// thread, the frames, and the missed replies with the lengths of their gaps.
+pub fn report_link(rig: &flexloop_rig::RigBridge) {
+    if let Some(grant) = rig.realtime() {
+        eprintln!("exchange thread: {grant}");
+    }
+    let s = rig.stats();
+    let gaps = if s.gaps.is_empty() {
+        "none".to_string()
+    } else {
+        s.gaps
+            .iter()
+            .map(|(len, n)| format!("{n}x{len}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    eprintln!(
+        "rig {}{}: {} frames sent, {} received, {} corrupt dropped, {} commands unanswered in their period, {} periods waited on a stale state; runs of missed replies (count x length): {gaps}",
+        rig.address(),
+        if rig.lockstep() { " (lockstep)" } else { "" },
+        s.sent,
+        s.received,
+        s.corrupt,
+        s.missed,
+        s.stale_periods
+    );
+}
+
 /// The backend flag.
 #[derive(Debug, clap::Args)]
 pub struct BackendArg {
@@ -170,6 +198,10 @@ pub struct BackendArg {
     /// `rig=serial:///dev/ttyX?baud=N` (a real rig, or `flexloop rig emulate`).
     #[arg(long, default_value = "sim", value_name = "BACKEND")]
     pub backend: Backend,
+    /// On a rig: commands the run may leave unanswered within their period before it ends
+    /// (default: the scene's `[control] missed_reply_budget`, else 50).
+    #[arg(long, value_name = "N")]
+    pub missed_reply_budget: Option<u64>,
 }
 
 /// Connects the bridge to the rig at `address` for `robots` robots of the scene's mechanism;
@@ -178,15 +210,15 @@ pub fn connect_rig(
     scene: &Scene,
     address: &flexloop_rig::RigAddress,
     robots: &[&str],
+    missed_reply_budget: Option<u64>,
 ) -> Result<flexloop_rig::RigBridge> {
     let names: Vec<String> = robots.iter().map(|s| s.to_string()).collect();
     let joints = flexloop_rig::joints_of(&scene.mechanism, &scene.drive, &names);
-    let bridge = flexloop_rig::RigBridge::connect(
-        address,
-        joints,
-        &scene.drive,
-        flexloop_rig::BridgeSettings::for_drive(&scene.drive),
-    )?;
+    let mut settings = flexloop_rig::BridgeSettings::for_drive(&scene.drive);
+    if let Some(budget) = missed_reply_budget.or(scene.missed_reply_budget) {
+        settings.missed_reply_budget = budget;
+    }
+    let bridge = flexloop_rig::RigBridge::connect(address, joints, &scene.drive, settings)?;
     let stop = bridge.stop_flag();
     // One handler per process; a second connection keeps the first's.
     let _ = ctrlc::set_handler(move || {

@@ -107,7 +107,12 @@ pub fn run(a: &LearnArgs) -> Result<()> {
             sim.add_robot(&scene.mechanism, &scene.drive, Placement::default(), &q0)?;
             Box::new(SimRig::new(sim, &["robot0"], 1.0 / scene.control_rate)?)
         }
-        args::Backend::Rig(address) => Box::new(args::connect_rig(&scene, address, &["robot0"])?),
+        args::Backend::Rig(address) => Box::new(args::connect_rig(
+            &scene,
+            address,
+            &["robot0"],
+            a.backend.missed_reply_budget,
+        )?),
     };
     let settings = TrialSettings {
         settle_time: a.settle,

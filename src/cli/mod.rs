@@ -104,8 +104,26 @@ pub fn run() -> i32 {
     match result {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", said_once(&e));
             args::exit_code(&e)
         }
     }
+}
+
+/// The error and its causes, each said once: a library error that names its cause in its own
+/// message (`settle phase: the rig did not answer …`) also hands it on as its source, and the
+/// chain would say it twice.
+fn said_once(e: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in e.chain() {
+        let said = cause.to_string();
+        if text.contains(&said) {
+            continue;
+        }
+        if !text.is_empty() {
+            text.push_str(": ");
+        }
+        text.push_str(&said);
+    }
+    text
 }

@@ -68,9 +68,12 @@ pub fn run(a: &ProbeArgs) -> Result<()> {
             &q,
             1.0 / scene.control_rate,
         )?)),
-        args::Backend::Rig(address) => {
-            Some(Box::new(args::connect_rig(&scene, address, &["robot0"])?))
-        }
+        args::Backend::Rig(address) => Some(Box::new(args::connect_rig(
+            &scene,
+            address,
+            &["robot0"],
+            a.backend.missed_reply_budget,
+        )?)),
     };
     let name = format!("{}-probe-{}", scene.name, a.point);
     let settings = ProbeSettings::default();

@@ -1,5 +1,5 @@
 //! `flexloop rig emulate`: the rig emulator, serving the rig protocol over TCP or a
-//! pseudo-terminal, in real time. `flexloop rig check`: a conformance run of the protocol
+//! pseudo-terminal, in real time or in lockstep. `flexloop rig check`: a conformance run of the protocol
 //! against any rig (`flexloop_rig::conformance`).
 
 use super::args;
@@ -7,7 +7,9 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use flexloop_rig::conformance::{self, CheckSettings};
 use flexloop_rig::transport::{FdTransport, Transport};
-use flexloop_sim::emulator::{emulate, EmulatorReport, EmulatorSettings, FaultPlan};
+use flexloop_sim::emulator::{
+    emulate, measure_headroom, EmulatorReport, EmulatorSettings, FaultPlan, Headroom,
+};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -20,7 +22,8 @@ pub struct RigArgs {
 
 #[derive(Debug, Subcommand)]
 enum RigCommand {
-    /// Serve the simulated rig of a scene behind the rig protocol, in real time at 1 kHz.
+    /// Serve the simulated rig of a scene behind the rig protocol, in real time at 1 kHz (or
+    /// one period per command with --lockstep).
     Emulate(EmulateArgs),
     /// Check a rig against the rig protocol: one row per requirement of docs/rig-protocol.md,
     /// with pass or fail and the figure measured; exits 1 when a row fails.
@@ -119,6 +122,11 @@ struct EmulateArgs {
     /// Serve one connection, then exit.
     #[arg(long)]
     once: bool,
+    /// Advance the simulated rig one control period per command instead of in real time (and
+    /// say so to the host, which then waits without deadlines): for scenes whose simulation
+    /// runs slower than real time here, and for runs that need no timing.
+    #[arg(long)]
+    lockstep: bool,
     /// Delay of every answer, µs.
     #[arg(long, default_value_t = 100.0)]
     latency_us: f64,
@@ -143,6 +151,12 @@ struct EmulateArgs {
     /// Fault: close the link at this time (s).
     #[arg(long)]
     disconnect_at: Option<f64>,
+    /// Fault: the rig's own e-stop input trips at this time (s).
+    #[arg(long)]
+    estop_at: Option<f64>,
+    /// Fault: FROM+SECONDS, every frame the rig receives is lost for SECONDS from FROM s on.
+    #[arg(long, value_name = "FROM+SECONDS")]
+    deaf: Option<String>,
     /// Fault: JOINT@T, the joint sticks from T s on.
     #[arg(long)]
     stick: Option<String>,
@@ -162,6 +176,41 @@ fn joint_at(flag: &str, v: &Option<String>) -> Result<Option<(String, f64)>> {
         .filter(|t: &f64| t.is_finite() && *t >= 0.0)
         .with_context(|| format!("{flag} {v}: `{t}` is not a time of at least 0 s"))?;
     Ok(Some((joint.to_string(), t)))
+}
+
+fn deaf_window(v: &Option<String>) -> Result<Option<(f64, f64)>> {
+    let Some(v) = v else { return Ok(None) };
+    let time = |t: &str| {
+        t.parse()
+            .ok()
+            .filter(|t: &f64| t.is_finite() && *t >= 0.0)
+            .with_context(|| format!("--deaf {v}: `{t}` is not a time of at least 0 s"))
+    };
+    let (from, length) = v
+        .split_once('+')
+        .with_context(|| format!("--deaf {v}: write FROM+SECONDS, e.g. 0.5+0.02"))?;
+    Ok(Some((time(from)?, time(length)?)))
+}
+
+/// The headroom the scene leaves in real time, said at start; a scene the emulator cannot serve
+/// in real time is refused, naming --lockstep.
+fn say_headroom(h: &Headroom, scene: &str) -> Result<()> {
+    let line = format!(
+        "headroom: a control period of {:.2} ms costs {:.3} ms of simulation here at rest (median of {}), {:.1}x",
+        h.period_s * 1e3,
+        h.period_cost_s * 1e3,
+        h.periods,
+        h.ratio()
+    );
+    if !h.serves_real_time() {
+        bail!("{scene}: {line}: it cannot be served in real time on this machine; serve it with --lockstep");
+    }
+    if h.ratio() < 2.0 {
+        eprintln!("{line}; warning: contacts under a grasp cost more than rest, periods may be missed (consider --lockstep)");
+    } else {
+        eprintln!("{line}");
+    }
+    Ok(())
 }
 
 fn print_report(r: &EmulatorReport) {
@@ -200,7 +249,16 @@ fn emulate_rig(e: &EmulateArgs) -> Result<()> {
         disconnect_at: e.disconnect_at,
         stick: joint_at("--stick", &e.stick)?,
         weak: joint_at("--weak", &e.weak)?,
+        estop_at: e.estop_at,
+        deaf: deaf_window(&e.deaf)?,
     };
+    settings.lockstep = e.lockstep;
+    // Asked here, on the serving thread, so that the answer is said before serving.
+    settings.realtime = false;
+    eprintln!(
+        "serving thread: {}",
+        flexloop_rig::realtime::request_for_this_thread()
+    );
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
     let _ = ctrlc::set_handler(move || s.store(true, Ordering::SeqCst));
@@ -210,6 +268,14 @@ fn emulate_rig(e: &EmulateArgs) -> Result<()> {
         .map(|j| j.name.clone())
         .collect();
     drop(names);
+    if e.lockstep {
+        eprintln!("lockstep: one control period per command, on the emulator's own clock");
+    } else {
+        say_headroom(
+            &measure_headroom(flexloop_run::emulated_world(&scene)?, &settings)?,
+            &scene.name,
+        )?;
+    }
     if e.pty {
         let (master, slave) = serialport::TTYPort::pair().context("opening a pseudo-terminal")?;
         let path = serialport::SerialPort::name(&slave).unwrap_or_default();

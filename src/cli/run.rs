@@ -45,7 +45,12 @@ pub fn run(a: &RunArgs) -> Result<()> {
         ),
         args::Backend::Rig(address) => {
             let plan = GraspPlan::new(&scene, grasp).with_context(running)?;
-            let mut rig = args::connect_rig(&scene, address, &GRASP_ROBOTS)?;
+            let mut rig = args::connect_rig(
+                &scene,
+                address,
+                &GRASP_ROBOTS,
+                a.backend.missed_reply_budget,
+            )?;
             let ran = with_recorders(
                 &scene.name,
                 &scene.mechanism,
@@ -54,11 +59,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
                 |rec| Ok(run_grasp(&scene, grasp, &plan, &mut rig, rec)?),
             );
             let _ = rig.shutdown();
-            let stats = rig.stats();
-            eprintln!(
-                "rig {}: {} frames sent, {} received, {} corrupt dropped, {} commands unanswered in their period",
-                address, stats.sent, stats.received, stats.corrupt, stats.missed
-            );
+            args::report_link(&rig);
             ran.with_context(running)?
         }
     };

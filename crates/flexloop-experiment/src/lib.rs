@@ -21,7 +21,7 @@ use flexloop_model::mechanism::{ControlPointId, Point};
 use flexloop_model::statics::StaticsError;
 use flexloop_rig::{
     Backend, ClockKind, JointCommand, JointInfo, JointState, RigError, RigPort, SensorKind,
-    Snapshot,
+    Snapshot, Tick,
 };
 use flexloop_scene::Scene;
 use serde::Serialize;
@@ -386,6 +386,8 @@ pub(crate) struct Driver<'a> {
     saturated: Vec<bool>,
     /// Ticks in which some joint was at its torque limit.
     pub(crate) saturated_ticks: u64,
+    /// Periods the experiment waited on a stale rig state.
+    pub(crate) stale_periods: u64,
 }
 
 impl<'a> Driver<'a> {
@@ -433,6 +435,7 @@ impl<'a> Driver<'a> {
             twist: None,
             saturated: vec![false; n],
             saturated_ticks: 0,
+            stale_periods: 0,
         })
     }
 
@@ -445,12 +448,20 @@ impl<'a> Driver<'a> {
         });
     }
 
-    /// One control tick: writes the command, lets a period pass, reads the state.
+    /// One control tick: writes the command, lets a period pass, reads the state. While the
+    /// rig's state is stale the command is held (written again each period) and the
+    /// experiment does not advance: the tick returns once the rig answers again, or with the
+    /// error that ends the run.
     pub fn tick(&mut self) -> Result<(), ExperimentError> {
         let phase = self.phase;
         let wrap = |source| ExperimentError::Rig { phase, source };
-        self.rig.write(&self.command).map_err(wrap)?;
-        self.rig.tick().map_err(wrap)?;
+        loop {
+            self.rig.write(&self.command).map_err(wrap)?;
+            match self.rig.tick().map_err(wrap)? {
+                Tick::Fresh => break,
+                Tick::Stale { .. } => self.stale_periods += 1,
+            }
+        }
         self.state = self.rig.read().map_err(wrap)?;
         self.ticks += 1;
         self.rec.tick(&TickRecord {

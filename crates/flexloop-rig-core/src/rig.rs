@@ -8,8 +8,8 @@ use crate::{
     WATCHDOG_MARGIN_PERIODS,
 };
 use flexloop_rig_protocol::{
-    decode, encode, DecodeError, FaultKind, JointName, Message, Mode, PerJoint, PerRobot, Refusal,
-    WireJoint, MAX_WIRE, PROTOCOL_VERSION,
+    capability, decode, encode, DecodeError, FaultKind, JointName, Message, Mode, PerJoint,
+    PerRobot, Refusal, WireJoint, MAX_WIRE, PROTOCOL_VERSION,
 };
 
 /// What the rig counted since power-up.
@@ -71,6 +71,8 @@ pub struct Rig {
     drives: PerJoint<Drive>,
     counters: Counters,
     out: [u8; MAX_WIRE],
+    /// Whether this rig advances one period per `COMMAND` (an emulator's lockstep).
+    lockstep: bool,
 }
 
 impl Rig {
@@ -98,7 +100,22 @@ impl Rig {
             drives,
             counters: Counters::default(),
             out: [0; MAX_WIRE],
+            lockstep: false,
         })
+    }
+
+    /// Announces in `HELLO_REPLY` that this rig advances one control period per `COMMAND`
+    /// (capability bit 1): what an emulator that steps its plant on each command does. A
+    /// board runs on its own clock and never says so.
+    pub fn announce_lockstep(&mut self) {
+        self.lockstep = true;
+    }
+
+    /// The rig's own emergency-stop input (a button on the rig, a safety relay): the outputs
+    /// zero at once and the latch is set, as on an `ESTOP` frame; the next `STATE` says so.
+    pub fn emergency_stop_input(&mut self, hw: &mut impl RigHardware) {
+        self.counters.estops += 1;
+        self.outputs_off(hw, Mode::EmergencyStopped);
     }
 
     /// The configuration.
@@ -235,7 +252,15 @@ impl Rig {
             version: PROTOCOL_VERSION,
             counts_per_rev: self.config.counts_per_rev,
             period_us: self.config.period_us,
-            capabilities: u8::from(self.config.tracker),
+            capabilities: if self.config.tracker {
+                capability::TRACKER
+            } else {
+                0
+            } | if self.lockstep {
+                capability::LOCKSTEP
+            } else {
+                0
+            },
             joints,
         }
     }

@@ -35,7 +35,8 @@ pub use cobs::{cobs_decode, cobs_encode};
 pub use codec::{decode, encode, DecodeError, EncodeError};
 pub use fault::{fault_code, FaultKind};
 pub use message::{
-    kind, Message, Mode, PerJoint, PerRobot, RawFrame, Refusal, TrackedPoints, WireJoint,
+    capability, kind, Message, Mode, PerJoint, PerRobot, RawFrame, Refusal, TrackedPoints,
+    WireJoint,
 };
 pub use splitter::FrameSplitter;
 

@@ -41,6 +41,15 @@ pub mod kind {
     pub const FAULT: u8 = 0x85;
 }
 
+/// `HELLO_REPLY`'s capability bits.
+pub mod capability {
+    /// `STATE` carries tracked control points.
+    pub const TRACKER: u8 = 1 << 0;
+    /// The rig advances one control period per `COMMAND` instead of on its own clock (an
+    /// emulator's lockstep): the host waits for each answer without real-time deadlines.
+    pub const LOCKSTEP: u8 = 1 << 1;
+}
+
 /// Why the rig refused a request (`NACK`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Refusal {

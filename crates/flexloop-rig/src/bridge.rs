@@ -4,9 +4,20 @@
 //! Safety, on the host:
 //! - every command is checked against the scene's joint, speed and torque limits before anything
 //!   is sent (refused, never clamped);
-//! - a watchdog on the monotonic clock: each command must be answered within the control
-//!   period; after `missed_replies` periods in a row without an answer the state is stale, the
-//!   motors are disabled and the run ends with [`RigError::Timeout`];
+//! - a watchdog on the monotonic clock: each command should be answered within the control
+//!   period. After [`BridgeSettings::stale_after`] periods in a row without an answer the state
+//!   is stale: [`RigPort::tick`] says [`Tick::Stale`], the rig holds the last command and the
+//!   experiment waits. It resumes when the rig answers again before the rig's own watchdog
+//!   trips; silent for longer than that watchdog, the run ends with [`RigError::Silent`]. A run
+//!   ends too when its budget of missed replies is spent ([`RigError::ErrorBudget`]);
+//! - the rig's `STATE` mode is honoured: a rig that reports itself emergency-stopped or
+//!   disabled (its watchdog, a fault) while the host drives it ends the run at once with
+//!   [`RigError::StoppedByRig`], naming the rig time;
+//! - a rig that says it runs in lockstep (`HELLO_REPLY` capability bit 1: it advances one
+//!   control period per `COMMAND`, as `flexloop rig emulate --lockstep` does) is waited for
+//!   without real-time deadlines;
+//! - the exchange thread asks the operating system for real-time scheduling and locked memory
+//!   at configuration ([`RigBridge::realtime`] says what was granted);
 //! - an emergency stop (also from Ctrl-C through [`RigBridge::stop_flag`]) is sent at once and
 //!   latches until [`RigPort::rearm`];
 //! - corrupt frames are counted and dropped, never acted on;
@@ -17,13 +28,16 @@ use super::protocol::{
     self, kind, FrameSplitter, JointName, Message, PerJoint, PerRobot, TrackedPoints, WireJoint,
     PROTOCOL_VERSION,
 };
+use super::realtime::{self, RealTimeGrant};
 use super::transport::{RigAddress, Transport};
 use super::{
     check_command, Backend, Clock, ClockKind, ForceGauge, JointCommand, JointInfo, JointReading,
     JointState, Lifecycle, LifecycleState, MonotonicClock, PointTracker, PullActuator, RigError,
-    RigPort, WorldObserver,
+    RigPort, RigStop, Tick, WorldObserver,
 };
 use flexloop_model::mechanism::{DriveModel, Point};
+use protocol::{Mode, Refusal};
+use std::collections::{BTreeMap, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -31,10 +45,14 @@ use std::time::{Duration, Instant};
 /// Settings of the bridge.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BridgeSettings {
-    /// Periods in a row without an answer after which the state is stale and the motors are
-    /// disabled (3: 3 ms at 1 kHz).
-    pub missed_replies: u32,
-    /// How long the rig waits for a valid frame before it zeroes its outputs, ms (10).
+    /// Periods in a row without an answer after which the state is stale: the experiment waits
+    /// and the rig holds the last command (3: 3 ms at 1 kHz).
+    pub stale_after: u32,
+    /// Commands a run may leave unanswered within their period before it ends (50).
+    pub missed_reply_budget: u64,
+    /// How long the rig waits for a valid frame before it zeroes its outputs, ms (10). The
+    /// host gives up on a silent rig once this much time and [`SILENCE_MARGIN_PERIODS`] more
+    /// have passed since its last answer: by then the rig's outputs are off.
     pub rig_watchdog_ms: u16,
     /// How long a handshake or an acknowledgement may take, s (1).
     pub handshake_timeout: f64,
@@ -47,13 +65,25 @@ impl BridgeSettings {
     /// The defaults, with the torque per ampere of `drive`.
     pub fn for_drive(drive: &DriveModel) -> Self {
         BridgeSettings {
-            missed_replies: 3,
+            stale_after: 3,
+            missed_reply_budget: DEFAULT_MISSED_REPLY_BUDGET,
             rig_watchdog_ms: 10,
             handshake_timeout: 1.0,
             joint_torque_per_amp: drive.joint_torque_per_amp(),
         }
     }
 }
+
+/// The default budget of missed replies in a run: 50, which a 1 kHz run on a host with
+/// real-time scheduling does not spend (it misses a few in a thousand under a parallel build)
+/// and a rig that keeps failing its rate spends in a fraction of a second.
+pub const DEFAULT_MISSED_REPLY_BUDGET: u64 = 50;
+
+/// Periods beyond the rig's watchdog time that the host waits for a silent rig before it
+/// gives it up as lost: the rig zeroes its outputs within its watchdog time, and a rig that
+/// answers again in these periods says that it did (its `STATE` mode), which ends the run with
+/// the rig's own account instead of a guess; ten periods leave a loaded host's scheduling room.
+pub const SILENCE_MARGIN_PERIODS: u32 = 10;
 
 /// What the bridge has counted.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -68,12 +98,20 @@ pub struct BridgeStats {
     pub missed: u64,
     /// Longest run of unanswered periods.
     pub longest_gap: u32,
+    /// How many runs of unanswered periods in a row had each length (length → count).
+    pub gaps: BTreeMap<u32, u64>,
+    /// Periods the experiment waited on a stale state.
+    pub stale_periods: u64,
     /// Round trips from a command to its answer, s.
     pub round_trips: Vec<f64>,
 }
 
 /// The last `STATE`: rig time (µs), the joints, the tracked points (µm).
 type WireState = (u64, PerJoint<WireJoint>, PerRobot<TrackedPoints>);
+
+/// The most commands the bridge waits on at once: an answer to any of them is the rig's latest
+/// state (a rig that answers late still answers), older ones are forgotten.
+const OUTSTANDING: usize = 64;
 
 /// The rig port over the rig protocol.
 pub struct RigBridge {
@@ -89,10 +127,15 @@ pub struct RigBridge {
     period: f64,
     deadline: Option<Instant>,
     seq: u32,
-    pending: Option<(u32, Instant)>,
+    /// Commands sent and not yet answered, oldest first, with when they were sent.
+    outstanding: VecDeque<(u32, Instant)>,
     last_answer: Instant,
     missed_in_row: u32,
     state: Option<WireState>,
+    /// The mode of the last `STATE`.
+    rig_mode: Mode,
+    lockstep: bool,
+    realtime: Option<RealTimeGrant>,
     readings: u64,
     targets: Vec<f64>,
     tracker: bool,
@@ -138,10 +181,13 @@ impl RigBridge {
             period: 1e-3,
             deadline: None,
             seq: 0,
-            pending: None,
+            outstanding: VecDeque::new(),
             last_answer: Instant::now(),
             missed_in_row: 0,
             state: None,
+            rig_mode: Mode::Unconfigured,
+            lockstep: false,
+            realtime: None,
             readings: 0,
             targets: vec![0.0; n],
             tracker: false,
@@ -165,6 +211,17 @@ impl RigBridge {
     /// Where the rig is.
     pub fn address(&self) -> &RigAddress {
         &self.address
+    }
+
+    /// What the operating system granted the exchange thread at configuration (real-time
+    /// scheduling, locked memory); `None` before.
+    pub fn realtime(&self) -> Option<&RealTimeGrant> {
+        self.realtime.as_ref()
+    }
+
+    /// Whether the rig advances one period per command (and is waited for without deadlines).
+    pub fn lockstep(&self) -> bool {
+        self.lockstep
     }
 
     fn resolution(&self) -> f64 {
@@ -266,13 +323,178 @@ impl RigBridge {
     fn take_state(&mut self, m: Message) {
         if let Message::State {
             rig_time_us,
+            mode,
             joints,
             tracked,
             ..
         } = m
         {
+            self.rig_mode = mode;
             self.state = Some((rig_time_us, joints, tracked));
         }
+    }
+
+    /// The rig time of the last `STATE`, s (0 before one).
+    fn rig_time_s(&self) -> f64 {
+        self.state.as_ref().map_or(0.0, |s| s.0 as f64 * 1e-6)
+    }
+
+    /// While the host drives the motors, a rig that reports itself stopped ends the run.
+    fn honour_mode(&mut self) -> Result<(), RigError> {
+        if self.lifecycle.get() != Lifecycle::Active {
+            return Ok(());
+        }
+        let stop = match self.rig_mode {
+            Mode::EmergencyStopped => {
+                self.lifecycle.emergency_stop();
+                RigStop::EmergencyStop
+            }
+            Mode::Disabled | Mode::Unconfigured => {
+                self.lifecycle.deactivate().ok();
+                RigStop::Disabled
+            }
+            Mode::Enabled => return Ok(()),
+        };
+        self.outstanding.clear();
+        Err(RigError::StoppedByRig {
+            stop,
+            rig_time_s: self.rig_time_s(),
+        })
+    }
+
+    /// Takes the newest `STATE` that answers an outstanding command; whether there was one.
+    /// A refusal of a command ends the run.
+    fn take_answers(&mut self) -> Result<bool, RigError> {
+        let mut answered = false;
+        for (_, m) in std::mem::take(&mut self.inbox) {
+            match m {
+                Message::State { answers, .. } => {
+                    let Some(i) = self.outstanding.iter().position(|(s, _)| *s == answers) else {
+                        continue;
+                    };
+                    let (_, sent) = self.outstanding[i];
+                    self.outstanding.drain(..=i);
+                    self.stats.round_trips.push(sent.elapsed().as_secs_f64());
+                    self.last_answer = Instant::now();
+                    self.take_state(m);
+                    answered = true;
+                }
+                Message::Nack {
+                    kind: k, reason, ..
+                } => return Err(self.refusal(k, reason)),
+                _ => {}
+            }
+        }
+        Ok(answered)
+    }
+
+    /// The error for a refused command. A rig that refuses because it is no longer enabled
+    /// stopped itself: its `STATE`, asked for with a heartbeat, says how and at what rig time.
+    fn refusal(&mut self, refused_kind: u8, reason: Refusal) -> RigError {
+        let refused = RigError::Refused {
+            action: "take a command",
+            reason,
+        };
+        let stopped_itself = matches!(reason, Refusal::NotEnabled | Refusal::EmergencyStopped);
+        if refused_kind != kind::COMMAND || !stopped_itself {
+            return refused;
+        }
+        let Ok(seq) = self.send(&Message::Heartbeat) else {
+            return refused;
+        };
+        match self.await_answer(seq, kind::HEARTBEAT) {
+            Ok(m @ Message::State { .. }) => {
+                self.take_state(m);
+                self.honour_mode().err().unwrap_or(refused)
+            }
+            _ => refused,
+        }
+    }
+
+    /// Counts a period with or without an answer; the tick's outcome, or the error that ends
+    /// the run (the budget spent, a rig silent past its watchdog).
+    fn account(&mut self, answered: bool) -> Result<Tick, RigError> {
+        if answered {
+            self.end_gap();
+            return Ok(Tick::Fresh);
+        }
+        self.stats.missed += 1;
+        self.missed_in_row += 1;
+        self.stats.longest_gap = self.stats.longest_gap.max(self.missed_in_row);
+        if self.stats.missed > self.settings.missed_reply_budget {
+            self.give_up();
+            return Err(RigError::ErrorBudget {
+                missed: self.stats.missed,
+                budget: self.settings.missed_reply_budget,
+                rig_time_s: self.rig_time_s(),
+            });
+        }
+        let silent_s = self.last_answer.elapsed().as_secs_f64();
+        let watchdog_s = f64::from(self.settings.rig_watchdog_ms) * 1e-3;
+        if silent_s > watchdog_s + f64::from(SILENCE_MARGIN_PERIODS) * self.period {
+            self.give_up();
+            return Err(RigError::Silent {
+                silent_s,
+                watchdog_s,
+                rig_time_s: self.rig_time_s(),
+            });
+        }
+        if self.missed_in_row >= self.settings.stale_after {
+            self.stats.stale_periods += 1;
+            return Ok(Tick::Stale {
+                missed_in_row: self.missed_in_row,
+            });
+        }
+        Ok(Tick::Fresh)
+    }
+
+    /// A run of unanswered periods ends: counted by its length.
+    fn end_gap(&mut self) {
+        let gap = std::mem::take(&mut self.missed_in_row);
+        if gap > 0 {
+            *self.stats.gaps.entry(gap).or_default() += 1;
+        }
+    }
+
+    /// Ends the run from the host's side: the motors off, nothing more waited for.
+    fn give_up(&mut self) {
+        let _ = self.send(&Message::Disable);
+        self.lifecycle.deactivate().ok();
+        self.outstanding.clear();
+        self.end_gap();
+    }
+
+    /// The next deadline of the fixed-rate schedule: a late tick is caught up by the next
+    /// ones, so the average rate holds; only a stall of ten periods starts it again from now.
+    fn next_deadline(&mut self) -> Instant {
+        let now = Instant::now();
+        let period = Duration::from_secs_f64(self.period);
+        let deadline = match self.deadline {
+            Some(d) if d + 10 * period > now => d + period,
+            _ => now + period,
+        };
+        self.deadline = Some(deadline);
+        deadline
+    }
+
+    /// A lockstep tick: the rig advances one period on the command and answers; no deadline
+    /// but the handshake's, which only a lost rig misses.
+    fn tick_lockstep(&mut self) -> Result<Tick, RigError> {
+        let until = Instant::now() + Duration::from_secs_f64(self.settings.handshake_timeout);
+        let mut answered = self.outstanding.is_empty();
+        while !answered {
+            self.receive(until)?;
+            answered = self.take_answers()?;
+            if !answered && Instant::now() >= until {
+                self.give_up();
+                return Err(RigError::Timeout {
+                    waited_s: self.settings.handshake_timeout,
+                });
+            }
+        }
+        self.fault()?;
+        self.honour_mode()?;
+        Ok(Tick::Fresh)
     }
 
     /// A fault the rig reported, as an error naming the joint.
@@ -311,6 +533,7 @@ impl RigPort for RigBridge {
 
     fn configure(&mut self) -> Result<(), RigError> {
         super::transport::precise_timers();
+        self.realtime = Some(realtime::request_for_this_thread());
         if self.lifecycle.get() != Lifecycle::Unconfigured {
             return self.lifecycle.configure();
         }
@@ -365,7 +588,8 @@ impl RigPort for RigBridge {
             return Err(RigError::Mismatch { what, rig, scene });
         }
         self.period = period_us as f64 * 1e-6;
-        self.tracker = capabilities & 1 != 0;
+        self.tracker = capabilities & protocol::capability::TRACKER != 0;
+        self.lockstep = capabilities & protocol::capability::LOCKSTEP != 0;
         self.request(
             Message::Configure {
                 period_us,
@@ -384,6 +608,8 @@ impl RigPort for RigBridge {
         self.request(Message::Enable, "enable the motors")?;
         self.missed_in_row = 0;
         self.deadline = None;
+        // The ACK says the motors are on: a state read before it no longer speaks for them.
+        self.rig_mode = Mode::Enabled;
         self.lifecycle.activate()
     }
 
@@ -404,7 +630,7 @@ impl RigPort for RigBridge {
         // Sent at once and not waited for: the rig stops on the frame itself.
         let _ = self.send(&Message::EmergencyStop);
         self.lifecycle.emergency_stop();
-        self.pending = None;
+        self.outstanding.clear();
     }
 
     fn rearm(&mut self) -> Result<(), RigError> {
@@ -443,7 +669,10 @@ impl RigPort for RigBridge {
                 .map_err(too_many)?,
         };
         let seq = self.send(&msg)?;
-        self.pending = Some((seq, Instant::now()));
+        if self.outstanding.len() == OUTSTANDING {
+            self.outstanding.pop_front();
+        }
+        self.outstanding.push_back((seq, Instant::now()));
         self.targets.clone_from(&cmd.targets);
         Ok(())
     }
@@ -488,62 +717,25 @@ impl RigPort for RigBridge {
         Ok(state)
     }
 
-    fn tick(&mut self) -> Result<(), RigError> {
+    fn tick(&mut self) -> Result<Tick, RigError> {
         self.check_stop()?;
-        let now = Instant::now();
-        let period = Duration::from_secs_f64(self.period);
-        // A fixed-rate schedule: a late tick is caught up by the next ones, so the average rate
-        // holds; only a stall of ten periods starts the schedule again from now.
-        let deadline = match self.deadline {
-            Some(d) if d + 10 * period > now => d + period,
-            _ => now + period,
-        };
-        self.deadline = Some(deadline);
-        let mut answered = self.pending.is_none();
+        if self.lockstep {
+            return self.tick_lockstep();
+        }
+        let deadline = self.next_deadline();
+        let mut answered = self.outstanding.is_empty();
         while !answered {
             self.receive(deadline)?;
-            let pending = self.pending.map(|p| p.0);
-            for (_, m) in std::mem::take(&mut self.inbox) {
-                match m {
-                    Message::State { answers, .. } if Some(answers) == pending => {
-                        if let Some((_, sent)) = self.pending.take() {
-                            self.stats.round_trips.push(sent.elapsed().as_secs_f64());
-                        }
-                        self.last_answer = Instant::now();
-                        self.take_state(m);
-                        answered = true;
-                    }
-                    Message::Nack { reason, .. } => {
-                        return Err(RigError::Refused {
-                            action: "take a command",
-                            reason,
-                        })
-                    }
-                    _ => {}
-                }
-            }
+            answered = self.take_answers()?;
             if Instant::now() >= deadline {
                 break;
             }
         }
         self.fault()?;
-        if answered {
-            self.missed_in_row = 0;
-        } else {
-            self.stats.missed += 1;
-            self.missed_in_row += 1;
-            self.stats.longest_gap = self.stats.longest_gap.max(self.missed_in_row);
-            if self.missed_in_row >= self.settings.missed_replies {
-                // Stale: the motors go off and the run ends.
-                let waited_s = self.last_answer.elapsed().as_secs_f64();
-                let _ = self.send(&Message::Disable);
-                self.lifecycle.deactivate().ok();
-                self.pending = None;
-                return Err(RigError::Timeout { waited_s });
-            }
-        }
+        self.honour_mode()?;
+        let tick = self.account(answered)?;
         super::transport::sleep_until(deadline);
-        Ok(())
+        Ok(tick)
     }
 
     fn period(&self) -> f64 {

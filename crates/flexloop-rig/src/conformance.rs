@@ -25,7 +25,7 @@ pub const ESTOP_BOUND_S: f64 = 2e-3;
 /// (the host's watchdog ends a run only after 3 in a row; one in a hundred late is what a
 /// loaded host's scheduler costs, not the rig's).
 pub const RATE_SHARE: f64 = 0.99;
-/// Missed periods in a row that end a run on the host (`BridgeSettings::missed_replies`).
+/// Missed periods in a row after which the host's state is stale (`BridgeSettings::stale_after`).
 pub const MISSED_IN_ROW: u32 = 3;
 /// How far the rig's clock may run from the host's over the rate run (2 %: a clock that counts
 /// interrupts and loses ticks under load runs 2-30 % slow; the host's stamps of the exchange

@@ -15,10 +15,11 @@ pub mod conformance;
 mod lifecycle;
 mod model;
 pub mod observe;
+pub mod realtime;
 pub use flexloop_rig_protocol as protocol;
 pub mod transport;
 
-pub use bridge::{BridgeSettings, BridgeStats, RigBridge};
+pub use bridge::{BridgeSettings, BridgeStats, RigBridge, DEFAULT_MISSED_REPLY_BUDGET};
 pub use lifecycle::{Lifecycle, LifecycleState};
 pub use model::ModelRig;
 pub use observe::{
@@ -360,6 +361,34 @@ pub enum RigError {
     /// The link to the rig is gone.
     #[error("the link to the rig is lost")]
     LinkLost,
+    /// The rig stopped its motors itself, as its `STATE` reports.
+    #[error("the rig {stop} (rig time {rig_time_s:.3} s)")]
+    StoppedByRig {
+        /// How.
+        stop: RigStop,
+        /// The rig's clock in that `STATE`, s.
+        rig_time_s: f64,
+    },
+    /// The rig stopped answering for longer than its own watchdog: its outputs are off by now.
+    #[error("the rig has not answered for {silent_s:.3} s, past its watchdog of {watchdog_s:.3} s, so its motors are off (last answer at rig time {rig_time_s:.3} s); check the link and the rig, relieve the host, or serve the scene with `flexloop rig emulate --lockstep`")]
+    Silent {
+        /// Since the last answer, s.
+        silent_s: f64,
+        /// The rig's watchdog time, s.
+        watchdog_s: f64,
+        /// The rig's clock at its last answer, s.
+        rig_time_s: f64,
+    },
+    /// The run's budget of missed replies is spent.
+    #[error("{missed} commands went unanswered within their period, past the run's budget of {budget} (rig time {rig_time_s:.3} s of its last answer); raise the budget (`missed_reply_budget` in the scene's [control] table, or --missed-reply-budget), relieve the host, or serve the scene with `flexloop rig emulate --lockstep`")]
+    ErrorBudget {
+        /// Commands unanswered within their period in this run.
+        missed: u64,
+        /// The budget.
+        budget: u64,
+        /// The rig's clock at its last answer, s.
+        rig_time_s: f64,
+    },
     /// The rig is emergency-stopped; it stays so until re-armed.
     #[error("the rig is emergency-stopped; re-arm it before commanding again")]
     EmergencyStopped,
@@ -464,6 +493,39 @@ pub fn check_command(joints: &[JointInfo], cmd: &JointCommand) -> Result<(), Rig
     Ok(())
 }
 
+/// What a control period brought.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Tick {
+    /// The state is this period's, or a few periods old (fewer missed replies in a row than
+    /// the rig's stale threshold): the experiment goes on.
+    Fresh,
+    /// The rig has not answered for `missed_in_row` periods in a row: the state is stale, the
+    /// rig holds the last command, and the experiment waits for the rig to answer again.
+    Stale {
+        /// Periods in a row without an answer.
+        missed_in_row: u32,
+    },
+}
+
+/// Why the rig itself stopped its motors, as its `STATE` reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RigStop {
+    /// The rig is emergency-stopped (its own e-stop input, or an `ESTOP` it received).
+    EmergencyStop,
+    /// The rig disabled its motors on its own: its watchdog (no valid frame within its time)
+    /// or a fault that stops the motors.
+    Disabled,
+}
+
+impl std::fmt::Display for RigStop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            RigStop::EmergencyStop => "is emergency-stopped (its e-stop, or an ESTOP it received); re-arm it before commanding again",
+            RigStop::Disabled => "disabled its motors itself (its watchdog saw no valid frame within its time, or a fault stops them); check the link and the missed replies, or serve the scene with `flexloop rig emulate --lockstep`",
+        })
+    }
+}
+
 /// The port every experiment drives.
 pub trait RigPort: Clock {
     /// The joints, in command and state order.
@@ -488,8 +550,10 @@ pub trait RigPort: Clock {
     fn write(&mut self, cmd: &JointCommand) -> Result<(), RigError>;
     /// Reads the joints' state.
     fn read(&mut self) -> Result<JointState, RigError>;
-    /// Lets one control period pass.
-    fn tick(&mut self) -> Result<(), RigError>;
+    /// Lets one control period pass. [`Tick::Stale`] when the rig has not answered for a
+    /// while: the state is old, the last command is held, and the experiment must not
+    /// advance on it (it ticks again).
+    fn tick(&mut self) -> Result<Tick, RigError>;
     /// The control period, s.
     fn period(&self) -> f64;
     /// The control-point tracker, if the rig has one.
@@ -592,7 +656,7 @@ impl<R: RigPort> RigPort for WithoutObserver<R> {
     fn read(&mut self) -> Result<JointState, RigError> {
         self.0.read()
     }
-    fn tick(&mut self) -> Result<(), RigError> {
+    fn tick(&mut self) -> Result<Tick, RigError> {
         self.0.tick()
     }
     fn period(&self) -> f64 {

@@ -7,7 +7,7 @@
 use super::{
     check_command, joints_of, Backend, Clock, ClockKind, ForceGauge, JointCommand, JointInfo,
     JointReading, JointState, Lifecycle, LifecycleState, PointTracker, PullActuator, RigError,
-    RigPort, WorldObserver,
+    RigPort, Tick, WorldObserver,
 };
 use flexloop_model::mechanism::{DriveModel, LoopGeometry, Mechanism, Placement, Point};
 use flexloop_model::statics::{self, Equilibrium, SolveOptions, Start};
@@ -173,9 +173,9 @@ impl RigPort for ModelRig {
         self.seq += 1;
         Ok(state)
     }
-    fn tick(&mut self) -> Result<(), RigError> {
+    fn tick(&mut self) -> Result<Tick, RigError> {
         self.time += self.period;
-        Ok(())
+        Ok(Tick::Fresh)
     }
     fn period(&self) -> f64 {
         self.period

@@ -63,6 +63,9 @@ pub struct Scene {
     pub expect: Option<toml::Table>,
     /// Rate of the experiments' control loop (`[control] rate_hz`), Hz.
     pub control_rate: f64,
+    /// `[control] missed_reply_budget`: commands a run on a rig may leave unanswered within
+    /// their period before it ends (`None`: the bridge's default).
+    pub missed_reply_budget: Option<u64>,
     /// The scene file's whole text, as read (run logs carry it; a shared mechanism file's text
     /// is not in it).
     pub text: String,
@@ -245,6 +248,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
         grasp,
         expect: file.expect.clone(),
         control_rate: c.rate_hz.0,
+        missed_reply_budget: c.missed_reply_budget,
         text: text.to_string(),
     })
 }

@@ -318,6 +318,9 @@ pub struct ControlSpec {
     pub distributions: Vec<DistributionSpec>,
     /// Rate at which the experiments' control loop ticks (writes commands, reads states), Hz.
     pub rate_hz: Positive,
+    /// Commands a run on a rig may leave unanswered within their period before it ends
+    /// (absent: the bridge's default).
+    pub missed_reply_budget: Option<u64>,
 }
 
 impl Default for ControlSpec {
@@ -329,6 +332,7 @@ impl Default for ControlSpec {
             torque_share: ShareOfLimit(1.0),
             distributions: Vec::new(),
             rate_hz: Positive(1000.0),
+            missed_reply_budget: None,
         }
     }
 }

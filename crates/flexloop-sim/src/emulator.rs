@@ -7,6 +7,13 @@
 //! rapier world as [`RigHardware`]: encoder counts of the prototype's resolution, motor currents
 //! with noise, tracked control points, a free-running µs clock).
 //!
+//! In real time the emulator runs its control periods on the host's clock, as a board does, and
+//! can be measured first ([`measure_headroom`]: a period's cost against the period). In
+//! lockstep ([`EmulatorSettings::lockstep`]) it advances one control period per `COMMAND` on a
+//! clock of its own (periods × the period), says so in `HELLO_REPLY` (capability bit 1), and
+//! serves scenes whose simulation runs slower than real time; the host then waits for each
+//! answer without deadlines.
+//!
 //! The core's servos run at every simulation step (its servo interval is the timestep): the
 //! position loop is the core's, and the world realises the velocity loop as rapier's implicit
 //! velocity motor with the core's gain and current limit, as the simulated rig's own servos do
@@ -14,6 +21,7 @@
 
 use super::{SimRig, Simulation};
 use flexloop_rig::protocol::{self, kind, FrameSplitter, PerJoint, PerRobot, TrackedPoints};
+use flexloop_rig::realtime::{self, RealTimeGrant};
 use flexloop_rig::transport::Transport;
 use flexloop_rig::{RigError, RigPort};
 use flexloop_rig_core::{
@@ -38,6 +46,11 @@ pub struct FaultPlan {
     /// This joint's drive is derated to [`WEAK_MOTOR_FACTOR`] of its torque from this time on,
     /// so it sits at its limit.
     pub weak: Option<(String, f64)>,
+    /// At this time the rig's own emergency-stop input trips (a button pressed on the rig).
+    pub estop_at: Option<f64>,
+    /// From the first time on, for the second's length, every frame the rig receives is lost
+    /// (the link goes deaf one way); the rig's watchdog trips if the window outlasts it.
+    pub deaf: Option<(f64, f64)>,
 }
 
 /// How the emulated rig behaves.
@@ -57,6 +70,11 @@ pub struct EmulatorSettings {
     pub faults: FaultPlan,
     /// Joint torque per ampere of motor current, N·m/A.
     pub joint_torque_per_amp: f64,
+    /// One control period per `COMMAND`, on the emulator's own clock, instead of real time.
+    pub lockstep: bool,
+    /// Ask for real-time scheduling and locked memory for the serving thread (reported in
+    /// [`EmulatorReport::realtime`]).
+    pub realtime: bool,
 }
 
 impl EmulatorSettings {
@@ -70,6 +88,8 @@ impl EmulatorSettings {
             seed: 1,
             faults: FaultPlan::default(),
             joint_torque_per_amp,
+            lockstep: false,
+            realtime: true,
         }
     }
 }
@@ -110,6 +130,43 @@ pub struct EmulatorReport {
     pub end: EmulatorEnd,
     /// Rig time at the end, s.
     pub rig_time: f64,
+    /// What the operating system granted the serving thread, if it was asked.
+    pub realtime: Option<RealTimeGrant>,
+}
+
+/// How much time a scene's simulation leaves in each control period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Headroom {
+    /// The control period, s.
+    pub period_s: f64,
+    /// What one period's simulation (every step of it, the servos and the core's checks)
+    /// cost on this host, s: the median over the periods measured.
+    pub period_cost_s: f64,
+    /// Periods measured.
+    pub periods: usize,
+}
+
+impl Headroom {
+    /// The period over its cost: above 1 the scene can be served in real time, and the
+    /// excess is what the host's other work may take.
+    pub fn ratio(&self) -> f64 {
+        self.period_s / self.period_cost_s
+    }
+    /// Whether the scene can be served in real time: a period's cost within the period.
+    pub fn serves_real_time(&self) -> bool {
+        self.ratio() >= 1.0
+    }
+}
+
+/// Control periods [`measure_headroom`] times: 0.2 s of rig time at 1 kHz, enough for a
+/// median that one descheduling of the thread does not move.
+pub const HEADROOM_PERIODS: usize = 200;
+
+/// The rig emulator's clock, µs: the host's steady clock in real time, or in lockstep the
+/// periods served.
+enum RigClock {
+    Wall(Instant),
+    Lockstep(u64),
 }
 
 /// A small deterministic generator for noise and the faults' dice (xorshift64*).
@@ -131,7 +188,7 @@ impl Dice {
 /// The simulated rig as the rig core's hardware.
 struct Plant {
     rig: SimRig,
-    start: Instant,
+    clock: RigClock,
     resolution: f64,
     per_amp: f64,
     current_noise_ma: f64,
@@ -173,7 +230,10 @@ impl Plant {
 
 impl RigHardware for Plant {
     fn now_us(&mut self) -> u64 {
-        self.start.elapsed().as_micros() as u64
+        match self.clock {
+            RigClock::Wall(start) => start.elapsed().as_micros() as u64,
+            RigClock::Lockstep(us) => us,
+        }
     }
     fn sense(&mut self, joint: usize) -> JointSensors {
         let mut s = self.sensed().get(joint).copied().unwrap_or_default();
@@ -259,25 +319,37 @@ struct Emulated {
     link_dice: Dice,
     outbox: Vec<(Instant, Vec<u8>)>,
     report: EmulatorReport,
-    /// When the first valid frame came (the faults' times count from it).
-    first: Option<Instant>,
+    /// The rig time of the first valid frame, µs (the faults' times count from it).
+    first: Option<u64>,
     /// When the last valid frame came.
     last_valid: Option<Instant>,
     estop_arrived: Option<Instant>,
     trip_from: Option<Instant>,
     stick: Option<(usize, f64)>,
     weak: Option<(usize, f64)>,
+    estop_at: Option<f64>,
 }
 
 impl Emulated {
-    /// Seconds since the first valid frame (0 before it).
-    fn t(&self, now: Instant) -> f64 {
+    /// Rig seconds since the first valid frame (0 before it).
+    fn t(&mut self) -> f64 {
+        let now = self.plant.now_us();
         self.first
-            .map_or(0.0, |s| now.duration_since(s).as_secs_f64())
+            .map_or(0.0, |s| now.saturating_sub(s) as f64 * 1e-6)
     }
 
-    fn begun(&self, now: Instant, at: Option<f64>) -> bool {
-        self.first.is_some() && at.is_some_and(|a| self.t(now) >= a)
+    fn begun(&mut self, at: Option<f64>) -> bool {
+        self.first.is_some() && at.is_some_and(|a| self.t() >= a)
+    }
+
+    /// Whether the injected deaf window is open now.
+    fn deaf(&mut self) -> bool {
+        match self.settings.faults.deaf {
+            Some((from, length)) => {
+                self.first.is_some() && (from..from + length).contains(&self.t())
+            }
+            None => false,
+        }
     }
 
     /// Queues the frames the core sent, each after the latency, some with a bit flipped.
@@ -296,10 +368,15 @@ impl Emulated {
         }
     }
 
-    /// The injected plant faults whose time has come: a joint that sticks, a weak motor.
-    fn inject(&mut self, now: Instant) {
+    /// The injected faults whose time has come: a joint that sticks, a weak motor, the rig's
+    /// own e-stop.
+    fn inject(&mut self) {
+        if self.begun(self.estop_at) {
+            self.core.emergency_stop_input(&mut self.plant);
+            self.estop_at = None;
+        }
         if let Some((i, at)) = self.stick {
-            if self.begun(now, Some(at)) {
+            if self.begun(Some(at)) {
                 let per = self.per_robot();
                 let sim = self.plant.rig.simulation();
                 let angle = sim.robots[i / per].actuator_angles(&sim.world)[i % per];
@@ -308,7 +385,7 @@ impl Emulated {
             }
         }
         if let Some((i, at)) = self.weak {
-            if self.begun(now, Some(at)) {
+            if self.begun(Some(at)) {
                 self.core.derate(i, WEAK_MOTOR_FACTOR);
                 self.weak = None;
             }
@@ -322,7 +399,7 @@ impl Emulated {
     /// One control period: the core's watchdog and fault checks, then the servos and the world
     /// for every simulation step of the period.
     fn period(&mut self, now: Instant) -> Result<(), RigError> {
-        self.inject(now);
+        self.inject();
         let trips = self.core.counters().watchdog_trips;
         let mut sent = Vec::new();
         self.core
@@ -336,6 +413,9 @@ impl Emulated {
             self.core.servo(&mut self.plant, dt);
             self.plant.step()?;
         }
+        if let RigClock::Lockstep(us) = &mut self.plant.clock {
+            *us += u64::from(self.settings.period_us);
+        }
         if let Some(a) = self.estop_arrived.take() {
             self.report.estop_delays.push(a.elapsed().as_secs_f64());
         }
@@ -345,17 +425,19 @@ impl Emulated {
         Ok(())
     }
 
-    /// Frames from the host: each one lost to the injected drop, or handed to the core.
-    fn receive(&mut self, splitter: &mut FrameSplitter, bytes: &[u8], stalled: bool) {
+    /// Frames from the host: each one lost to the injected drop or deafness, or handed to the
+    /// core; the number of `COMMAND`s the core took.
+    fn receive(&mut self, splitter: &mut FrameSplitter, bytes: &[u8], stalled: bool) -> u64 {
         let mut frames = Vec::new();
         splitter.feed(bytes, |f| frames.push(f.to_vec()));
         let arrived = Instant::now();
+        let commands = self.core.counters().commands;
         for f in frames {
             if stalled {
                 continue;
             }
             let p = self.settings.faults.drop;
-            if p > 0.0 && self.link_dice.uniform() < p {
+            if (p > 0.0 && self.link_dice.uniform() < p) || self.deaf() {
                 self.report.dropped += 1;
                 continue;
             }
@@ -364,7 +446,8 @@ impl Emulated {
                 .core
                 .frame(&mut self.plant, &f, &mut |f: &[u8]| sent.push(f.to_vec()));
             if let FrameOutcome::Handled(k) = outcome {
-                self.first.get_or_insert(arrived);
+                let now_us = self.plant.now_us();
+                self.first.get_or_insert(now_us);
                 self.last_valid = Some(arrived);
                 if k == kind::ESTOP {
                     self.estop_arrived = Some(arrived);
@@ -372,6 +455,7 @@ impl Emulated {
             }
             self.queue(arrived, sent);
         }
+        self.core.counters().commands - commands
     }
 
     /// Sends the frames due; `false` if the host closed the link.
@@ -397,7 +481,7 @@ impl Emulated {
 
 /// Serves the rig protocol on `link` with the simulated rig `rig` (its robots at rest at their
 /// home pose; the motors off until the host enables them) until the host closes the link, the
-/// injected disconnect, or `stop`.
+/// injected disconnect, or `stop`: in real time, or in lockstep if the settings say so.
 pub fn emulate(
     rig: SimRig,
     settings: EmulatorSettings,
@@ -405,7 +489,24 @@ pub fn emulate(
     stop: &AtomicBool,
 ) -> Result<EmulatorReport, RigError> {
     flexloop_rig::transport::precise_timers();
+    let realtime = settings.realtime.then(realtime::request_for_this_thread);
+    let lockstep = settings.lockstep;
     let mut e = emulated(rig, settings)?;
+    e.report.realtime = realtime;
+    if lockstep {
+        serve_lockstep(e, link, stop)
+    } else {
+        serve_real_time(e, link, stop)
+    }
+}
+
+/// Real time: a control period on every period of the host's clock; frames answered as they
+/// come, each after the latency.
+fn serve_real_time(
+    mut e: Emulated,
+    link: &mut dyn Transport,
+    stop: &AtomicBool,
+) -> Result<EmulatorReport, RigError> {
     let period = Duration::from_micros(e.settings.period_us as u64);
     let mut splitter = FrameSplitter::default();
     let mut buf = [0u8; 4096];
@@ -414,12 +515,11 @@ pub fn emulate(
         if stop.load(Ordering::SeqCst) {
             return Ok(e.finish(EmulatorEnd::Stopped));
         }
-        let now = Instant::now();
-        if e.begun(now, e.settings.faults.disconnect_at) {
+        if e.begun(e.settings.faults.disconnect_at) {
             return Ok(e.finish(EmulatorEnd::Disconnected));
         }
-        let stalled = e.begun(now, e.settings.faults.stall_at);
-        e.period(now)?;
+        let stalled = e.begun(e.settings.faults.stall_at);
+        e.period(Instant::now())?;
         if Instant::now() > deadline + period {
             e.report.overruns += 1;
             deadline = Instant::now();
@@ -447,6 +547,65 @@ pub fn emulate(
     }
 }
 
+/// How long the lockstep loop waits for a frame before it looks at `stop` again.
+const LOCKSTEP_POLL: Duration = Duration::from_millis(50);
+
+/// Lockstep: each `COMMAND` is answered at once and then advances the rig one control period;
+/// nothing else moves the rig's clock.
+fn serve_lockstep(
+    mut e: Emulated,
+    link: &mut dyn Transport,
+    stop: &AtomicBool,
+) -> Result<EmulatorReport, RigError> {
+    e.core.announce_lockstep();
+    let mut splitter = FrameSplitter::default();
+    let mut buf = [0u8; 4096];
+    loop {
+        if stop.load(Ordering::SeqCst) {
+            return Ok(e.finish(EmulatorEnd::Stopped));
+        }
+        if e.begun(e.settings.faults.disconnect_at) {
+            return Ok(e.finish(EmulatorEnd::Disconnected));
+        }
+        let stalled = e.begun(e.settings.faults.stall_at);
+        let Ok(got) = link.recv(&mut buf, LOCKSTEP_POLL) else {
+            return Ok(e.finish(EmulatorEnd::HostClosed));
+        };
+        let commands = e.receive(&mut splitter, &buf[..got], stalled);
+        // The answers go at once: the latency is a real-time figure.
+        let far = Instant::now() + Duration::from_secs(3600);
+        if !e.flush(link, far, stalled) {
+            return Ok(e.finish(EmulatorEnd::HostClosed));
+        }
+        for _ in 0..commands {
+            e.period(Instant::now())?;
+            if !e.flush(link, far, stalled) {
+                return Ok(e.finish(EmulatorEnd::HostClosed));
+            }
+        }
+    }
+}
+
+/// What serving `rig` in real time would leave: [`HEADROOM_PERIODS`] control periods of its
+/// world at rest, the motors off, timed one by one (the rig is used up). Contacts under a
+/// grasp cost more than rest does, so a ratio near 1 is not enough: the emulator warns below
+/// 2.
+pub fn measure_headroom(rig: SimRig, settings: &EmulatorSettings) -> Result<Headroom, RigError> {
+    let mut e = emulated(rig, settings.clone())?;
+    let mut costs = Vec::with_capacity(HEADROOM_PERIODS);
+    for _ in 0..HEADROOM_PERIODS {
+        let t0 = Instant::now();
+        e.period(t0)?;
+        costs.push(t0.elapsed().as_secs_f64());
+    }
+    costs.sort_by(f64::total_cmp);
+    Ok(Headroom {
+        period_s: f64::from(settings.period_us) * 1e-6,
+        period_cost_s: costs[costs.len() / 2],
+        periods: costs.len(),
+    })
+}
+
 /// The emulated rig of `rig`: the core on the plant, the motors off, the faults to inject.
 fn emulated(rig: SimRig, settings: EmulatorSettings) -> Result<Emulated, RigError> {
     let config = core_config(&rig, &settings)?;
@@ -461,13 +620,19 @@ fn emulated(rig: SimRig, settings: EmulatorSettings) -> Result<Emulated, RigErro
             .and_then(|(j, t)| names.iter().position(|n| n == j).map(|i| (i, *t)))
     };
     let (stick, weak) = (joint(&settings.faults.stick), joint(&settings.faults.weak));
+    let estop_at = settings.faults.estop_at;
+    let clock = if settings.lockstep {
+        RigClock::Lockstep(0)
+    } else {
+        RigClock::Wall(Instant::now())
+    };
     let mut rig = rig;
     rig.configure()?;
     rig.activate()?;
     let mut plant = Plant {
         resolution: core.config().resolution(),
         rig,
-        start: Instant::now(),
+        clock,
         per_amp: settings.joint_torque_per_amp,
         current_noise_ma: settings.current_noise_ma,
         tracker_noise_m: settings.tracker_noise_m,
@@ -494,6 +659,7 @@ fn emulated(rig: SimRig, settings: EmulatorSettings) -> Result<Emulated, RigErro
             estop_delays: Vec::new(),
             end: EmulatorEnd::Stopped,
             rig_time: 0.0,
+            realtime: None,
         },
         first: None,
         last_valid: None,
@@ -501,6 +667,7 @@ fn emulated(rig: SimRig, settings: EmulatorSettings) -> Result<Emulated, RigErro
         trip_from: None,
         stick,
         weak,
+        estop_at,
     })
 }
 

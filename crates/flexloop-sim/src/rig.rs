@@ -10,7 +10,7 @@ use flexloop_model::mechanism::{ControlPointId, Point};
 use flexloop_rig::{
     check_command, joints_of, Backend, Clock, ClockKind, ContactForce, ForceGauge, GaugeReading,
     JointCommand, JointInfo, JointReading, JointState, Lifecycle, LifecycleState, ObjectSnapshot,
-    PointContact, PointTracker, PullActuator, RigError, RigPort, RobotSnapshot, Snapshot,
+    PointContact, PointTracker, PullActuator, RigError, RigPort, RobotSnapshot, Snapshot, Tick,
     WorldObserver,
 };
 use rapier2d_f64::prelude::RigidBodyHandle;
@@ -231,11 +231,11 @@ impl RigPort for SimRig {
         self.seq += 1;
         Ok(state)
     }
-    fn tick(&mut self) -> Result<(), RigError> {
+    fn tick(&mut self) -> Result<Tick, RigError> {
         for _ in 0..self.steps_per_tick {
             self.step()?;
         }
-        Ok(())
+        Ok(Tick::Fresh)
     }
     fn period(&self) -> f64 {
         self.period
