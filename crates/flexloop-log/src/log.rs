@@ -1,16 +1,19 @@
-//! Run log v2: one MCAP file per run, the same schema for the model, the simulation and the real
+//! Run log v3: one MCAP file per run, the same schema for the model, the simulation and the real
 //! rig (`docs/run-log.md` describes it). Written as the run goes, in zstd-compressed chunks cut
 //! at least every half second of wall time and every second of the rig's clock, so a run killed
 //! at any point loses at most its last chunk.
 //!
 //! Channels: `/joint_states` and `/joint_commands` as ROS 2 `sensor_msgs/msg/JointState` in CDR
-//! (every control tick); the rest JSON with a JSON Schema: `/rig_state` (sequence number, both
+//! (every control tick, stamped with the rig's time, with the QoS metadata rosbag2 keeps); the
+//! rest JSON with a JSON Schema: `/rig_state` (sequence number, both
 //! clocks, phase, saturation and fault flags per joint, the pull or twist set, every tick),
 //! `/control_points`, `/snapshot`, `/grasp`, `/probe` (every sample period, where known),
 //! `/events` and `/outcome`. Each JSON channel's schema is derived (schemars) from the type the
 //! writer serialises on it ([`JsonMessage`]), so the two cannot drift. A metadata record
 //! `flexloop` carries the schema version, flexloop's version, the backend, the clock, the units,
-//! the joint names and the whole scene text with its SHA-256.
+//! the joint names and the whole scene text with its SHA-256. Every message's log time and
+//! publish time are the host's clock; the file claims no MCAP profile (the `ros2` one requires
+//! every channel to be CDR).
 
 use super::cdr::{encode_joint_state, joint_state_schema, JointStateMsg};
 use super::meta::{RunMetadata, METADATA_NAME};
@@ -28,10 +31,12 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 use thiserror::Error;
 
-/// The run log's schema version: 2 since the JSON channels' schemas are derived from the
-/// messages (version 1's hand-written `/rig_state` schema lacked `pull` and `twist`; its messages
-/// are version 2's).
-pub const SCHEMA_VERSION: u32 = 2;
+/// The run log's schema version: 3 since every message's publish time is its log time, the
+/// host's clock, and `/joint_commands`' `header.stamp` the rig's (versions 1 and 2 published
+/// `/joint_states` and `/rig_state` at the rig's time and stamped the commands with the host's;
+/// 2 derived the JSON channels' schemas from the messages, where 1's were written by hand and
+/// `/rig_state`'s lacked `pull` and `twist`). The messages' fields are the same in all three.
+pub const SCHEMA_VERSION: u32 = 3;
 
 /// The units every number of a run log is in.
 pub const UNITS: &str = "SI: s, m, rad, rad/s, N, N·m";
@@ -225,6 +230,33 @@ pub const JSON_CHANNELS: [JsonChannel; 7] = [
     JsonChannel::of::<OutcomeMsg>(),
 ];
 
+/// The channel-metadata key under which rosbag2 keeps a topic's QoS profiles, on every CDR
+/// channel of the log.
+pub const OFFERED_QOS_PROFILES: &str = "offered_qos_profiles";
+
+/// The QoS profiles offered on `/joint_states` and `/joint_commands`, in the YAML form rosbag2
+/// writes them (a list of profiles, each policy by name, each duration as `sec`/`nsec`, no
+/// trailing newline): one publisher of ROS 2's default QoS (reliable, volatile) as a recorder
+/// sees it offered, with the history unknown and the depth 0 (the offer does not carry them;
+/// playback keeps the last ten) and the deadline, lifespan and liveliness lease infinite
+/// (`9223372036 s 854775807 ns`), liveliness automatic.
+pub const OFFERED_QOS: &str = "\
+- history: unknown
+  depth: 0
+  reliability: reliable
+  durability: volatile
+  deadline:
+    sec: 9223372036
+    nsec: 854775807
+  lifespan:
+    sec: 9223372036
+    nsec: 854775807
+  liveliness: automatic
+  liveliness_lease_duration:
+    sec: 9223372036
+    nsec: 854775807
+  avoid_ros_namespace_conventions: false";
+
 /// Seconds to MCAP nanoseconds.
 fn ns(t: f64) -> u64 {
     (t.max(0.0) * 1e9).round() as u64
@@ -268,9 +300,10 @@ impl RunLogWriter {
             std::fs::create_dir_all(dir).map_err(|e| io(e.to_string()))?;
         }
         let file = File::create(path).map_err(|e| io(e.to_string()))?;
+        // No MCAP profile: the `ros2` profile requires every channel to be CDR, and the JSON
+        // channels are not (docs/decisions/0025-no-ros2-profile.md).
         let writer = chunk_options(mcap::WriteOptions::new())
             .chunk_size(Some(256 * 1024))
-            .profile("ros2")
             .create(BufWriter::new(file))
             .map_err(|e| io(e.to_string()))?;
         Ok(RunLogWriter {
@@ -330,24 +363,29 @@ impl RunLogWriter {
         }
     }
 
-    fn write(&mut self, topic: &'static str, host_time: f64, rig_time: f64, data: &[u8]) {
+    /// Writes `data` on `topic` at `host_time`, the host's (experiment's) clock: the log time
+    /// and the publish time of every message of every channel are that one clock, so a viewer
+    /// that plots by either lines the channels up; the rig's clock is in the messages
+    /// (`header.stamp`, `/rig_state`'s `rig_time`).
+    fn write(&mut self, topic: &'static str, host_time: f64, data: &[u8]) {
         let Some(&(id, seq)) = self.channels.get(topic) else {
             return;
         };
         self.channels.insert(topic, (id, seq.wrapping_add(1)));
+        let time = ns(host_time);
         let header = mcap::records::MessageHeader {
             channel_id: id,
             sequence: seq,
-            log_time: ns(host_time),
-            publish_time: ns(rig_time),
+            log_time: time,
+            publish_time: time,
         };
         self.with_writer(|w| w.write_to_known_channel(&header, data));
     }
 
-    /// Writes `value` on its type's channel, with the rig's time `rig_time` as publish time.
-    fn write_json<T: JsonMessage>(&mut self, host_time: f64, rig_time: f64, value: &T) {
+    /// Writes `value` on its type's channel at `host_time`.
+    fn write_json<T: JsonMessage>(&mut self, host_time: f64, value: &T) {
         match serde_json::to_vec(value) {
-            Ok(bytes) => self.write(T::TOPIC, host_time, rig_time, &bytes),
+            Ok(bytes) => self.write(T::TOPIC, host_time, &bytes),
             Err(e) => self.fail(format!("cannot encode a {} message: {e}", T::TOPIC)),
         }
     }
@@ -378,8 +416,9 @@ impl Recorder for RunLogWriter {
         let mut ids = Vec::new();
         self.with_writer(|w| {
             let js = w.add_schema("sensor_msgs/msg/JointState", "ros2msg", schema.as_bytes())?;
+            let qos = BTreeMap::from([(OFFERED_QOS_PROFILES.to_string(), OFFERED_QOS.to_string())]);
             for topic in ["/joint_states", "/joint_commands"] {
-                ids.push((topic, w.add_channel(js, topic, "cdr", &BTreeMap::new())?));
+                ids.push((topic, w.add_channel(js, topic, "cdr", &qos)?));
             }
             for c in &JSON_CHANNELS {
                 let schema = serde_json::to_vec(&c.schema()).expect("a schema is plain JSON");
@@ -407,14 +446,11 @@ impl Recorder for RunLogWriter {
             velocity: s.joints.iter().map(|j| j.velocity).collect(),
             effort: s.joints.iter().map(|j| j.effort).collect(),
         };
-        self.write(
-            "/joint_states",
-            s.host_time,
-            s.rig_time,
-            &encode_joint_state(&state),
-        );
+        self.write("/joint_states", s.host_time, &encode_joint_state(&state));
+        // Stamped, like the state of the same tick, on the rig's clock: a viewer that plots by
+        // `header.stamp` lines commands and states up as one that plots by log time does.
         let command = JointStateMsg {
-            stamp: s.host_time,
+            stamp: s.rig_time,
             frame_id: String::new(),
             name: self.joint_names.clone(),
             position: t.command.targets.clone(),
@@ -423,7 +459,6 @@ impl Recorder for RunLogWriter {
         };
         self.write(
             "/joint_commands",
-            s.host_time,
             s.host_time,
             &encode_joint_state(&command),
         );
@@ -438,7 +473,7 @@ impl Recorder for RunLogWriter {
             pull: t.pull,
             twist: t.twist,
         };
-        self.write_json(s.host_time, s.rig_time, &flags);
+        self.write_json(s.host_time, &flags);
         self.maybe_flush(s.host_time);
     }
 
@@ -449,16 +484,16 @@ impl Recorder for RunLogWriter {
                 tick: s.tick,
                 robots: s.control_points.to_vec(),
             };
-            self.write_json(s.time, s.time, &points);
+            self.write_json(s.time, &points);
         }
         if let Some(snapshot) = s.snapshot {
-            self.write_json(s.time, s.time, snapshot);
+            self.write_json(s.time, snapshot);
         }
         if let Some(row) = s.grasp {
-            self.write_json(s.time, s.time, row);
+            self.write_json(s.time, row);
         }
         if let Some(p) = s.probe {
-            self.write_json(s.time, s.time, p);
+            self.write_json(s.time, p);
         }
     }
 
@@ -470,7 +505,7 @@ impl Recorder for RunLogWriter {
             | Event::Skipped { time, .. }
             | Event::Failed { time, .. } => *time,
         };
-        self.write_json(time, time, e);
+        self.write_json(time, e);
         // A failure is the last thing a run says: it reaches the disk at once.
         if matches!(e, Event::Failed { .. }) {
             self.with_writer(|w| w.flush());
@@ -482,7 +517,7 @@ impl Recorder for RunLogWriter {
             Outcome::Grasp(r) => r.time_s,
             Outcome::Probe(_) | Outcome::Trial(_) => self.last_time,
         };
-        self.write_json(time, time, &OutcomeMsg::of(outcome));
+        self.write_json(time, &OutcomeMsg::of(outcome));
         self.with_writer(|w| w.flush());
     }
 }

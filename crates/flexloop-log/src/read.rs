@@ -84,16 +84,20 @@ pub enum LogReadError {
     },
 }
 
-/// The oldest schema version the reader reads: version 1's messages are version 2's (only its
-/// schema records differ, hand-written and without `/rig_state`'s `pull` and `twist`).
+/// The oldest schema version the reader reads: the messages of versions 1 and 2 are version 3's
+/// (version 1's schema records differ, hand-written and without `/rig_state`'s `pull` and
+/// `twist`; versions 1 and 2 put the rig's time in some publish times and the host's in
+/// `/joint_commands`' stamps, which [`Stamped`] keeps as written).
 pub const OLDEST_READ_VERSION: u32 = 1;
 
-/// A joint-state or command message with its two times.
+/// A joint-state or command message with its two times, as the file has them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Stamped<T> {
-    /// The log (host) time, s.
+    /// The log time: the host's clock, s.
     pub log_time: f64,
-    /// The publish (rig) time, s.
+    /// The publish time, s: the host's clock, the log time, from version 3; in versions 1 and
+    /// 2 the rig's clock on `/joint_states` (its `header.stamp`) and the host's on
+    /// `/joint_commands`.
     pub publish_time: f64,
     /// The message.
     pub message: T,
