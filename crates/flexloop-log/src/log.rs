@@ -5,10 +5,9 @@
 //!
 //! Channels: `/joint_states` and `/joint_commands` as ROS 2 `sensor_msgs/msg/JointState` in CDR
 //! (every control tick, stamped with the rig's time, with the QoS metadata rosbag2 keeps); the
-//! rest JSON with a JSON Schema: `/rig_state` (sequence number, both
-//! clocks, phase, saturation and fault flags per joint, the pull or twist set, every tick),
-//! `/control_points`, `/snapshot`, `/grasp`, `/probe` (every sample period, where known),
-//! `/events` and `/outcome`. Each JSON channel's schema is derived (schemars) from the type the
+//! rest JSON with a JSON Schema: `/rig_state` (sequence number, both clocks, phase, saturation
+//! and fault flags per joint, the pull or twist set, every tick), `/control_points`,
+//! `/snapshot`, `/grasp`, `/probe` (every sample period, where known), `/events` and `/outcome`. Each JSON channel's schema is derived (schemars) from the type the
 //! writer serialises on it ([`JsonMessage`]), so the two cannot drift. A metadata record
 //! `flexloop` carries the schema version, flexloop's version, the backend, the clock, the units,
 //! the joint names and the whole scene text with its SHA-256. Every message's log time and
