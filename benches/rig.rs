@@ -11,7 +11,8 @@
 //! `cargo bench --bench rig` runs all three; `cargo bench --bench rig -- exchange` one of them.
 
 use flexloop_rig::protocol::{
-    decode, encode, FrameSplitter, Message, Mode, PerJoint, PerRobot, WireJoint, MAX_WIRE,
+    decode, encode, FrameSplitter, InstrumentReadings, Message, Mode, PerJoint, PerRobot,
+    WireJoint, MAX_WIRE,
 };
 use flexloop_rig::transport::{precise_timers, sleep_until, FdTransport, RigAddress, Transport};
 use flexloop_rig::{joints_of, BridgeSettings, JointCommand, RigBridge, RigPort};
@@ -60,6 +61,7 @@ fn exchange() {
                     }))
                     .unwrap(),
                     tracked: PerRobot::new(),
+                    instruments: InstrumentReadings::NONE,
                 };
                 let n = encode(seq, &state, &mut out).unwrap();
                 if link.send(&out[..n]).is_err() {
@@ -81,6 +83,7 @@ fn exchange() {
             targets: PerJoint::from_slice(&[1000, -2000, 3000, -4000]).unwrap(),
             velocities: None,
             torques: None,
+            stage: None,
         };
         let t0 = Instant::now();
         let n = encode(i, &cmd, &mut frame).unwrap();
@@ -130,6 +133,7 @@ fn fuzz() {
                 targets: PerJoint::try_from_iter((0..n).map(|_| rand() as i32)).unwrap(),
                 velocities: None,
                 torques: None,
+                stage: None,
             },
             1 => Message::State {
                 answers: rand() as u32,
@@ -144,6 +148,7 @@ fn fuzz() {
                 }))
                 .unwrap(),
                 tracked: PerRobot::new(),
+                instruments: InstrumentReadings::NONE,
             },
             _ => Message::Heartbeat,
         };

@@ -584,6 +584,7 @@ fn frame_by_frame(raw: &mut FrameLink) {
             .unwrap(),
         velocities: None,
         torques: None,
+        stage: None,
     };
     for m in [&cmd, &Message::Enable] {
         let a = ask(raw, m);

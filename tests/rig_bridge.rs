@@ -1,7 +1,8 @@
 //! The hardware bridge against the rig emulator over loopback (TCP and a pseudo-terminal pair):
 //! a grasp completes with its log; every injected fault is handled as the protocol states; limits
-//! are refused before anything is sent; a rig that does not match the scene is not enabled; the
-//! emergency stop latches. The tests of this file run one at a time (the emulator is real time).
+//! are refused before anything is sent; a rig that does not match the scene is not enabled (an
+//! unknown protocol version named); a version 1 rig is served without instruments, a version 2
+//! rig's instruments and readings kept; the emergency stop latches. The tests of this file run one at a time (the emulator is real time).
 
 mod common;
 
@@ -430,11 +431,12 @@ fn a_rig_that_does_not_match_the_scene_is_not_enabled() {
         let n = protocol::encode(
             1,
             &Message::HelloReply {
-                version: 2,
+                version: 3,
                 counts_per_rev: 204_800,
                 period_us: 1000,
                 capabilities: 0,
                 joints: protocol::PerJoint::from_slice(&names).unwrap(),
+                instruments: protocol::Instruments::NONE,
             },
             &mut frame,
         )
@@ -460,6 +462,198 @@ fn a_rig_that_does_not_match_the_scene_is_not_enabled() {
         ),
         "{e}"
     );
+    assert!(
+        e.to_string().contains('3') && e.to_string().contains("1 to 2"),
+        "the versions are named: {e}"
+    );
+    fake.join().unwrap();
+}
+
+/// A raw frame (type, sequence number `seq`, `body`) with its CRC, COBS-encoded with its
+/// closing zero: what a version 1 rig's own encoder wrote.
+fn v1_frame(kind: u8, seq: u32, body: &[u8]) -> Vec<u8> {
+    let mut raw = vec![kind];
+    raw.extend_from_slice(&seq.to_le_bytes());
+    raw.extend_from_slice(body);
+    raw.extend_from_slice(&crc32fast::hash(&raw).to_le_bytes());
+    let mut out = vec![0u8; protocol::MAX_WIRE];
+    let n = protocol::cobs_encode(&raw, &mut out).unwrap();
+    out.truncate(n);
+    out
+}
+
+/// A rig that is only a script on a loopback port: `HELLO` answered with `hello` (a complete
+/// frame), `CONFIGURE`, `ENABLE` and `DISABLE` with `ACK`, `HEARTBEAT` with `state(seq)`
+/// (a complete frame answering `seq`); it ends when the host closes the link.
+fn scripted_rig(
+    hello: Vec<u8>,
+    state: impl Fn(u32) -> Vec<u8> + Send + 'static,
+) -> (RigAddress, JoinHandle<()>) {
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let address = RigAddress::Tcp(listener.local_addr().unwrap().to_string());
+    let thread = std::thread::spawn(move || {
+        let (stream, _) = listener.accept().unwrap();
+        let mut link = FdTransport::new(stream);
+        let mut splitter = protocol::FrameSplitter::default();
+        let mut buf = [0u8; 1024];
+        let until = Instant::now() + Duration::from_secs(20);
+        let mut seq = 100;
+        while Instant::now() < until {
+            let Ok(n) = link.recv(&mut buf, Duration::from_millis(100)) else {
+                return;
+            };
+            let mut frames = Vec::new();
+            splitter.feed(&buf[..n], |f| frames.push(protocol::decode(f)));
+            for (host_seq, m) in frames.into_iter().flatten() {
+                seq += 1;
+                let answer = match m {
+                    Message::Hello { .. } => hello.clone(),
+                    Message::Heartbeat => state(host_seq),
+                    other => {
+                        let mut body = vec![other.kind()];
+                        body.extend_from_slice(&host_seq.to_le_bytes());
+                        v1_frame(protocol::kind::ACK, seq, &body)
+                    }
+                };
+                if link.send(&answer).is_err() {
+                    return;
+                }
+            }
+        }
+    });
+    (address, thread)
+}
+
+/// Joints L1, L2, R1, R2 as a `HELLO_REPLY` body lists them.
+fn names_bytes() -> Vec<u8> {
+    let mut b = vec![4];
+    for n in ["L1", "L2", "R1", "R2"] {
+        b.push(2);
+        b.extend_from_slice(n.as_bytes());
+    }
+    b
+}
+
+/// A `STATE` body as version 1 wrote it: four joints at `position` counts, no tracked robot.
+fn v1_state_body(answers: u32, position: i32) -> Vec<u8> {
+    let mut b = answers.to_le_bytes().to_vec();
+    b.extend_from_slice(&5_000u64.to_le_bytes());
+    b.extend_from_slice(&[1, 4]); // disabled, four joints
+    for _ in 0..4 {
+        b.extend_from_slice(&position.to_le_bytes());
+        b.extend_from_slice(&[0; 8]); // velocity, current, flags, fault
+    }
+    b.push(0);
+    b
+}
+
+#[test]
+fn a_version_1_rig_is_served_without_instruments() {
+    let scene = scene("paper-10r");
+    let mut hello = 1u16.to_le_bytes().to_vec();
+    hello.extend_from_slice(&204_800u32.to_le_bytes());
+    hello.extend_from_slice(&1_000u16.to_le_bytes());
+    hello.push(0); // capabilities: none
+    hello.extend_from_slice(&names_bytes());
+    let (address, fake) = scripted_rig(v1_frame(0x81, 1, &hello), |answers| {
+        v1_frame(0x84, 2, &v1_state_body(answers, 2_048))
+    });
+    let mut rig = RigBridge::connect(
+        &address,
+        joints_of(&scene.mechanism, &scene.drive, &["robot0".to_string()]),
+        &scene.drive,
+        tolerant(&scene),
+    )
+    .unwrap();
+    rig.configure().unwrap();
+    assert_eq!(rig.rig_version(), Some(1));
+    assert_eq!(rig.instruments(), &protocol::Instruments::NONE);
+    let state = rig.read().unwrap();
+    let turn = 2_048.0 / 204_800.0 * std::f64::consts::TAU;
+    assert!(state.positions().iter().all(|&q| (q - turn).abs() < 1e-12));
+    assert_eq!(
+        rig.instrument_readings(),
+        &protocol::InstrumentReadings::NONE
+    );
+    drop(rig);
+    fake.join().unwrap();
+}
+
+#[test]
+fn a_version_2_rigs_instruments_and_their_latest_readings_are_kept() {
+    let scene = scene("paper-10r");
+    let instruments = protocol::Instruments {
+        stage: Some(protocol::StageDescriptor {
+            travel_min_um: -5_000,
+            travel_max_um: 45_000,
+            speed_limit_um_s: 4_000,
+        }),
+        gauge: Some(protocol::GaugeDescriptor {
+            resolution_un: 1_000,
+            range_un: 50_000_000,
+            sample_period_us: 1_000,
+        }),
+        load_cell: Some(protocol::LoadCellDescriptor {
+            resolution_un: 10_000,
+            range_un: 100_000_000,
+        }),
+    };
+    let names = ["L1", "L2", "R1", "R2"].map(|n| protocol::JointName::new(n).unwrap());
+    let mut out = [0u8; protocol::MAX_WIRE];
+    let hello = Message::HelloReply {
+        version: 2,
+        counts_per_rev: 204_800,
+        period_us: 1_000,
+        capabilities: protocol::capability::INSTRUMENTS,
+        joints: protocol::PerJoint::from_slice(&names).unwrap(),
+        instruments,
+    };
+    let n = protocol::encode(1, &hello, &mut out).unwrap();
+    let readings = protocol::InstrumentReadings {
+        stage: Some(protocol::StageReading {
+            position_um: 12_500,
+            at_min_stop: false,
+            at_max_stop: false,
+            moving: true,
+        }),
+        gauge: Some(protocol::ForceSample {
+            force_un: 830_000,
+            sampled_at_us: 4_500,
+        }),
+        load_cell_un: Some(-20_000),
+    };
+    let (address, fake) = scripted_rig(out[..n].to_vec(), move |answers| {
+        let state = Message::State {
+            answers,
+            rig_time_us: 5_000,
+            mode: protocol::Mode::Disabled,
+            joints: protocol::PerJoint::from_slice(&[protocol::WireJoint::default(); 4]).unwrap(),
+            tracked: protocol::PerRobot::new(),
+            instruments: readings,
+        };
+        let mut out = [0u8; protocol::MAX_WIRE];
+        let n = protocol::encode(2, &state, &mut out).unwrap();
+        out[..n].to_vec()
+    });
+    let mut rig = RigBridge::connect(
+        &address,
+        joints_of(&scene.mechanism, &scene.drive, &["robot0".to_string()]),
+        &scene.drive,
+        tolerant(&scene),
+    )
+    .unwrap();
+    assert_eq!(rig.rig_version(), None);
+    rig.configure().unwrap();
+    assert_eq!(rig.rig_version(), Some(2));
+    assert_eq!(rig.instruments(), &instruments);
+    assert_eq!(
+        rig.instrument_readings(),
+        &protocol::InstrumentReadings::NONE,
+        "no STATE yet"
+    );
+    rig.read().unwrap();
+    assert_eq!(rig.instrument_readings(), &readings);
+    drop(rig);
     fake.join().unwrap();
 }
 

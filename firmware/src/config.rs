@@ -1,7 +1,7 @@
 //! The rig this firmware drives: the prototype's four actuated joints (one robot), its
 //! encoders, drives and servo gains.
 
-use flexloop_rig_core::{JointConfig, RigConfig, ServoSettings};
+use flexloop_rig_core::{Instruments, JointConfig, RigConfig, ServoSettings};
 use flexloop_rig_protocol::{JointName, PerJoint};
 
 /// Actuated joints.
@@ -57,5 +57,7 @@ pub fn rig_config() -> RigConfig {
         joint_torque_per_amp: JOINT_TORQUE_PER_AMP,
         tracker: false,
         joints,
+        // The board has no linear stage, force gauge or load cell.
+        instruments: Instruments::NONE,
     }
 }

@@ -1,9 +1,9 @@
 //! What a rig is: its joints (names, travel, servos), its encoders' resolution, its control
-//! period and its drives' torque constant; checked once when the core is built.
+//! period, its drives' torque constant and its instruments; checked once when the core is built.
 
 use crate::ServoSettings;
 use core::fmt;
-use flexloop_rig_protocol::{JointName, PerJoint};
+use flexloop_rig_protocol::{DescriptorError, Instruments, JointName, PerJoint};
 
 /// One actuated joint.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -31,6 +31,9 @@ pub struct RigConfig {
     pub tracker: bool,
     /// The joints, in wire order.
     pub joints: PerJoint<JointConfig>,
+    /// The instruments (capability bits 2-4 and their descriptors in `HELLO_REPLY`, their
+    /// readings in `STATE`); [`Instruments::NONE`] for a rig without them.
+    pub instruments: Instruments,
 }
 
 /// Why a rig configuration was refused.
@@ -48,6 +51,8 @@ pub enum ConfigError {
     Servo(usize),
     /// A joint (index) whose lowest target is above its highest.
     Travel(usize),
+    /// An instrument's descriptor with a field out of its range.
+    Instrument(DescriptorError),
 }
 
 impl fmt::Display for ConfigError {
@@ -69,6 +74,7 @@ impl fmt::Display for ConfigError {
             ConfigError::Travel(j) => {
                 write!(f, "joint {j}'s min_counts is above its max_counts; swap them")
             }
+            ConfigError::Instrument(e) => write!(f, "the instruments' {e}"),
         }
     }
 }
@@ -99,7 +105,7 @@ impl RigConfig {
                 return Err(ConfigError::Travel(i));
             }
         }
-        Ok(())
+        self.instruments.check().map_err(ConfigError::Instrument)
     }
 
     /// Radians per encoder count.

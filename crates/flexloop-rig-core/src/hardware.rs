@@ -1,8 +1,10 @@
 //! The small hardware trait the rig core runs on: encoder counts, motor outputs, a free-running
-//! µs clock and an optional tracker. A board implements it with its timers and H-bridges, the
-//! emulator with the rapier world, the QEMU build with a motor model.
+//! µs clock, an optional tracker and the optional instruments (a linear stage, a force gauge on
+//! it, a load cell). A board implements it with its timers and H-bridges, the emulator with the
+//! rapier world, the QEMU build with a motor model; the instruments' methods default to "no
+//! such instrument", so a rig without them implements none of them.
 
-use flexloop_rig_protocol::{PerRobot, TrackedPoints};
+use flexloop_rig_protocol::{ForceSample, PerRobot, StageReading, StageTarget, TrackedPoints};
 
 /// What a joint's sensors read at one instant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -44,5 +46,25 @@ pub trait RigHardware {
     fn track(&mut self, robots: &mut PerRobot<TrackedPoints>) -> bool {
         robots.clear();
         false
+    }
+    /// The linear stage now: its position (µm), end-stop switches and whether it moves;
+    /// `None` if the rig has no stage (or it cannot be read).
+    fn stage(&mut self) -> Option<StageReading> {
+        None
+    }
+    /// Moves the linear stage toward `Some` target at its speed (µm, µm/s; the core has
+    /// checked both against the end stops and the speed limit), or stops it where it is
+    /// (`None`: e-stop, watchdog, disable, a fault). Called with every `COMMAND` that carries
+    /// a target, often the same one again: moving on toward it is what it asks. A rig without a
+    /// stage ignores it.
+    fn drive_stage(&mut self, _motion: Option<StageTarget>) {}
+    /// The force gauge's latest sample (µN, and the µs of [`RigHardware::now_us`] it was taken
+    /// at); `None` if the rig has no gauge (or no sample yet).
+    fn gauge(&mut self) -> Option<ForceSample> {
+        None
+    }
+    /// The load cell's force now, µN (positive pulling); `None` if the rig has no load cell.
+    fn load_cell(&mut self) -> Option<i32> {
+        None
     }
 }

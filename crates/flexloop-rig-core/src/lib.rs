@@ -1,6 +1,7 @@
 //! The rig's firmware logic (`docs/rig-protocol.md` is its specification), `no_std` and
 //! without heap: plain state and pure steps behind a small hardware trait ([`RigHardware`]:
-//! encoder counts, motor outputs, a free-running µs clock, an optional tracker), so that every
+//! encoder counts, motor outputs, a free-running µs clock, an optional tracker, the optional
+//! instruments: a linear stage, a force gauge on it, a load cell), so that every
 //! rule is a host unit test and the same code runs in the rig emulator (the rapier world as the
 //! hardware) and in the reference firmware (`firmware/`: a board's timers, or a motor model
 //! under QEMU).
@@ -15,8 +16,9 @@
 //! The rules: modes unconfigured → disabled (`CONFIGURE`) → enabled (`ENABLE`), and e-stopped
 //! (`ESTOP`, latched until `REARM`, then disabled); outputs are driven only while enabled; the
 //! watchdog zeroes them [`DEFAULT_WATCHDOG_MS`] (or as configured) after the last valid frame;
-//! `COMMAND`s are refused with their `NACK` reason; a frame that does not decode is dropped and
-//! counted, never acted on.
+//! whatever zeroes the motors (e-stop, watchdog, disable, a fault) also stops the linear stage;
+//! `COMMAND`s are refused with their `NACK` reason (a stage target beyond an end stop or over
+//! the speed limit, too); a frame that does not decode is dropped and counted, never acted on.
 
 #![no_std]
 #![forbid(unsafe_code)]
@@ -30,6 +32,10 @@ pub mod servo;
 
 pub use config::{ConfigError, JointConfig, RigConfig};
 pub use faults::{stops_the_motors, JointWatch};
+pub use flexloop_rig_protocol::{
+    ForceSample, GaugeDescriptor, Instruments, LoadCellDescriptor, StageDescriptor, StageReading,
+    StageTarget,
+};
 pub use hardware::{Drive, JointSensors, RigHardware};
 pub use rig::{Counters, FrameOutcome, Rig};
 pub use servo::{PositionLoop, ServoSettings};

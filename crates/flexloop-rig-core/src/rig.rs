@@ -1,5 +1,6 @@
-//! The rig: modes, watchdog, e-stop latch, command checks, servos, fault detection and `STATE`
-//! assembly, as plain state and pure steps over a [`RigHardware`].
+//! The rig: modes, watchdog, e-stop latch, command checks (the joints' and the linear stage's),
+//! servos, fault detection and `STATE` assembly (the instruments' readings included), as plain
+//! state and pure steps over a [`RigHardware`].
 
 use crate::faults::{self, JointWatch};
 use crate::servo::{velocity_loop, PositionLoop};
@@ -8,8 +9,8 @@ use crate::{
     WATCHDOG_MARGIN_PERIODS,
 };
 use flexloop_rig_protocol::{
-    decode, encode, DecodeError, FaultKind, JointName, Message, Mode, PerJoint, PerRobot, Refusal,
-    WireJoint, MAX_WIRE, PROTOCOL_VERSION,
+    capability, decode, encode, DecodeError, FaultKind, InstrumentReadings, JointName, Message,
+    Mode, PerJoint, PerRobot, Refusal, StageTarget, WireJoint, MAX_WIRE, PROTOCOL_VERSION,
 };
 
 /// What the rig counted since power-up.
@@ -208,7 +209,14 @@ impl Rig {
                 targets,
                 velocities,
                 torques,
-            } => self.command(&targets, velocities.as_deref(), torques.as_deref()),
+                stage,
+            } => self.command(
+                hw,
+                &targets,
+                velocities.as_deref(),
+                torques.as_deref(),
+                stage,
+            ),
             Message::Heartbeat => Answer::State,
             // A rig-to-host message sent to the rig.
             _ => Answer::Nack(Refusal::UnknownMessage),
@@ -225,7 +233,7 @@ impl Rig {
         self.send(&message, out);
     }
 
-    /// `HELLO_REPLY`: the rig's identity.
+    /// `HELLO_REPLY`: the rig's identity, its instruments' descriptors.
     fn hello_reply(&self) -> Message {
         let mut joints: PerJoint<JointName> = PerJoint::new();
         for j in self.config.joints.iter() {
@@ -235,8 +243,13 @@ impl Rig {
             version: PROTOCOL_VERSION,
             counts_per_rev: self.config.counts_per_rev,
             period_us: self.config.period_us,
-            capabilities: u8::from(self.config.tracker),
+            capabilities: if self.config.tracker {
+                capability::TRACKER
+            } else {
+                0
+            } | self.config.instruments.capability_bits(),
             joints,
+            instruments: self.config.instruments,
         }
     }
 
@@ -274,12 +287,16 @@ impl Rig {
     }
 
     /// `COMMAND`: refused whole (e-stopped, not enabled, joint count, a value out of the
-    /// firmware's range), or taken.
+    /// firmware's range; a stage target to a rig without a stage, beyond an end stop or at a
+    /// speed of 0 or over the limit), or taken: the joints' targets for the servos, the stage
+    /// target handed to the stage at once.
     fn command(
         &mut self,
+        hw: &mut impl RigHardware,
         targets: &[i32],
         velocities: Option<&[i32]>,
         torques: Option<&[i16]>,
+        stage: Option<StageTarget>,
     ) -> Answer {
         match self.mode {
             Mode::EmergencyStopped => return Answer::Nack(Refusal::EmergencyStopped),
@@ -306,6 +323,14 @@ impl Rig {
                 return Answer::Nack(Refusal::BadValue);
             }
         }
+        if let Some(t) = stage {
+            let Some(d) = self.config.instruments.stage else {
+                return Answer::Nack(Refusal::NoStage);
+            };
+            if let Some(reason) = d.refusal(&t) {
+                return Answer::Nack(reason);
+            }
+        }
         for (i, r) in self.joints.iter_mut().enumerate() {
             r.target = targets.get(i).copied().unwrap_or(r.target);
             r.velocity_ff = velocities
@@ -314,6 +339,9 @@ impl Rig {
             r.torque_ff = torques
                 .and_then(|t| t.get(i))
                 .map_or(0.0, |&t| f64::from(t) * 1e-3);
+        }
+        if stage.is_some() {
+            hw.drive_stage(stage);
         }
         self.counters.commands += 1;
         Answer::State
@@ -336,18 +364,29 @@ impl Rig {
         if self.config.tracker {
             hw.track(&mut tracked);
         }
+        let has = &self.config.instruments;
+        let instruments = InstrumentReadings {
+            stage: has.stage.and_then(|_| hw.stage()),
+            gauge: has.gauge.and_then(|_| hw.gauge()),
+            load_cell_un: has.load_cell.and_then(|_| hw.load_cell()),
+        };
         Message::State {
             answers,
             rig_time_us: hw.now_us(),
             mode: self.mode,
             joints,
             tracked,
+            instruments,
         }
     }
 
-    /// Zeroes every output at once and enters `mode`.
+    /// Zeroes every output at once (the motors off, the linear stage stopped where it is) and
+    /// enters `mode`.
     fn outputs_off(&mut self, hw: &mut impl RigHardware, mode: Mode) {
         hw.drive(None);
+        if self.config.instruments.stage.is_some() {
+            hw.drive_stage(None);
+        }
         for r in self.joints.iter_mut() {
             r.saturated = false;
         }

@@ -4,18 +4,39 @@
 extern crate std;
 use crate::*;
 use flexloop_rig_protocol::{
-    decode, encode, kind, FaultKind, JointName, Message, Mode, PerJoint, PerRobot, Refusal,
-    TrackedPoints, MAX_WIRE,
+    capability, decode, encode, kind, DescriptorError, FaultKind, InstrumentReadings, JointName,
+    Message, Mode, PerJoint, PerRobot, Refusal, TrackedPoints, MAX_WIRE,
 };
 use std::vec;
 use std::vec::Vec;
 
-/// A board the test controls: the clock, every joint's sensors, the outputs last given.
+/// A board the test controls: the clock, every joint's sensors, the outputs last given; and,
+/// when it has them, the instruments' readings and every motion the stage was given.
 struct Mock {
     now: u64,
     sensors: Vec<JointSensors>,
     drives: Option<Vec<Drive>>,
     tracker: bool,
+    stage: Option<StageReading>,
+    stage_motions: Vec<Option<StageTarget>>,
+    gauge: Option<ForceSample>,
+    load_cell: Option<i32>,
+}
+
+impl Mock {
+    /// A board without tracker or instruments.
+    fn bare() -> Self {
+        Mock {
+            now: 0,
+            sensors: vec![JointSensors::default(); 4],
+            drives: None,
+            tracker: false,
+            stage: None,
+            stage_motions: Vec::new(),
+            gauge: None,
+            load_cell: None,
+        }
+    }
 }
 
 impl RigHardware for Mock {
@@ -35,6 +56,18 @@ impl RigHardware for Mock {
             robots.push(pts).unwrap();
         }
         self.tracker
+    }
+    fn stage(&mut self) -> Option<StageReading> {
+        self.stage
+    }
+    fn drive_stage(&mut self, motion: Option<StageTarget>) {
+        self.stage_motions.push(motion);
+    }
+    fn gauge(&mut self) -> Option<ForceSample> {
+        self.gauge
+    }
+    fn load_cell(&mut self) -> Option<i32> {
+        self.load_cell
     }
 }
 
@@ -66,17 +99,12 @@ fn config(n: usize) -> RigConfig {
         joint_torque_per_amp: TORQUE_PER_AMP,
         tracker: false,
         joints,
+        instruments: Instruments::NONE,
     }
 }
 
 fn rig() -> (Rig, Mock) {
-    let hw = Mock {
-        now: 0,
-        sensors: vec![JointSensors::default(); 4],
-        drives: None,
-        tracker: false,
-    };
-    (Rig::new(config(4)).unwrap(), hw)
+    (Rig::new(config(4)).unwrap(), Mock::bare())
 }
 
 /// Sends `msg` as frame `seq`; the rig's answers, decoded.
@@ -110,6 +138,7 @@ fn command(targets: &[i32]) -> Message {
         targets: PerJoint::from_slice(targets).unwrap(),
         velocities: None,
         torques: None,
+        stage: None,
     }
 }
 
@@ -139,15 +168,21 @@ fn hello_is_answered_with_the_rigs_identity() {
         period_us,
         capabilities,
         joints,
+        instruments,
     } = answer
     else {
         panic!("{answer:?}")
     };
     assert_eq!(
         (version, counts_per_rev, period_us, capabilities),
-        (1, COUNTS, 1000, 0)
+        (2, COUNTS, 1000, 0)
     );
     assert_eq!(joints.as_slice(), ["L1", "L2", "R1", "R2"]);
+    assert_eq!(
+        instruments,
+        Instruments::NONE,
+        "no instrument: no descriptor"
+    );
 }
 
 #[test]
@@ -332,11 +367,13 @@ fn command_with_a_value_the_firmware_refuses_is_refused_whole_bad_value() {
             targets: PerJoint::from_slice(&[10; 4]).unwrap(),
             velocities: Some(PerJoint::from_slice(&[0, over_speed, 0, 0]).unwrap()),
             torques: None,
+            stage: None,
         },
         Message::Command {
             targets: PerJoint::from_slice(&[10; 4]).unwrap(),
             velocities: None,
             torques: Some(PerJoint::from_slice(&[0, 0, 0, 401]).unwrap()),
+            stage: None,
         },
     ];
     for (i, c) in cases.iter().enumerate() {
@@ -367,11 +404,17 @@ fn command_is_answered_with_state_sampled_when_it_arrived() {
         mode,
         joints,
         tracked,
+        instruments,
     } = a
     else {
         panic!("{a:?}")
     };
     assert_eq!((answers, rig_time_us, mode), (3, 123_456, Mode::Enabled));
+    assert_eq!(
+        instruments,
+        InstrumentReadings::NONE,
+        "no instrument: no reading"
+    );
     assert_eq!(
         (joints[1].position, joints[1].velocity, joints[1].current_ma),
         (-77, 42, -13)
@@ -617,10 +660,8 @@ fn state_carries_tracked_points_when_the_rig_has_a_tracker() {
     c.tracker = true;
     let mut rig = Rig::new(c).unwrap();
     let mut hw = Mock {
-        now: 0,
-        sensors: vec![JointSensors::default(); 4],
-        drives: None,
         tracker: true,
+        ..Mock::bare()
     };
     let Message::HelloReply { capabilities, .. } =
         only(send(&mut rig, &mut hw, 1, &Message::Hello { version: 1 }))
@@ -679,6 +720,7 @@ fn feed_forward_adds_to_the_servos_velocity_and_torque() {
         targets: PerJoint::from_slice(&[0; 4]).unwrap(),
         velocities: Some(PerJoint::from_slice(&[v_counts, 0, 0, 0]).unwrap()),
         torques: Some(PerJoint::from_slice(&[0, 50, 0, 0]).unwrap()),
+        stage: None,
     };
     send(&mut rig, &mut hw, 3, &c);
     rig.servo(&mut hw, 1e-3);
@@ -705,4 +747,321 @@ fn a_config_that_cannot_work_is_refused_naming_the_value() {
     let mut c = config(1);
     c.counts_per_rev = 0;
     assert_eq!(Rig::new(c).unwrap_err(), ConfigError::CountsPerRev);
+}
+
+/// The paper's bench: a 50 mm linear stage at up to 5 mm/s, a 50 N force gauge of 1 mN sampled
+/// every 500 µs on it, a 100 N load cell of 10 mN.
+fn bench() -> Instruments {
+    Instruments {
+        stage: Some(StageDescriptor {
+            travel_min_um: 0,
+            travel_max_um: 50_000,
+            speed_limit_um_s: 5_000,
+        }),
+        gauge: Some(GaugeDescriptor {
+            resolution_un: 1_000,
+            range_un: 50_000_000,
+            sample_period_us: 500,
+        }),
+        load_cell: Some(LoadCellDescriptor {
+            resolution_un: 10_000,
+            range_un: 100_000_000,
+        }),
+    }
+}
+
+/// A rig with the bench's instruments, and a board that has them, at rest at 10 mm.
+fn instrumented() -> (Rig, Mock) {
+    let mut c = config(4);
+    c.instruments = bench();
+    let hw = Mock {
+        stage: Some(StageReading {
+            position_um: 10_000,
+            ..StageReading::default()
+        }),
+        gauge: Some(ForceSample {
+            force_un: 0,
+            sampled_at_us: 0,
+        }),
+        load_cell: Some(0),
+        ..Mock::bare()
+    };
+    (Rig::new(c).unwrap(), hw)
+}
+
+fn stage_command(target_um: i32, speed_um_s: u32) -> Message {
+    Message::Command {
+        targets: PerJoint::from_slice(&[1; 4]).unwrap(),
+        velocities: None,
+        torques: None,
+        stage: Some(StageTarget {
+            target_um,
+            speed_um_s,
+        }),
+    }
+}
+
+#[test]
+fn hello_reports_the_instruments_with_their_descriptors() {
+    let (mut rig, mut hw) = instrumented();
+    let Message::HelloReply {
+        version,
+        capabilities,
+        instruments,
+        ..
+    } = only(send(&mut rig, &mut hw, 1, &Message::Hello { version: 2 }))
+    else {
+        panic!()
+    };
+    assert_eq!(version, 2);
+    assert_eq!(capabilities, 0b1_1100, "bits 2-4; no tracker, no lockstep");
+    assert_eq!(instruments, bench());
+    // Only a load cell: bit 4 and its descriptor alone.
+    let mut c = config(4);
+    c.tracker = true;
+    c.instruments.load_cell = bench().load_cell;
+    let mut rig = Rig::new(c).unwrap();
+    let Message::HelloReply {
+        capabilities,
+        instruments,
+        ..
+    } = only(send(&mut rig, &mut hw, 1, &Message::Hello { version: 2 }))
+    else {
+        panic!()
+    };
+    assert_eq!(capabilities, capability::TRACKER | capability::LOAD_CELL);
+    assert_eq!(
+        (instruments.stage, instruments.gauge, instruments.load_cell),
+        (None, None, bench().load_cell)
+    );
+}
+
+#[test]
+fn state_carries_the_instruments_readings_sampled_when_it_was_asked() {
+    let (mut rig, mut hw) = instrumented();
+    hw.now = 7_000;
+    hw.stage = Some(StageReading {
+        position_um: 49_990,
+        at_min_stop: false,
+        at_max_stop: true,
+        moving: false,
+    });
+    hw.gauge = Some(ForceSample {
+        force_un: 1_234_000,
+        sampled_at_us: 6_800,
+    });
+    hw.load_cell = Some(-56_000);
+    let Message::State {
+        rig_time_us,
+        instruments,
+        ..
+    } = only(send(&mut rig, &mut hw, 1, &Message::Heartbeat))
+    else {
+        panic!()
+    };
+    assert_eq!(rig_time_us, 7_000);
+    assert_eq!(
+        instruments,
+        InstrumentReadings {
+            stage: hw.stage,
+            gauge: hw.gauge,
+            load_cell_un: Some(-56_000),
+        }
+    );
+    // A reading the board cannot give is left out, the others kept.
+    hw.gauge = None;
+    let Message::State { instruments, .. } = only(send(&mut rig, &mut hw, 2, &Message::Heartbeat))
+    else {
+        panic!()
+    };
+    assert_eq!(
+        (instruments.gauge, instruments.load_cell_un),
+        (None, Some(-56_000))
+    );
+}
+
+#[test]
+fn instruments_the_config_does_not_declare_are_not_read() {
+    // A board with readings, a rig configured without instruments: none in STATE.
+    let (_, hw) = instrumented();
+    let (mut rig, _) = rig();
+    let mut hw = hw;
+    let Message::State { instruments, .. } = only(send(&mut rig, &mut hw, 1, &Message::Heartbeat))
+    else {
+        panic!()
+    };
+    assert_eq!(instruments, InstrumentReadings::NONE);
+}
+
+#[test]
+fn a_stage_target_within_its_travel_and_speed_limit_is_taken_and_driven_at_once() {
+    let (mut rig, mut hw) = instrumented();
+    send(&mut rig, &mut hw, 1, &configure());
+    send(&mut rig, &mut hw, 2, &Message::Enable);
+    for (seq, (target, speed)) in [(3, (25_000, 2_000)), (4, (0, 5_000)), (5, (50_000, 1))] {
+        let a = only(send(&mut rig, &mut hw, seq, &stage_command(target, speed)));
+        assert!(
+            matches!(a, Message::State { answers, .. } if answers == seq),
+            "{a:?}"
+        );
+        assert_eq!(
+            hw.stage_motions.last(),
+            Some(&Some(StageTarget {
+                target_um: target,
+                speed_um_s: speed
+            }))
+        );
+    }
+    assert_eq!(rig.target(0), Some(1), "the joints' targets are taken too");
+    // A COMMAND without a stage target leaves the stage's motion as it is.
+    let before = hw.stage_motions.len();
+    send(&mut rig, &mut hw, 6, &command(&[2; 4]));
+    assert_eq!(hw.stage_motions.len(), before);
+}
+
+#[test]
+fn a_stage_target_beyond_an_end_stop_or_too_fast_is_refused_whole() {
+    let (mut rig, mut hw) = instrumented();
+    send(&mut rig, &mut hw, 1, &configure());
+    send(&mut rig, &mut hw, 2, &Message::Enable);
+    let cases = [
+        (stage_command(-1, 1_000), Refusal::StageTravel),
+        (stage_command(50_001, 1_000), Refusal::StageTravel),
+        (stage_command(i32::MIN, 1_000), Refusal::StageTravel),
+        (stage_command(25_000, 5_001), Refusal::StageSpeed),
+        (stage_command(25_000, 0), Refusal::StageSpeed),
+        (stage_command(25_000, u32::MAX), Refusal::StageSpeed),
+    ];
+    for (i, (c, reason)) in cases.iter().enumerate() {
+        let seq = 10 + i as u32;
+        assert_eq!(
+            only(send(&mut rig, &mut hw, seq, c)),
+            nack(*reason, kind::COMMAND, seq)
+        );
+    }
+    // Nothing was taken: neither the stage's motion nor the joints' targets.
+    assert!(hw.stage_motions.is_empty(), "{:?}", hw.stage_motions);
+    assert_eq!(rig.target(0), Some(0));
+    assert_eq!(rig.counters().commands, 0);
+    // A joint out of range refuses the stage target with it.
+    let mut c = stage_command(25_000, 1_000);
+    if let Message::Command { targets, .. } = &mut c {
+        targets[2] = 100_001;
+    }
+    assert_eq!(
+        only(send(&mut rig, &mut hw, 20, &c)),
+        nack(Refusal::BadValue, kind::COMMAND, 20)
+    );
+    assert!(hw.stage_motions.is_empty());
+}
+
+#[test]
+fn a_stage_target_to_a_rig_without_a_stage_is_refused_no_stage() {
+    let (mut rig, mut hw) = enabled();
+    assert_eq!(
+        only(send(&mut rig, &mut hw, 3, &stage_command(0, 1))),
+        nack(Refusal::NoStage, kind::COMMAND, 3)
+    );
+    assert!(hw.stage_motions.is_empty());
+    assert_eq!(rig.target(0), Some(0));
+    // A rig with a gauge and a load cell but no stage refuses it too.
+    let mut c = config(4);
+    c.instruments = Instruments {
+        stage: None,
+        ..bench()
+    };
+    let mut rig = Rig::new(c).unwrap();
+    send(&mut rig, &mut hw, 1, &configure());
+    send(&mut rig, &mut hw, 2, &Message::Enable);
+    assert_eq!(
+        only(send(&mut rig, &mut hw, 3, &stage_command(0, 1))),
+        nack(Refusal::NoStage, kind::COMMAND, 3)
+    );
+}
+
+#[test]
+fn a_stage_target_when_not_enabled_is_refused_like_any_command() {
+    let (mut rig, mut hw) = instrumented();
+    assert_eq!(
+        only(send(&mut rig, &mut hw, 1, &stage_command(1_000, 1_000))),
+        nack(Refusal::NotEnabled, kind::COMMAND, 1)
+    );
+    send(&mut rig, &mut hw, 2, &configure());
+    send(&mut rig, &mut hw, 3, &Message::EmergencyStop);
+    assert_eq!(
+        only(send(&mut rig, &mut hw, 4, &stage_command(1_000, 1_000))),
+        nack(Refusal::EmergencyStopped, kind::COMMAND, 4)
+    );
+    assert!(
+        !hw.stage_motions.iter().any(Option::is_some),
+        "{:?}",
+        hw.stage_motions
+    );
+}
+
+/// An instrumented rig, enabled, its stage sent toward 40 mm.
+fn stage_moving() -> (Rig, Mock) {
+    let (mut rig, mut hw) = instrumented();
+    send(&mut rig, &mut hw, 1, &configure());
+    send(&mut rig, &mut hw, 2, &Message::Enable);
+    send(&mut rig, &mut hw, 3, &stage_command(40_000, 5_000));
+    assert!(hw.stage_motions.last().is_some_and(Option::is_some));
+    (rig, hw)
+}
+
+#[test]
+fn estop_disable_the_watchdog_and_a_fault_stop_the_stage_as_they_zero_the_motors() {
+    let (mut rig, mut hw) = stage_moving();
+    send(&mut rig, &mut hw, 4, &Message::EmergencyStop);
+    assert_eq!((hw.stage_motions.last(), &hw.drives), (Some(&None), &None));
+
+    let (mut rig, mut hw) = stage_moving();
+    send(&mut rig, &mut hw, 4, &Message::Disable);
+    assert_eq!(hw.stage_motions.last(), Some(&None));
+
+    let (mut rig, mut hw) = stage_moving();
+    let mut none = |_: &[u8]| {};
+    for t in (0..=10_000).step_by(1000) {
+        hw.now = t;
+        rig.period(&mut hw, &mut none);
+    }
+    assert_eq!(rig.counters().watchdog_trips, 1);
+    assert_eq!(hw.stage_motions.last(), Some(&None));
+
+    let (mut rig, mut hw) = stage_moving();
+    hw.sensors[1].counts = 5_000; // an encoder jump
+    rig.servo(&mut hw, 1e-3);
+    assert_eq!(rig.fault(1), Some(FaultKind::Encoder));
+    assert_eq!(hw.stage_motions.last(), Some(&None));
+}
+
+#[test]
+fn a_rig_without_a_stage_is_never_told_to_stop_one() {
+    let (mut rig, mut hw) = enabled();
+    send(&mut rig, &mut hw, 3, &Message::EmergencyStop);
+    assert!(hw.stage_motions.is_empty());
+}
+
+#[test]
+fn an_instrument_descriptor_out_of_range_is_refused_naming_the_field() {
+    let mut c = config(2);
+    c.instruments = bench();
+    if let Some(s) = c.instruments.stage.as_mut() {
+        s.travel_min_um = 60_000;
+    }
+    let e = Rig::new(c).unwrap_err();
+    assert_eq!(e, ConfigError::Instrument(DescriptorError::StageTravel));
+    assert_eq!(
+        std::format!("{e}"),
+        "the instruments' `stage travel` out of range: travel_min_um is above travel_max_um"
+    );
+    let mut c = config(2);
+    c.instruments = bench();
+    if let Some(g) = c.instruments.gauge.as_mut() {
+        g.sample_period_us = 0;
+    }
+    assert_eq!(
+        Rig::new(c).unwrap_err(),
+        ConfigError::Instrument(DescriptorError::GaugeSamplePeriod)
+    );
 }

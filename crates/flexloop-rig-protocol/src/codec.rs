@@ -2,8 +2,13 @@
 
 use crate::cobs::CobsWriter;
 use crate::fault::{fault_code, fault_from};
+use crate::instrument::{capability, command_flag, stage_flag};
 use crate::message::{kind, Message, Mode, Refusal, WireJoint};
-use crate::{cobs_decode, JointName, List, TrackedPoints, MAX_FRAME, MAX_JOINT_NAME, MAX_WIRE};
+use crate::{
+    cobs_decode, DescriptorError, ForceSample, GaugeDescriptor, InstrumentReadings, Instruments,
+    JointName, List, LoadCellDescriptor, StageDescriptor, StageReading, StageTarget, TrackedPoints,
+    MAX_FRAME, MAX_JOINT_NAME, MAX_WIRE,
+};
 use core::fmt;
 
 /// Why a message was not encoded.
@@ -13,6 +18,13 @@ pub enum EncodeError {
     BufferTooSmall,
     /// A `COMMAND`'s list (named) does not have one value per target.
     ListLength(&'static str),
+    /// A field (named) has a reserved bit set.
+    ReservedBits(&'static str),
+    /// `HELLO_REPLY`'s capability bit of an instrument (named) disagrees with its descriptor:
+    /// set the bit and give the descriptor, or neither.
+    Capability(&'static str),
+    /// An instrument descriptor's field out of its range.
+    Descriptor(DescriptorError),
 }
 
 impl fmt::Display for EncodeError {
@@ -25,6 +37,12 @@ impl fmt::Display for EncodeError {
             EncodeError::ListLength(what) => {
                 write!(f, "`{what}` does not have one value per target")
             }
+            EncodeError::ReservedBits(what) => write!(f, "`{what}` has a reserved bit set"),
+            EncodeError::Capability(what) => write!(
+                f,
+                "the capability bit of the {what} disagrees with its descriptor (give both or neither)"
+            ),
+            EncodeError::Descriptor(e) => e.fmt(f),
         }
     }
 }
@@ -155,14 +173,23 @@ fn body(w: &mut W<'_>, msg: &Message) -> Result<(), EncodeError> {
             targets,
             velocities,
             torques,
-        } => command(w, targets, velocities.as_deref(), torques.as_deref()),
+            stage,
+        } => command(
+            w,
+            targets,
+            velocities.as_deref(),
+            torques.as_deref(),
+            stage.as_ref(),
+        ),
         Message::HelloReply {
             version,
             counts_per_rev,
             period_us,
             capabilities,
             joints,
+            instruments,
         } => {
+            check_capabilities(*capabilities, instruments)?;
             w.u16(*version)?;
             w.u32(*counts_per_rev)?;
             w.u16(*period_us)?;
@@ -171,7 +198,8 @@ fn body(w: &mut W<'_>, msg: &Message) -> Result<(), EncodeError> {
             joints.iter().try_for_each(|name| {
                 w.count(name.len())?;
                 w.bytes(name.as_bytes())
-            })
+            })?;
+            descriptors(w, instruments)
         }
         Message::Ack { kind, seq } => {
             w.u8(*kind)?;
@@ -188,11 +216,13 @@ fn body(w: &mut W<'_>, msg: &Message) -> Result<(), EncodeError> {
             mode,
             joints,
             tracked,
+            instruments,
         } => {
             w.u32(*answers)?;
             w.u64(*rig_time_us)?;
             w.u8(*mode as u8)?;
-            state_lists(w, joints, tracked)
+            state_lists(w, joints, tracked)?;
+            readings(w, instruments)
         }
         Message::Fault {
             joint,
@@ -211,6 +241,7 @@ fn command(
     targets: &[i32],
     velocities: Option<&[i32]>,
     torques: Option<&[i16]>,
+    stage: Option<&StageTarget>,
 ) -> Result<(), EncodeError> {
     if velocities.is_some_and(|v| v.len() != targets.len()) {
         return Err(EncodeError::ListLength("velocities"));
@@ -218,7 +249,10 @@ fn command(
     if torques.is_some_and(|t| t.len() != targets.len()) {
         return Err(EncodeError::ListLength("torques"));
     }
-    w.u8(u8::from(velocities.is_some()) | (u8::from(torques.is_some()) << 1))?;
+    let flag = |on: bool, bit: u8| if on { bit } else { 0 };
+    w.u8(flag(velocities.is_some(), command_flag::VELOCITIES)
+        | flag(torques.is_some(), command_flag::TORQUES)
+        | flag(stage.is_some(), command_flag::STAGE_TARGET))?;
     w.count(targets.len())?;
     targets.iter().try_for_each(|&t| w.i32(t))?;
     velocities
@@ -228,7 +262,74 @@ fn command(
     torques
         .unwrap_or_default()
         .iter()
-        .try_for_each(|&t| w.i16(t))
+        .try_for_each(|&t| w.i16(t))?;
+    if let Some(s) = stage {
+        w.i32(s.target_um)?;
+        w.u32(s.speed_um_s)?;
+    }
+    Ok(())
+}
+
+/// `HELLO_REPLY`'s capabilities: no reserved bit, the instruments' bits as the descriptors.
+fn check_capabilities(capabilities: u8, instruments: &Instruments) -> Result<(), EncodeError> {
+    if capabilities & capability::RESERVED != 0 {
+        return Err(EncodeError::ReservedBits("capabilities"));
+    }
+    let differ = (capabilities ^ instruments.capability_bits()) & capability::INSTRUMENTS;
+    for (bit, name) in [
+        (capability::LINEAR_STAGE, "linear stage"),
+        (capability::FORCE_GAUGE, "force gauge"),
+        (capability::LOAD_CELL, "load cell"),
+    ] {
+        if differ & bit != 0 {
+            return Err(EncodeError::Capability(name));
+        }
+    }
+    instruments.check().map_err(EncodeError::Descriptor)
+}
+
+/// The descriptors of the instruments present, in bit order, after the joint names.
+fn descriptors(w: &mut W<'_>, instruments: &Instruments) -> Result<(), EncodeError> {
+    if let Some(s) = instruments.stage {
+        w.i32(s.travel_min_um)?;
+        w.i32(s.travel_max_um)?;
+        w.u32(s.speed_limit_um_s)?;
+    }
+    if let Some(g) = instruments.gauge {
+        w.u32(g.resolution_un)?;
+        w.u32(g.range_un)?;
+        w.u32(g.sample_period_us)?;
+    }
+    if let Some(l) = instruments.load_cell {
+        w.u32(l.resolution_un)?;
+        w.u32(l.range_un)?;
+    }
+    Ok(())
+}
+
+/// `STATE`'s readings section: nothing without a reading (a version 1 body), otherwise their
+/// flags and the readings present, in bit order.
+fn readings(w: &mut W<'_>, readings: &InstrumentReadings) -> Result<(), EncodeError> {
+    let flags = readings.flags();
+    if flags == 0 {
+        return Ok(());
+    }
+    w.u8(flags)?;
+    if let Some(s) = readings.stage {
+        w.i32(s.position_um)?;
+        let flag = |on: bool, bit: u8| if on { bit } else { 0 };
+        w.u8(flag(s.at_min_stop, stage_flag::AT_MIN_STOP)
+            | flag(s.at_max_stop, stage_flag::AT_MAX_STOP)
+            | flag(s.moving, stage_flag::MOVING))?;
+    }
+    if let Some(g) = readings.gauge {
+        w.i32(g.force_un)?;
+        w.u64(g.sampled_at_us)?;
+    }
+    if let Some(f) = readings.load_cell_un {
+        w.i32(f)?;
+    }
+    Ok(())
 }
 
 fn state_lists(
@@ -262,6 +363,10 @@ struct R<'a> {
 }
 
 impl<'a> R<'a> {
+    /// Whether bytes are left: a version 2 section follows the version 1 body.
+    fn more(&self) -> bool {
+        self.at < self.b.len()
+    }
     fn take<const K: usize>(&mut self, what: &'static str) -> Result<[u8; K], DecodeError> {
         let mut a = [0; K];
         a.copy_from_slice(self.slice(K, what)?);
@@ -398,13 +503,7 @@ fn message(r: &mut R<'_>, k: u8) -> Result<Message, DecodeError> {
         kind::REARM => Message::Rearm,
         kind::HEARTBEAT => Message::Heartbeat,
         kind::COMMAND => command_from(r)?,
-        kind::HELLO_REPLY => Message::HelloReply {
-            version: r.u16("version")?,
-            counts_per_rev: r.u32("counts_per_rev")?,
-            period_us: r.u16("period_us")?,
-            capabilities: r.u8("capabilities")?,
-            joints: r.counted("joint count", R::name)?,
-        },
+        kind::HELLO_REPLY => hello_reply_from(r)?,
         kind::ACK => Message::Ack {
             kind: r.u8("acked type")?,
             seq: r.u32("acked sequence")?,
@@ -422,6 +521,7 @@ fn message(r: &mut R<'_>, k: u8) -> Result<Message, DecodeError> {
             tracked: r.counted("tracked robots", |r| {
                 r.counted("tracked points", |r| Ok((r.i32("x")?, r.i32("y")?)))
             })?,
+            instruments: readings_from(r)?,
         },
         kind::FAULT => Message::Fault {
             joint: r.u8("joint")?,
@@ -434,18 +534,26 @@ fn message(r: &mut R<'_>, k: u8) -> Result<Message, DecodeError> {
 
 fn command_from(r: &mut R<'_>) -> Result<Message, DecodeError> {
     let flags = r.u8("flags")?;
-    if flags & !0b11 != 0 {
+    if flags & command_flag::RESERVED != 0 {
         return Err(DecodeError::BadValue("flags"));
     }
     let n = usize::from(r.u8("joint count")?);
     let targets = r.list(n, "joint count", |r| r.i32("targets"))?;
-    let velocities = if flags & 1 != 0 {
+    let velocities = if flags & command_flag::VELOCITIES != 0 {
         Some(r.list(n, "joint count", |r| r.i32("velocities"))?)
     } else {
         None
     };
-    let torques = if flags & 2 != 0 {
+    let torques = if flags & command_flag::TORQUES != 0 {
         Some(r.list(n, "joint count", |r| r.i16("torques"))?)
+    } else {
+        None
+    };
+    let stage = if flags & command_flag::STAGE_TARGET != 0 {
+        Some(StageTarget {
+            target_um: r.i32("stage target")?,
+            speed_um_s: r.u32("stage speed")?,
+        })
     } else {
         None
     };
@@ -453,5 +561,86 @@ fn command_from(r: &mut R<'_>) -> Result<Message, DecodeError> {
         targets,
         velocities,
         torques,
+        stage,
     })
+}
+
+fn hello_reply_from(r: &mut R<'_>) -> Result<Message, DecodeError> {
+    let version = r.u16("version")?;
+    let counts_per_rev = r.u32("counts_per_rev")?;
+    let period_us = r.u16("period_us")?;
+    let capabilities = r.u8("capabilities")?;
+    if capabilities & capability::RESERVED != 0 {
+        return Err(DecodeError::BadValue("capabilities"));
+    }
+    let joints = r.counted("joint count", R::name)?;
+    let has = |bit: u8| capabilities & bit != 0;
+    let mut instruments = Instruments::NONE;
+    if has(capability::LINEAR_STAGE) {
+        instruments.stage = Some(StageDescriptor {
+            travel_min_um: r.i32("stage travel min")?,
+            travel_max_um: r.i32("stage travel max")?,
+            speed_limit_um_s: r.u32("stage speed limit")?,
+        });
+    }
+    if has(capability::FORCE_GAUGE) {
+        instruments.gauge = Some(GaugeDescriptor {
+            resolution_un: r.u32("gauge resolution")?,
+            range_un: r.u32("gauge range")?,
+            sample_period_us: r.u32("gauge sample period")?,
+        });
+    }
+    if has(capability::LOAD_CELL) {
+        instruments.load_cell = Some(LoadCellDescriptor {
+            resolution_un: r.u32("load cell resolution")?,
+            range_un: r.u32("load cell range")?,
+        });
+    }
+    instruments
+        .check()
+        .map_err(|e| DecodeError::BadValue(e.field()))?;
+    Ok(Message::HelloReply {
+        version,
+        counts_per_rev,
+        period_us,
+        capabilities,
+        joints,
+        instruments,
+    })
+}
+
+/// `STATE`'s readings section: absent in a version 1 body (no readings), else its flags and
+/// the readings they announce.
+fn readings_from(r: &mut R<'_>) -> Result<InstrumentReadings, DecodeError> {
+    let mut readings = InstrumentReadings::NONE;
+    if !r.more() {
+        return Ok(readings);
+    }
+    let flags = r.u8("instrument flags")?;
+    if flags & !capability::INSTRUMENTS != 0 {
+        return Err(DecodeError::BadValue("instrument flags"));
+    }
+    if flags & capability::LINEAR_STAGE != 0 {
+        let position_um = r.i32("stage position")?;
+        let f = r.u8("stage flags")?;
+        if f & stage_flag::RESERVED != 0 {
+            return Err(DecodeError::BadValue("stage flags"));
+        }
+        readings.stage = Some(StageReading {
+            position_um,
+            at_min_stop: f & stage_flag::AT_MIN_STOP != 0,
+            at_max_stop: f & stage_flag::AT_MAX_STOP != 0,
+            moving: f & stage_flag::MOVING != 0,
+        });
+    }
+    if flags & capability::FORCE_GAUGE != 0 {
+        readings.gauge = Some(ForceSample {
+            force_un: r.i32("gauge force")?,
+            sampled_at_us: r.u64("gauge sample time")?,
+        });
+    }
+    if flags & capability::LOAD_CELL != 0 {
+        readings.load_cell_un = Some(r.i32("load cell force")?);
+    }
+    Ok(readings)
 }

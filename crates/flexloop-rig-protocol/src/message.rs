@@ -1,6 +1,9 @@
 //! The protocol's messages, with lists of fixed capacity.
 
-use crate::{FaultKind, JointName, List, MAX_FRAME, MAX_JOINTS, MAX_ROBOTS, MAX_TRACKED};
+use crate::{
+    FaultKind, InstrumentReadings, Instruments, JointName, List, StageTarget, MAX_FRAME,
+    MAX_JOINTS, MAX_ROBOTS, MAX_TRACKED,
+};
 
 /// One value per joint, in the order of `HELLO_REPLY`'s names: at most [`MAX_JOINTS`].
 pub type PerJoint<T> = List<T, MAX_JOINTS>;
@@ -56,6 +59,12 @@ pub enum Refusal {
     NotEnabled = 5,
     /// A field out of its range.
     BadValue = 6,
+    /// A stage target beyond an end stop of the linear stage (version 2).
+    StageTravel = 7,
+    /// A stage speed of 0 or over the linear stage's speed limit (version 2).
+    StageSpeed = 8,
+    /// A stage target to a rig without a linear stage (version 2).
+    NoStage = 9,
 }
 
 impl Refusal {
@@ -67,6 +76,9 @@ impl Refusal {
             4 => Refusal::UnknownMessage,
             5 => Refusal::NotEnabled,
             6 => Refusal::BadValue,
+            7 => Refusal::StageTravel,
+            8 => Refusal::StageSpeed,
+            9 => Refusal::NoStage,
             _ => return None,
         })
     }
@@ -135,7 +147,8 @@ pub enum Message {
     EmergencyStop,
     /// `REARM`.
     Rearm,
-    /// `COMMAND`: targets, and optionally velocity and torque feed-forward (one per target).
+    /// `COMMAND`: targets, and optionally velocity and torque feed-forward (one per target)
+    /// and a target of the linear stage.
     Command {
         /// Position targets, counts.
         targets: PerJoint<i32>,
@@ -143,6 +156,8 @@ pub enum Message {
         velocities: Option<PerJoint<i32>>,
         /// Torque feed-forward, mN·m at the joint.
         torques: Option<PerJoint<i16>>,
+        /// Where the linear stage goes, and how fast (version 2; flag bit 2).
+        stage: Option<StageTarget>,
     },
     /// `HEARTBEAT`.
     Heartbeat,
@@ -154,10 +169,13 @@ pub enum Message {
         counts_per_rev: u32,
         /// The rig's control period, µs.
         period_us: u16,
-        /// Bit 0: the state carries tracked control points.
+        /// [`crate::capability`] bits: 0 tracked control points, 1 lockstep, 2 a linear
+        /// stage, 3 a force gauge, 4 a load cell (bits 2-4 as `instruments` has them).
         capabilities: u8,
         /// Joint names, in the order of every joint array.
         joints: PerJoint<JointName>,
+        /// The instruments' descriptors (version 2; none from a version 1 rig).
+        instruments: Instruments,
     },
     /// `ACK` of a message.
     Ack {
@@ -187,6 +205,8 @@ pub enum Message {
         joints: PerJoint<WireJoint>,
         /// Tracked control points per robot (empty without a tracker).
         tracked: PerRobot<TrackedPoints>,
+        /// The instruments' readings (version 2; none from a version 1 rig).
+        instruments: InstrumentReadings,
     },
     /// `FAULT`.
     Fault {

@@ -3,9 +3,11 @@
 //! encoding into a short buffer or with mismatched lists is an error, never a panic.
 
 use flexloop_rig_protocol::{
-    cobs_decode, decode, encode, CapacityError, DecodeError, EncodeError, FaultKind, FrameSplitter,
-    JointName, List, Message, Mode, PerJoint, PerRobot, TrackedPoints, WireJoint, MAX_FRAME,
-    MAX_JOINTS, MAX_JOINT_NAME, MAX_ROBOTS, MAX_TRACKED, MAX_WIRE,
+    capability, cobs_decode, decode, encode, CapacityError, DecodeError, DescriptorError,
+    EncodeError, FaultKind, ForceSample, FrameSplitter, GaugeDescriptor, InstrumentReadings,
+    Instruments, JointName, List, LoadCellDescriptor, Message, Mode, PerJoint, PerRobot,
+    StageDescriptor, StageReading, StageTarget, TrackedPoints, WireJoint, MAX_FRAME, MAX_JOINTS,
+    MAX_JOINT_NAME, MAX_ROBOTS, MAX_TRACKED, MAX_WIRE,
 };
 use proptest::prelude::*;
 
@@ -37,18 +39,43 @@ fn full_command() -> Message {
         targets,
         velocities: Some(targets),
         torques: Some(PerJoint::try_from_iter(targets.iter().map(|&t| t as i16)).unwrap()),
+        stage: Some(StageTarget {
+            target_um: i32::MIN,
+            speed_um_s: u32::MAX,
+        }),
+    }
+}
+
+/// Every instrument, every field at an extreme.
+fn all_instruments() -> Instruments {
+    Instruments {
+        stage: Some(StageDescriptor {
+            travel_min_um: i32::MIN,
+            travel_max_um: i32::MAX,
+            speed_limit_um_s: u32::MAX,
+        }),
+        gauge: Some(GaugeDescriptor {
+            resolution_un: 1,
+            range_un: i32::MAX as u32,
+            sample_period_us: u32::MAX,
+        }),
+        load_cell: Some(LoadCellDescriptor {
+            resolution_un: i32::MAX as u32,
+            range_un: i32::MAX as u32,
+        }),
     }
 }
 
 fn full_hello_reply() -> Message {
     let name = "n".repeat(MAX_JOINT_NAME);
     Message::HelloReply {
-        version: 1,
+        version: 2,
         counts_per_rev: 204_800,
         period_us: 1_000,
-        capabilities: 1,
+        capabilities: 0xff & !capability::RESERVED,
         joints: PerJoint::try_from_iter((0..MAX_JOINTS).map(|_| JointName::new(&name).unwrap()))
             .unwrap(),
+        instruments: all_instruments(),
     }
 }
 
@@ -67,15 +94,28 @@ fn full_state() -> Message {
         mode: Mode::EmergencyStopped,
         joints: PerJoint::from_slice(&[joint; MAX_JOINTS]).unwrap(),
         tracked: PerRobot::from_slice(&[points; MAX_ROBOTS]).unwrap(),
+        instruments: InstrumentReadings {
+            stage: Some(StageReading {
+                position_um: i32::MIN,
+                at_min_stop: true,
+                at_max_stop: true,
+                moving: true,
+            }),
+            gauge: Some(ForceSample {
+                force_un: i32::MAX,
+                sampled_at_us: u64::MAX,
+            }),
+            load_cell_un: Some(i32::MIN),
+        },
     }
 }
 
 #[test]
 fn the_largest_messages_fit_in_a_frame_as_documented() {
     for (msg, documented) in [
-        (full_command(), 171),
-        (full_hello_reply(), 803),
-        (full_state(), 732),
+        (full_command(), 179),
+        (full_hello_reply(), 835),
+        (full_state(), 754),
     ] {
         let w = wire(u32::MAX, &msg);
         assert!(w.len() <= MAX_WIRE);
@@ -177,6 +217,46 @@ fn decoding_more_than_a_capacity_names_the_count() {
         decode(&frame_of(0x07, &command)),
         over("joint count", MAX_JOINTS)
     );
+    // With a stage target after the lists, the count is still what is named.
+    let mut command = vec![0b111, MAX_JOINTS as u8 + 1];
+    command.extend(std::iter::repeat_n(0u8, 10 * (MAX_JOINTS + 1) + 8));
+    assert_eq!(
+        decode(&frame_of(0x07, &command)),
+        over("joint count", MAX_JOINTS)
+    );
+}
+
+/// The readings section of every instrument, all zero but the flags.
+fn all_readings() -> Vec<u8> {
+    let mut r = vec![capability::INSTRUMENTS];
+    r.extend(std::iter::repeat_n(0u8, 5 + 12 + 4));
+    r
+}
+
+#[test]
+fn the_readings_after_a_full_state_fit_and_after_an_over_capacity_one_are_not_read() {
+    let mut full = state_body(MAX_JOINTS, MAX_ROBOTS, MAX_TRACKED);
+    full.extend_from_slice(&all_readings());
+    let frame = frame_of(0x84, &full);
+    let Ok((_, Message::State { instruments, .. })) = decode(&frame) else {
+        panic!("a full STATE with every reading decodes")
+    };
+    assert_eq!(instruments.flags(), capability::INSTRUMENTS);
+    assert_eq!(cobs_decode(&frame).unwrap().len(), 754);
+    // A count over its capacity is named, whatever follows it.
+    let mut body = state_body(1, MAX_ROBOTS + 1, 0);
+    body.extend_from_slice(&all_readings());
+    assert_eq!(
+        decode(&frame_of(0x84, &body)),
+        over("tracked robots", MAX_ROBOTS)
+    );
+    // Readings beyond the largest frame: the frame is too long.
+    let mut long = full.clone();
+    long.extend(std::iter::repeat_n(1u8, MAX_FRAME - 754 + 1));
+    assert_eq!(decode(&frame_of(0x84, &long)), Err(DecodeError::Long));
+    // One byte more than the readings announce.
+    full.push(0);
+    assert_eq!(decode(&frame_of(0x84, &full)), Err(DecodeError::Trailing));
 }
 
 #[test]
@@ -221,6 +301,7 @@ fn a_short_buffer_or_mismatched_lists_are_errors() {
         targets,
         velocities,
         torques,
+        stage: None,
     };
     assert_eq!(
         encode(
@@ -306,6 +387,28 @@ fn errors_and_faults_read_as_before() {
         e.to_string(),
         "`torques` does not have one value per target"
     );
+    let e: &dyn std::error::Error = &EncodeError::ReservedBits("capabilities");
+    assert_eq!(e.to_string(), "`capabilities` has a reserved bit set");
+    for (e, text) in [
+        (
+            DescriptorError::StageTravel,
+            "`stage travel` out of range: travel_min_um is above travel_max_um",
+        ),
+        (
+            DescriptorError::StageSpeedLimit,
+            "`stage speed limit` out of range: speed_limit_um_s is 0",
+        ),
+        (
+            DescriptorError::GaugeSamplePeriod,
+            "`gauge sample period` out of range: sample_period_us is 0",
+        ),
+        (
+            DescriptorError::LoadCellResolution,
+            "`load cell resolution` out of range: resolution_un is 0",
+        ),
+    ] {
+        assert_eq!(e.to_string(), text);
+    }
 }
 
 fn a_state_up_to_capacity() -> impl Strategy<Value = Message> {
@@ -324,8 +427,9 @@ fn a_state_up_to_capacity() -> impl Strategy<Value = Message> {
             prop::collection::vec((any::<i32>(), any::<i32>()), 0..=MAX_TRACKED),
             0..=MAX_ROBOTS,
         ),
+        any::<bool>(),
     )
-        .prop_map(|(joints, tracked)| Message::State {
+        .prop_map(|(joints, tracked, with_readings)| Message::State {
             answers: 1,
             rig_time_us: 2,
             mode: Mode::Disabled,
@@ -336,6 +440,15 @@ fn a_state_up_to_capacity() -> impl Strategy<Value = Message> {
                     .map(|r| TrackedPoints::from_slice(r).unwrap()),
             )
             .unwrap(),
+            instruments: if with_readings {
+                InstrumentReadings {
+                    stage: Some(StageReading::default()),
+                    gauge: Some(ForceSample::default()),
+                    load_cell_un: Some(-1),
+                }
+            } else {
+                InstrumentReadings::NONE
+            },
         })
 }
 
@@ -348,11 +461,12 @@ proptest! {
         names in prop::collection::vec("[a-zé/]{0,24}", 0..=MAX_JOINTS),
     ) {
         let reply = Message::HelloReply {
-            version: 1,
+            version: 2,
             counts_per_rev: 1,
             period_us: 1,
-            capabilities: 0,
+            capabilities: capability::INSTRUMENTS,
             joints: PerJoint::try_from_iter(names.iter().map(|n| JointName::new(n).unwrap())).unwrap(),
+            instruments: all_instruments(),
         };
         for msg in [state, reply] {
             let w = wire(5, &msg);

@@ -10,12 +10,16 @@
 //! - an emergency stop (also from Ctrl-C through [`RigBridge::stop_flag`]) is sent at once and
 //!   latches until [`RigPort::rearm`];
 //! - corrupt frames are counted and dropped, never acted on;
-//! - the rig's version, joint count, joint names and encoder resolution must match the scene,
-//!   or it is not configured.
+//! - the rig's version (1 or 2: a version 1 rig is served, with no instruments), joint count,
+//!   joint names and encoder resolution must match the scene, or it is not configured.
+//!
+//! A version 2 rig's instruments (a linear stage, a force gauge, a load cell) are as its
+//! `HELLO_REPLY` describes them ([`RigBridge::instruments`]), their latest readings as the
+//! latest `STATE` carried them ([`RigBridge::instrument_readings`]).
 
 use super::protocol::{
-    self, kind, FrameSplitter, JointName, Message, PerJoint, PerRobot, TrackedPoints, WireJoint,
-    PROTOCOL_VERSION,
+    self, kind, FrameSplitter, InstrumentReadings, Instruments, JointName, Message, PerJoint,
+    PerRobot, TrackedPoints, WireJoint, OLDEST_PROTOCOL_VERSION, PROTOCOL_VERSION,
 };
 use super::transport::{RigAddress, Transport};
 use super::{
@@ -99,6 +103,12 @@ pub struct RigBridge {
     stop: Arc<AtomicBool>,
     stats: BridgeStats,
     faults: Vec<(usize, super::FaultKind)>,
+    /// The rig's protocol version, once it has answered `HELLO`.
+    rig_version: Option<u16>,
+    /// The rig's instruments, as its `HELLO_REPLY` describes them.
+    instruments: Instruments,
+    /// The instruments' readings in the latest `STATE`.
+    instrument_readings: InstrumentReadings,
 }
 
 impl RigBridge {
@@ -148,7 +158,28 @@ impl RigBridge {
             stop: Arc::new(AtomicBool::new(false)),
             stats: BridgeStats::default(),
             faults: Vec::new(),
+            rig_version: None,
+            instruments: Instruments::NONE,
+            instrument_readings: InstrumentReadings::NONE,
         }
+    }
+
+    /// The rig's protocol version (1 or 2), once it has answered `HELLO`.
+    pub fn rig_version(&self) -> Option<u16> {
+        self.rig_version
+    }
+
+    /// The rig's instruments (a linear stage, a force gauge, a load cell), as its
+    /// `HELLO_REPLY` describes them: none from a version 1 rig or before `configure`.
+    pub fn instruments(&self) -> &Instruments {
+        &self.instruments
+    }
+
+    /// The instruments' readings in the latest `STATE` received (stage position µm, end stops,
+    /// moving; the gauge's force µN and its sample's rig time µs; the load cell's force µN):
+    /// none before the first `STATE`, or from a rig without them.
+    pub fn instrument_readings(&self) -> &InstrumentReadings {
+        &self.instrument_readings
     }
 
     /// A flag that, once set (by a Ctrl-C handler, say), emergency-stops the rig at the next
@@ -208,6 +239,9 @@ impl RigBridge {
             for (seq, m) in good {
                 if let Message::Fault { joint, fault, .. } = m {
                     self.faults.push((joint as usize, fault));
+                }
+                if let Message::State { instruments, .. } = &m {
+                    self.instrument_readings = *instruments;
                 }
                 self.inbox.push((seq, m));
             }
@@ -323,6 +357,7 @@ impl RigPort for RigBridge {
             period_us,
             capabilities,
             joints,
+            instruments,
         } = self.await_answer(seq, kind::HELLO)?
         else {
             return Err(RigError::Mismatch {
@@ -332,11 +367,11 @@ impl RigPort for RigBridge {
             });
         };
         let names: Vec<&str> = self.joints.iter().map(|j| j.name.as_str()).collect();
-        let mismatch = if version != PROTOCOL_VERSION {
+        let mismatch = if !protocol::version_served(version) {
             Some((
                 "protocol version",
                 version.to_string(),
-                PROTOCOL_VERSION.to_string(),
+                format!("{OLDEST_PROTOCOL_VERSION} to {PROTOCOL_VERSION}"),
             ))
         } else if joints.len() != names.len() {
             Some((
@@ -365,7 +400,9 @@ impl RigPort for RigBridge {
             return Err(RigError::Mismatch { what, rig, scene });
         }
         self.period = period_us as f64 * 1e-6;
-        self.tracker = capabilities & 1 != 0;
+        self.tracker = capabilities & protocol::capability::TRACKER != 0;
+        self.rig_version = Some(version);
+        self.instruments = instruments;
         self.request(
             Message::Configure {
                 period_us,
@@ -441,6 +478,7 @@ impl RigPort for RigBridge {
                 .map(|t| PerJoint::try_from_iter(t.iter().map(|&x| (x * 1e3).round() as i16)))
                 .transpose()
                 .map_err(too_many)?,
+            stage: None,
         };
         let seq = self.send(&msg)?;
         self.pending = Some((seq, Instant::now()));

@@ -11,7 +11,7 @@
 
 use crate::protocol::{
     self, cobs_encode, kind, FrameSplitter, Message, Mode, PerJoint, Refusal, WireJoint,
-    PROTOCOL_VERSION,
+    OLDEST_PROTOCOL_VERSION, PROTOCOL_VERSION,
 };
 use crate::transport::{sleep_until, Transport};
 use serde::Serialize;
@@ -539,7 +539,7 @@ pub fn check(link: Box<dyn Transport>, address: &str, settings: CheckSettings) -
 
 /// The rows, in order: identifier, requirement.
 const REQUIREMENTS: [(&str, &str); 13] = [
-    ("handshake", "HELLO answered by HELLO_REPLY: version 1, 1-16 named joints, counts per turn and period"),
+    ("handshake", "HELLO answered by HELLO_REPLY: version 1 or 2, 1-16 named joints, counts per turn and period"),
     ("unconfigured", "before CONFIGURE: ENABLE refused with NACK 1, COMMAND with NACK 5"),
     ("configure", "CONFIGURE with the rig's period: ACK, mode disabled; COMMAND refused (NACK 5); ENABLE: ACK, mode enabled, joints held"),
     ("joint_count", "a COMMAND with another joint count refused (NACK 3)"),
@@ -706,6 +706,7 @@ impl Checker {
             targets: PerJoint::try_from_iter(targets.iter().copied()).unwrap_or_default(),
             velocities: None,
             torques: None,
+            stage: None,
         }
     }
 
@@ -794,6 +795,7 @@ impl Checker {
             period_us,
             capabilities,
             joints,
+            ..
         } = m
         else {
             return Err(CheckError::Unexpected {
@@ -803,8 +805,10 @@ impl Checker {
         };
         let names: Vec<String> = joints.iter().map(|j| j.as_str().to_string()).collect();
         let mut problems = Vec::new();
-        if version != PROTOCOL_VERSION {
-            problems.push(format!("version {version}, not {PROTOCOL_VERSION}"));
+        if !protocol::version_served(version) {
+            problems.push(format!(
+                "version {version}, not {OLDEST_PROTOCOL_VERSION} to {PROTOCOL_VERSION}"
+            ));
         }
         if names.is_empty() {
             problems.push("no joints".into());
@@ -851,7 +855,7 @@ impl Checker {
             joints: names,
             counts_per_rev,
             period_us,
-            tracker: capabilities & 1 != 0,
+            tracker: capabilities & protocol::capability::TRACKER != 0,
         });
         Ok((Status::Pass, figure, values))
     }

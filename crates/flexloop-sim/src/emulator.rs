@@ -17,7 +17,8 @@ use flexloop_rig::protocol::{self, kind, FrameSplitter, PerJoint, PerRobot, Trac
 use flexloop_rig::transport::Transport;
 use flexloop_rig::{RigError, RigPort};
 use flexloop_rig_core::{
-    Drive, FrameOutcome, JointConfig, JointSensors, Rig, RigConfig, RigHardware, WEAK_MOTOR_FACTOR,
+    Drive, FrameOutcome, Instruments, JointConfig, JointSensors, Rig, RigConfig, RigHardware,
+    WEAK_MOTOR_FACTOR,
 };
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -242,6 +243,8 @@ fn core_config(rig: &SimRig, settings: &EmulatorSettings) -> Result<RigConfig, R
         joint_torque_per_amp: settings.joint_torque_per_amp,
         tracker: true,
         joints,
+        // The simulated rig has no linear stage, force gauge or load cell (yet).
+        instruments: Instruments::NONE,
     };
     config.check().map_err(|e| RigError::Mismatch {
         what: "rig core configuration",
