@@ -463,7 +463,7 @@ fn a_rig_that_does_not_match_the_scene_is_not_enabled() {
         "{e}"
     );
     assert!(
-        e.to_string().contains('3') && e.to_string().contains("1 to 2"),
+        e.to_string().contains("version is 3 but the scene's is 1 to 2"),
         "the versions are named: {e}"
     );
     fake.join().unwrap();
