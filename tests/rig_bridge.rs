@@ -463,7 +463,8 @@ fn a_rig_that_does_not_match_the_scene_is_not_enabled() {
         "{e}"
     );
     assert!(
-        e.to_string().contains("version is 3 but the scene's is 1 to 2"),
+        e.to_string()
+            .contains("version is 3 but the scene's is 1 to 2"),
         "the versions are named: {e}"
     );
     fake.join().unwrap();
@@ -549,6 +550,7 @@ fn v1_state_body(answers: u32, position: i32) -> Vec<u8> {
 
 #[test]
 fn a_version_1_rig_is_served_without_instruments() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let scene = scene("paper-10r");
     let mut hello = 1u16.to_le_bytes().to_vec();
     hello.extend_from_slice(&204_800u32.to_le_bytes());
@@ -581,6 +583,7 @@ fn a_version_1_rig_is_served_without_instruments() {
 
 #[test]
 fn a_version_2_rigs_instruments_and_their_latest_readings_are_kept() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let scene = scene("paper-10r");
     let instruments = protocol::Instruments {
         stage: Some(protocol::StageDescriptor {

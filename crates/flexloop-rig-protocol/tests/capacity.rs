@@ -72,7 +72,7 @@ fn full_hello_reply() -> Message {
         version: 2,
         counts_per_rev: 204_800,
         period_us: 1_000,
-        capabilities: 0xff & !capability::RESERVED,
+        capabilities: !capability::RESERVED,
         joints: PerJoint::try_from_iter((0..MAX_JOINTS).map(|_| JointName::new(&name).unwrap()))
             .unwrap(),
         instruments: all_instruments(),

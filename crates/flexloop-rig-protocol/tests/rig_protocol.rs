@@ -93,7 +93,7 @@ fn v1_state(instruments: InstrumentReadings) -> Message {
         saturated: true,
         fault: Some(FaultKind::Stuck),
     };
-    let state = Message::State {
+    Message::State {
         answers: 7,
         rig_time_us: 123_456,
         mode: Mode::Enabled,
@@ -101,8 +101,7 @@ fn v1_state(instruments: InstrumentReadings) -> Message {
         tracked: PerRobot::from_slice(&[TrackedPoints::from_slice(&[(1_000, -2_000)]).unwrap()])
             .unwrap(),
         instruments,
-    };
-    state
+    }
 }
 
 #[test]
