@@ -170,7 +170,7 @@ fn the_emulator_states_its_headroom_and_refuses_what_it_cannot_serve_in_time() {
         let exited = child.try_wait().unwrap();
         let _ = child.kill();
         let status = child.wait().unwrap();
-        (served, exited.or(Some(status)).unwrap(), err)
+        (served, exited.unwrap_or(status), err)
     };
     for scene in ["scenes/paper-10r.toml", "scenes/grasp-sponge-ii.toml"] {
         let (said, status, err) = emulate(scene, false);

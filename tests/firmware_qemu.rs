@@ -486,12 +486,16 @@ fn corrupt_states_counted(qemu: &Qemu, scene: &flexloop_scene::Scene, settings: 
     rig.configure().unwrap();
     rig.activate().unwrap();
     let hold: Vec<f64> = rig.read().unwrap().positions();
-    for k in 0..40 {
-        if let Err(e) = rig
+    // Forty answered periods: a stale one (the rig late on this loaded machine) is waited out.
+    let mut fresh = 0;
+    while fresh < 40 {
+        match rig
             .write(&JointCommand::positions(hold.clone()))
             .and_then(|()| rig.tick())
         {
-            panic!("tick {k} through the relay: {e}; {:?}", rig.stats());
+            Ok(Tick::Fresh) => fresh += 1,
+            Ok(Tick::Stale { .. }) => {}
+            Err(e) => panic!("tick {fresh} through the relay: {e}; {:?}", rig.stats()),
         }
     }
     rig.shutdown().unwrap();
@@ -598,6 +602,7 @@ fn frame_by_frame(raw: &mut FrameLink) {
             .unwrap(),
         velocities: None,
         torques: None,
+        stage: None,
     };
     for m in [&cmd, &Message::Enable] {
         let a = ask(raw, m);

@@ -160,15 +160,18 @@ fn a_simulated_runs_joint_channels_decode_as_ros_2_messages() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// One learning trial of the scene's controller on the rig emulator (in real time, over
+/// One learning trial of the scene's controller on the rig emulator (in lockstep, over
 /// loopback TCP), logged to `log`.
 fn emulated_trial(log: &Path) {
     let scene = flexloop_scene::load(crate_path("scenes/paper-10r.toml")).unwrap();
     let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let address = RigAddress::Tcp(listener.local_addr().unwrap().to_string());
     let world = flexloop_run::emulated_world(&scene).unwrap();
-    let settings =
+    // In lockstep: the rig's clock is its periods, apart from the host's, and a loaded
+    // machine cannot end the trial.
+    let mut settings =
         flexloop_sim::emulator::EmulatorSettings::new(scene.drive.joint_torque_per_amp());
+    settings.lockstep = true;
     let emulator = std::thread::spawn(move || {
         let (stream, _) = listener.accept().unwrap();
         stream.set_nodelay(true).unwrap();
@@ -181,14 +184,7 @@ fn emulated_trial(log: &Path) {
         &address,
         joints_of(&scene.mechanism, &scene.drive, &["robot0".to_string()]),
         &scene.drive,
-        BridgeSettings {
-            // This test reads the log, not the link's deadlines: a stall of this shared 2-core
-            // machine (tens of ms, seen) must not zero the rig's outputs and end the trial (the
-            // watchdogs have tests of their own, in tests/rig_bridge.rs).
-            missed_replies: 50,
-            rig_watchdog_ms: 250,
-            ..BridgeSettings::for_drive(&scene.drive)
-        },
+        BridgeSettings::for_drive(&scene.drive),
     )
     .unwrap();
     let dist = scene.distributions.iter().find(|d| d.name == "i").unwrap();
