@@ -404,3 +404,21 @@ fn a_torque_share_beyond_the_limit_is_refused_and_a_smaller_one_limits_plans() {
     let limit = s.planner_limits.actuator_torque.unwrap();
     assert!((limit - 0.9 * s.drive.joint_torque_limit()).abs() < 1e-12);
 }
+
+#[test]
+fn the_missed_reply_budget_is_a_control_key_and_a_count() {
+    let text = paper_text();
+    let with = text.replacen("[control]", "[control]\nmissed_reply_budget = 7", 1);
+    let s = scene::parse(&with, Path::new("budget.toml")).unwrap();
+    assert_eq!(s.missed_reply_budget, Some(7));
+    assert_eq!(
+        scene::parse(&text, Path::new("p.toml"))
+            .unwrap()
+            .missed_reply_budget,
+        None
+    );
+    // A budget is a count of commands: a negative one is refused at its value.
+    let bad = text.replacen("[control]", "[control]\nmissed_reply_budget = -1", 1);
+    let (line, _, message) = error_of(&bad);
+    assert_eq!(line, line_of(&bad, "missed_reply_budget"), "{message}");
+}

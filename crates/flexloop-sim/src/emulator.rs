@@ -522,6 +522,18 @@ fn serve_real_time(
             return Ok(e.finish(EmulatorEnd::Disconnected));
         }
         let stalled = e.begun(e.settings.faults.stall_at);
+        // What came while this thread was away (descheduled on a loaded host) came in time: a
+        // board takes its frames in an interrupt as they arrive, so the watchdog sees them
+        // before it judges the silence.
+        loop {
+            let Ok(got) = link.recv(&mut buf, Duration::ZERO) else {
+                return Ok(e.finish(EmulatorEnd::HostClosed));
+            };
+            if got == 0 {
+                break;
+            }
+            e.receive(&mut splitter, &buf[..got], stalled);
+        }
         e.period(Instant::now())?;
         if Instant::now() > deadline + period {
             e.report.overruns += 1;
