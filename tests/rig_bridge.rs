@@ -43,9 +43,10 @@ impl Emulator {
         Self::serve(scene, faults, false)
     }
 
-    /// Serves `scene`'s emulated world in lockstep on a free loopback port.
-    fn lockstep(scene: &Scene) -> Emulator {
-        Self::serve(scene, FaultPlan::default(), true)
+    /// Serves `scene`'s emulated world in lockstep on a free loopback port: for the tests that
+    /// need no timing, which a loaded machine then cannot break.
+    fn lockstep(scene: &Scene, faults: FaultPlan) -> Emulator {
+        Self::serve(scene, faults, true)
     }
 
     fn serve(scene: &Scene, faults: FaultPlan, lockstep: bool) -> Emulator {
@@ -459,7 +460,7 @@ fn the_sponge_grasp_completes_through_the_emulator_in_lockstep() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let scene = scene("grasp-sponge-ii");
     let grasp = scene.grasp.clone().unwrap();
-    let emulator = Emulator::lockstep(&scene);
+    let emulator = Emulator::lockstep(&scene, FaultPlan::default());
     let plan = GraspPlan::new(&scene, &grasp).unwrap();
     let settings = BridgeSettings {
         // No real-time deadline: every command must be answered.
@@ -497,7 +498,7 @@ fn the_sponge_grasp_completes_through_the_emulator_in_lockstep() {
 fn a_sticking_joint_is_detected_and_named() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let scene = scene("paper-10r");
-    let emulator = Emulator::start(
+    let emulator = Emulator::lockstep(
         &scene,
         FaultPlan {
             stick: Some(("L1".into(), 0.1)),
@@ -536,7 +537,7 @@ fn a_sticking_joint_is_detected_and_named() {
 fn a_motor_at_its_torque_limit_reports_saturation() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let scene = scene("paper-10r");
-    let emulator = Emulator::start(
+    let emulator = Emulator::lockstep(
         &scene,
         FaultPlan {
             weak: Some(("L1".into(), 0.05)),
@@ -992,7 +993,7 @@ fn learning_trials_run_on_the_emulated_rig() {
     use flexloop_experiment::learning::{run_trial, TrialSettings};
     let scene = scene("paper-10r");
     // The trial needs no timing: in lockstep a loaded machine cannot end it.
-    let emulator = Emulator::lockstep(&scene);
+    let emulator = Emulator::lockstep(&scene, FaultPlan::default());
     let q0 = scene.robots[0].q.clone();
     let trajectory = common::trajectory_from(
         &scene.mechanism,
