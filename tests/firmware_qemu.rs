@@ -228,12 +228,16 @@ fn trajectory(rig: &mut RigBridge) -> Result<(f64, f64), RigError> {
         let q: Vec<f64> = start.iter().map(|s| s + a * (w * t).sin()).collect();
         rig.write(&JointCommand::positions(q.clone()))?;
         // A stale state is waited out, the target held, as the experiments do.
+        let missed = rig.stats().missed;
         if rig.tick()? != Tick::Fresh {
             continue;
         }
         k += 1;
         let s = rig.read()?;
-        if k > (0.25 / PERIOD) as usize && k < ticks {
+        // The bound holds for a state that answers this period's command: a late answer leaves
+        // the last state, a period or more older, which lags the target by more.
+        let on_time = rig.stats().missed == missed;
+        if on_time && k > (0.25 / PERIOD) as usize && k < ticks {
             for (j, target) in s.joints.iter().zip(&q) {
                 worst = worst.max((j.position - target).abs());
             }
