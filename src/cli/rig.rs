@@ -125,8 +125,12 @@ struct EmulateArgs {
     /// Advance the simulated rig one control period per command instead of in real time (and
     /// say so to the host, which then waits without deadlines): for scenes whose simulation
     /// runs slower than real time here, and for runs that need no timing.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "headroom")]
     lockstep: bool,
+    /// Only measure and print the scene's headroom in real time (a control period's simulation
+    /// cost against the period), then exit: 0 if it can be served in real time, 1 if not.
+    #[arg(long)]
+    headroom: bool,
     /// Delay of every answer, µs.
     #[arg(long, default_value_t = 100.0)]
     latency_us: f64,
@@ -195,13 +199,7 @@ fn deaf_window(v: &Option<String>) -> Result<Option<(f64, f64)>> {
 /// The headroom the scene leaves in real time, said at start; a scene the emulator cannot serve
 /// in real time is refused, naming --lockstep.
 fn say_headroom(h: &Headroom, scene: &str) -> Result<()> {
-    let line = format!(
-        "headroom: a control period of {:.2} ms costs {:.3} ms of simulation here at rest (median of {}), {:.1}x",
-        h.period_s * 1e3,
-        h.period_cost_s * 1e3,
-        h.periods,
-        h.ratio()
-    );
+    let line = headroom_line(h);
     if !h.serves_real_time() {
         bail!("{scene}: {line}: it cannot be served in real time on this machine; serve it with --lockstep");
     }
@@ -213,6 +211,16 @@ fn say_headroom(h: &Headroom, scene: &str) -> Result<()> {
     Ok(())
 }
 
+fn headroom_line(h: &Headroom) -> String {
+    format!(
+        "headroom: a control period of {:.2} ms costs {:.3} ms of simulation here at rest (median of {}), {:.1}x",
+        h.period_s * 1e3,
+        h.period_cost_s * 1e3,
+        h.periods,
+        h.ratio()
+    )
+}
+
 fn print_report(r: &EmulatorReport) {
     eprintln!(
         "served {:.2} s: {} frames, {} commands, {} corrupt frames dropped, {} frames lost (injected), {} sent corrupted (injected), {} overruns, {} watchdog trips; ended: {:?}",
@@ -222,9 +230,23 @@ fn print_report(r: &EmulatorReport) {
 
 pub fn run(a: &RigArgs) -> Result<i32> {
     match &a.command {
+        RigCommand::Emulate(e) if e.headroom => headroom(e),
         RigCommand::Emulate(e) => emulate_rig(e).map(|()| 0),
         RigCommand::Check(c) => check(c),
     }
+}
+
+/// `--headroom`: the scene's headroom, printed; exit status 1 if it cannot be served in time.
+fn headroom(e: &EmulateArgs) -> Result<i32> {
+    let scene = args::load_scene(&e.scene)?;
+    let settings = EmulatorSettings::new(scene.drive.joint_torque_per_amp());
+    let h = measure_headroom(flexloop_run::emulated_world(&scene)?, &settings)?;
+    println!("{}: {}", scene.name, headroom_line(&h));
+    Ok(if h.serves_real_time() {
+        0
+    } else {
+        super::EXIT_FAILURE
+    })
 }
 
 fn emulate_rig(e: &EmulateArgs) -> Result<()> {
