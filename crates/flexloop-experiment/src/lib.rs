@@ -386,8 +386,6 @@ pub(crate) struct Driver<'a> {
     saturated: Vec<bool>,
     /// Ticks in which some joint was at its torque limit.
     pub(crate) saturated_ticks: u64,
-    /// Periods the experiment waited on a stale rig state.
-    pub(crate) stale_periods: u64,
 }
 
 impl<'a> Driver<'a> {
@@ -435,7 +433,6 @@ impl<'a> Driver<'a> {
             twist: None,
             saturated: vec![false; n],
             saturated_ticks: 0,
-            stale_periods: 0,
         })
     }
 
@@ -459,7 +456,8 @@ impl<'a> Driver<'a> {
             self.rig.write(&self.command).map_err(wrap)?;
             match self.rig.tick().map_err(wrap)? {
                 Tick::Fresh => break,
-                Tick::Stale { .. } => self.stale_periods += 1,
+                // The rig counts these (`BridgeStats::stale_periods`).
+                Tick::Stale { .. } => {}
             }
         }
         self.state = self.rig.read().map_err(wrap)?;
