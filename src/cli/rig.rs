@@ -5,6 +5,7 @@
 use super::args;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
+use flexloop_model::mechanism::ControlPointId;
 use flexloop_rig::conformance::{self, CheckSettings};
 use flexloop_rig::transport::{FdTransport, Transport};
 use flexloop_sim::emulator::{
@@ -163,6 +164,46 @@ struct EmulateArgs {
     /// Fault: JOINT@T, the joint's motor gives a fifth of its torque from T s on.
     #[arg(long)]
     weak: Option<String>,
+    /// The linear stage and force gauge push this control point of the first robot (3 or P3),
+    /// as the paper's probe does (a scene without a grasp; a grasp scene's stage pulls the
+    /// object through the load cell instead).
+    #[arg(long)]
+    probe: Option<ControlPointId>,
+    /// The probe's push direction NX,NY (normalised).
+    #[arg(
+        long,
+        allow_hyphen_values = true,
+        default_value = "0,1",
+        requires = "probe"
+    )]
+    probe_dir: String,
+}
+
+/// The instruments `e` asks for on `scene`.
+fn instruments(
+    e: &EmulateArgs,
+    scene: &flexloop_scene::Scene,
+) -> Result<Option<flexloop_sim::instruments::InstrumentSettings>> {
+    let probe = match e.probe {
+        Some(point) => {
+            if scene.grasp.is_some() {
+                bail!("--probe {point}: a grasp scene's stage pulls the object; probe a scene without [grasp]");
+            }
+            if scene.mechanism.control_point(point).is_none() {
+                bail!(
+                    "--probe {point} does not exist: the control points are 1..={}",
+                    scene.mechanism.control_points.len()
+                );
+            }
+            let d = args::number_list("--probe-dir", &e.probe_dir)?;
+            if d.len() != 2 || (d[0] == 0.0 && d[1] == 0.0) {
+                bail!("--probe-dir takes a non-zero direction NX,NY");
+            }
+            Some((point, flexloop_model::mechanism::Point::new(d[0], d[1])))
+        }
+        None => None,
+    };
+    Ok(flexloop_run::emulated_instruments(scene, probe))
 }
 
 fn joint_at(flag: &str, v: &Option<String>) -> Result<Option<(String, f64)>> {
@@ -253,6 +294,10 @@ fn emulate_rig(e: &EmulateArgs) -> Result<()> {
         deaf: deaf_window(&e.deaf)?,
     };
     settings.lockstep = e.lockstep;
+    settings.instruments = instruments(e, &scene)?;
+    if let Some(i) = &settings.instruments {
+        eprintln!("instruments: {:?}", i.mount);
+    }
     // Asked here, on the serving thread, so that the answer is said before serving.
     settings.realtime = false;
     eprintln!(

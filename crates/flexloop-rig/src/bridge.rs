@@ -26,7 +26,11 @@
 //!
 //! A version 2 rig's instruments (a linear stage, a force gauge, a load cell) are as its
 //! `HELLO_REPLY` describes them ([`RigBridge::instruments`]), their latest readings as the
-//! latest `STATE` carried them ([`RigBridge::instrument_readings`]).
+//! latest `STATE` carried them ([`RigBridge::instrument_readings`]). A rig with a stage and a
+//! gauge serves the [`ForceGauge`] port, one with a stage and a load cell the [`PullActuator`]
+//! (`bridge/instruments.rs`); each `COMMAND` then carries the stage's target.
+
+mod instruments;
 
 use super::protocol::{
     self, kind, FrameSplitter, InstrumentReadings, Instruments, JointName, Message, PerJoint,
@@ -63,6 +67,15 @@ pub struct BridgeSettings {
     /// Joint torque per ampere of motor current: torque constant × gear ratio × efficiency,
     /// N·m/A.
     pub joint_torque_per_amp: f64,
+    /// The force gauge's spring rate, N/m, as its datasheet states it: the probe subtracts the
+    /// gauge's deflection with it ([`DEFAULT_GAUGE_STIFFNESS`]).
+    pub gauge_stiffness: f64,
+    /// The load cell's spring rate along the stage, N/m: the pulled point's travel is the
+    /// stage's less the cell's stretch ([`DEFAULT_LOAD_CELL_STIFFNESS`]).
+    pub load_cell_stiffness: f64,
+    /// The pull's force loop: the stage's speed per newton of load still missing, m/s/N
+    /// ([`DEFAULT_PULL_GAIN`]).
+    pub pull_gain: f64,
 }
 
 impl BridgeSettings {
@@ -74,6 +87,9 @@ impl BridgeSettings {
             rig_watchdog_ms: 10,
             handshake_timeout: 1.0,
             joint_torque_per_amp: drive.joint_torque_per_amp(),
+            gauge_stiffness: DEFAULT_GAUGE_STIFFNESS,
+            load_cell_stiffness: DEFAULT_LOAD_CELL_STIFFNESS,
+            pull_gain: DEFAULT_PULL_GAIN,
         }
     }
 }
@@ -82,6 +98,21 @@ impl BridgeSettings {
 /// real-time scheduling does not spend (it misses a few in a thousand under a parallel build)
 /// and a rig that keeps failing its rate spends in a fraction of a second.
 pub const DEFAULT_MISSED_REPLY_BUDGET: u64 = 50;
+
+/// The force gauge's spring rate unless the settings say otherwise, N/m: 20 000, the simulated
+/// probe's gauge (`flexloop-sim`'s `GaugeSpec`) and the emulator's.
+pub const DEFAULT_GAUGE_STIFFNESS: f64 = 2e4;
+
+/// The load cell's spring rate unless the settings say otherwise, N/m: 20 000, the emulator's
+/// (stretched 0.3 mm by the grasp's largest pull of 6 N).
+pub const DEFAULT_LOAD_CELL_STIFFNESS: f64 = 2e4;
+
+/// The pull's force-loop gain unless the settings say otherwise, m/s/N: 0.02. Against the load
+/// cell alone (20 000 N/m, the stiffest the loop meets) one 1 ms period then closes 0.4 of the
+/// error, a stable integral loop with the one period the answer lags; against a held object
+/// (the cell in series with the grasp, about 1000 N/m) the load follows within 50 ms, 0.1 N
+/// behind the grasp's 2 N/s ramp.
+pub const DEFAULT_PULL_GAIN: f64 = 0.02;
 
 /// Periods beyond the rig's watchdog time that the host waits for a silent rig before it
 /// gives it up as lost: the rig zeroes its outputs within its watchdog time, and a rig that
@@ -152,6 +183,8 @@ pub struct RigBridge {
     instruments: Instruments,
     /// The instruments' readings in the latest `STATE`.
     instrument_readings: InstrumentReadings,
+    /// The stage, as the gauge or the pull port drives it.
+    stage: instruments::StageControl,
 }
 
 impl RigBridge {
@@ -207,6 +240,7 @@ impl RigBridge {
             rig_version: None,
             instruments: Instruments::NONE,
             instrument_readings: InstrumentReadings::NONE,
+            stage: instruments::StageControl::default(),
         }
     }
 
@@ -689,6 +723,8 @@ impl RigPort for RigBridge {
             got: cmd.targets.len(),
             expected: protocol::MAX_JOINTS,
         };
+        self.pull_step();
+        let stage = self.instruments.stage.and_then(|s| self.stage.command(&s));
         let msg = Message::Command {
             targets: PerJoint::try_from_iter(cmd.targets.iter().map(|&t| counts(t)))
                 .map_err(too_many)?,
@@ -704,7 +740,7 @@ impl RigPort for RigBridge {
                 .map(|t| PerJoint::try_from_iter(t.iter().map(|&x| (x * 1e3).round() as i16)))
                 .transpose()
                 .map_err(too_many)?,
-            stage: None,
+            stage,
         };
         let seq = self.send(&msg)?;
         if self.outstanding.len() == OUTSTANDING {
@@ -787,10 +823,20 @@ impl RigPort for RigBridge {
         }
     }
     fn gauge(&mut self) -> Option<&mut dyn ForceGauge> {
-        None
+        let has = &self.instruments;
+        if has.stage.is_some() && has.gauge.is_some() {
+            Some(self)
+        } else {
+            None
+        }
     }
     fn pull(&mut self) -> Option<&mut dyn PullActuator> {
-        None
+        let has = &self.instruments;
+        if has.stage.is_some() && has.load_cell.is_some() {
+            Some(self)
+        } else {
+            None
+        }
     }
     fn observer(&self) -> Option<&dyn WorldObserver> {
         None

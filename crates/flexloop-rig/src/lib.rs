@@ -19,7 +19,10 @@ pub mod realtime;
 pub use flexloop_rig_protocol as protocol;
 pub mod transport;
 
-pub use bridge::{BridgeSettings, BridgeStats, RigBridge, DEFAULT_MISSED_REPLY_BUDGET};
+pub use bridge::{
+    BridgeSettings, BridgeStats, RigBridge, DEFAULT_GAUGE_STIFFNESS, DEFAULT_LOAD_CELL_STIFFNESS,
+    DEFAULT_MISSED_REPLY_BUDGET, DEFAULT_PULL_GAIN,
+};
 pub use lifecycle::{Lifecycle, LifecycleState};
 pub use model::ModelRig;
 pub use observe::{
@@ -395,6 +398,25 @@ pub enum RigError {
     /// A sensor the request needs is not there.
     #[error("the rig has no {0}")]
     NoSensor(SensorKind),
+    /// An instrument was asked to move or read before it was engaged.
+    #[error("the rig's {0} is not engaged; engage it first")]
+    NotEngaged(SensorKind),
+    /// An instrument has sent no reading yet.
+    #[error("the rig's {0} has sent no reading yet; tick once more before reading it")]
+    NoReading(SensorKind),
+    /// A stage target beyond the linear stage's travel; nothing was sent.
+    #[error("the linear stage's target {target_mm:.3} mm is beyond its travel of {min_mm:.3} to {max_mm:.3} mm; nothing was sent")]
+    StageTravel {
+        /// The target, mm on the stage's scale.
+        target_mm: f64,
+        /// The low end stop, mm.
+        min_mm: f64,
+        /// The high end stop, mm.
+        max_mm: f64,
+    },
+    /// A request the rig's instruments cannot serve.
+    #[error("the rig cannot {0}")]
+    Unsupported(&'static str),
     /// The model rig's loop cannot take the commanded shape.
     #[error("the rig's loop cannot take that configuration: {0}")]
     Statics(#[from] StaticsError),
@@ -606,6 +628,11 @@ pub trait PullActuator {
     fn set_twist(&mut self, torque: f64) -> Result<(), RigError>;
     /// The force the load cell reads, N.
     fn load(&mut self) -> Result<f64, RigError>;
+    /// How far the pulled point has moved along the pull since the pull began, m, where the
+    /// actuator can tell (a stage's travel less its load cell's stretch); `None` otherwise.
+    fn travel(&mut self) -> Result<Option<f64>, RigError> {
+        Ok(None)
+    }
 }
 
 /// A rig seen as hardware sees it: every call goes to the rig inside, but it offers no world

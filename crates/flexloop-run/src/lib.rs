@@ -187,6 +187,34 @@ pub fn emulated_world(scene: &scene::Scene) -> Result<flexloop_sim::SimRig, RunE
     }
 }
 
+/// The emulated rig's instruments for `scene`: on a grasp scene whose disturbance is a pull, the
+/// stage pulls the object along the pull's direction through the load cell; otherwise, with
+/// `probe` (a control point and a push direction), the stage pushes that point of the first
+/// robot through the force gauge; else none. The settings' other values are the defaults
+/// ([`flexloop_sim::instruments::InstrumentSettings::new`]).
+pub fn emulated_instruments(
+    scene: &scene::Scene,
+    probe: Option<(
+        flexloop_model::mechanism::ControlPointId,
+        flexloop_model::mechanism::Point,
+    )>,
+) -> Option<flexloop_sim::instruments::InstrumentSettings> {
+    use flexloop_sim::instruments::{InstrumentSettings, StageMount};
+    let mount = match (&scene.grasp, probe) {
+        (Some(g), _) => match g.disturbance {
+            scene::Disturbance::Pull { direction } => StageMount::Pull { direction },
+            _ => return None,
+        },
+        (None, Some((point, direction))) => StageMount::Probe {
+            robot: 0,
+            point,
+            direction: direction.try_normalize(1e-12)?,
+        },
+        (None, None) => return None,
+    };
+    Some(InstrumentSettings::new(mount))
+}
+
 /// Why a log cannot be played back.
 #[derive(Debug, Error)]
 pub enum ReplayError {

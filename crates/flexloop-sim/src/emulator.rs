@@ -14,19 +14,24 @@
 //! serves scenes whose simulation runs slower than real time; the host then waits for each
 //! answer without deadlines.
 //!
+//! With [`EmulatorSettings::instruments`] the rig has the paper's linear stage with the force
+//! gauge on it (the probe) or the load cell of the pull (`instruments.rs`), described in
+//! `HELLO_REPLY`, driven by `COMMAND`'s stage target and read in `STATE`.
+//!
 //! The core's servos run at every simulation step (its servo interval is the timestep): the
 //! position loop is the core's, and the world realises the velocity loop as rapier's implicit
 //! velocity motor with the core's gain and current limit, as the simulated rig's own servos do
 //! (`servo.rs`), so the emulated plant behaves as the prototype's model does.
 
+use super::instruments::{check_mount, EmulatedInstruments, InstrumentSettings};
 use super::{SimRig, Simulation};
 use flexloop_rig::protocol::{self, kind, FrameSplitter, PerJoint, PerRobot, TrackedPoints};
 use flexloop_rig::realtime::{self, RealTimeGrant};
 use flexloop_rig::transport::Transport;
 use flexloop_rig::{RigError, RigPort};
 use flexloop_rig_core::{
-    Drive, FrameOutcome, Instruments, JointConfig, JointSensors, Rig, RigConfig, RigHardware,
-    WEAK_MOTOR_FACTOR,
+    Drive, ForceSample, FrameOutcome, Instruments, JointConfig, JointSensors, Rig, RigConfig,
+    RigHardware, StageReading, StageTarget, WEAK_MOTOR_FACTOR,
 };
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -76,6 +81,9 @@ pub struct EmulatorSettings {
     /// Ask for real-time scheduling and locked memory for the serving thread (reported in
     /// [`EmulatorReport::realtime`]).
     pub realtime: bool,
+    /// The instruments: a linear stage with the force gauge (a probe) or the load cell (a
+    /// pull); `None` (the default): none.
+    pub instruments: Option<InstrumentSettings>,
 }
 
 impl EmulatorSettings {
@@ -91,6 +99,7 @@ impl EmulatorSettings {
             joint_torque_per_amp,
             lockstep: false,
             realtime: true,
+            instruments: None,
         }
     }
 }
@@ -197,6 +206,8 @@ struct Plant {
     dice: Dice,
     /// Encoder counts, velocities (counts/s) and currents (mA, without noise) at this step.
     sensed: Option<Vec<JointSensors>>,
+    /// The instruments, if the rig has them.
+    instruments: Option<EmulatedInstruments>,
 }
 
 impl Plant {
@@ -222,10 +233,20 @@ impl Plant {
         })
     }
 
-    /// One simulation step; the sensors are read again after it.
+    /// One simulation step (the stage moving on and acting first); the sensors are read again
+    /// after it, the gauge when its period has come.
     fn step(&mut self) -> Result<(), RigError> {
         self.sensed = None;
-        self.rig.step()
+        let dt = self.rig.simulation().settings().timestep;
+        if let Some(i) = &mut self.instruments {
+            i.step(&mut self.rig, dt)?;
+        }
+        self.rig.step()?;
+        let now = self.now_us();
+        if let Some(i) = &mut self.instruments {
+            i.sample(&mut self.rig, now, self.dice.normal());
+        }
+        Ok(())
     }
 }
 
@@ -270,6 +291,23 @@ impl RigHardware for Plant {
         }
         true
     }
+    fn stage(&mut self) -> Option<StageReading> {
+        self.instruments.as_ref().map(EmulatedInstruments::stage)
+    }
+    fn drive_stage(&mut self, motion: Option<StageTarget>) {
+        if let Some(i) = &mut self.instruments {
+            i.drive(&mut self.rig, motion);
+        }
+    }
+    fn gauge(&mut self) -> Option<ForceSample> {
+        self.instruments
+            .as_ref()
+            .and_then(EmulatedInstruments::gauge)
+    }
+    fn load_cell(&mut self) -> Option<i32> {
+        let noise = self.dice.normal();
+        self.instruments.as_ref().and_then(|i| i.load_cell(noise))
+    }
 }
 
 /// The rig core's configuration for the simulated rig: its joints (names, travel, the servos'
@@ -303,8 +341,9 @@ fn core_config(rig: &SimRig, settings: &EmulatorSettings) -> Result<RigConfig, R
         joint_torque_per_amp: settings.joint_torque_per_amp,
         tracker: true,
         joints,
-        // The simulated rig has no linear stage, force gauge or load cell (yet).
-        instruments: Instruments::NONE,
+        instruments: settings
+            .instruments
+            .map_or(Instruments::NONE, |i| i.descriptors()),
     };
     config.check().map_err(|e| RigError::Mismatch {
         what: "rig core configuration",
@@ -611,6 +650,9 @@ pub fn measure_headroom(rig: SimRig, settings: &EmulatorSettings) -> Result<Head
 
 /// The emulated rig of `rig`: the core on the plant, the motors off, the faults to inject.
 fn emulated(rig: SimRig, settings: EmulatorSettings) -> Result<Emulated, RigError> {
+    if let Some(i) = &settings.instruments {
+        check_mount(&rig, &i.mount)?;
+    }
     let config = core_config(&rig, &settings)?;
     let core = Rig::new(config).map_err(|e| RigError::Mismatch {
         what: "rig core configuration",
@@ -641,6 +683,7 @@ fn emulated(rig: SimRig, settings: EmulatorSettings) -> Result<Emulated, RigErro
         tracker_noise_m: settings.tracker_noise_m,
         dice: Dice(settings.seed.max(1)),
         sensed: None,
+        instruments: settings.instruments.map(EmulatedInstruments::new),
     };
     // Power-up: the outputs are off until the host enables the motors.
     plant.drive(None);

@@ -11,6 +11,7 @@ mod contacts;
 pub mod emulator;
 pub mod grasp;
 mod inertia;
+pub mod instruments;
 mod object;
 mod probe;
 mod rig;

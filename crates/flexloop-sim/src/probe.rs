@@ -23,10 +23,11 @@ pub struct GaugeSpec {
 }
 
 impl Default for GaugeSpec {
-    /// A 20 000 N/m gauge with a 5 g tip.
+    /// A 20 000 N/m gauge ([`flexloop_rig::DEFAULT_GAUGE_STIFFNESS`], the bridge's default)
+    /// with a 5 g tip.
     fn default() -> Self {
         GaugeSpec {
-            stiffness: 2e4,
+            stiffness: flexloop_rig::DEFAULT_GAUGE_STIFFNESS,
             tip_mass: 5e-3,
         }
     }

@@ -91,6 +91,11 @@ impl SimRig {
         self
     }
 
+    /// Sets the gauge the rig will engage next.
+    pub fn set_gauge_spec(&mut self, spec: GaugeSpec) {
+        self.gauge_spec = spec;
+    }
+
     /// The bodies the pull acts on and its share on each: a sponge's nodes, or the first object.
     fn pulled_bodies(&self) -> Vec<RigidBodyHandle> {
         match self.sim.sponges.first() {
