@@ -1,0 +1,219 @@
+//! The paper's instruments through the rig protocol: the emulator's linear stage with its force
+//! gauge (the probe) or its load cell (the pull), served to the experiments by the bridge's
+//! `ForceGauge` and `PullActuator` ports. The stiffness experiment on the prototype at P2, P3
+//! and P4 through the emulated rig agrees with the simulated probe; `flexloop compare` of the
+//! two probe logs reports both stiffnesses; a rig without a gauge refuses the probe by name.
+//! Every emulator here runs in lockstep, so the machine's load cannot break the tests.
+
+mod common;
+
+use common::{crate_path, flexloop};
+use flexloop_experiment::probe::{run_probe, ProbeMeasurement, ProbeRequest, ProbeSettings};
+use flexloop_experiment::ExperimentError;
+use flexloop_model::mechanism::{ControlPointId, Point};
+use flexloop_rig::transport::{FdTransport, RigAddress, Transport};
+use flexloop_rig::{joints_of, BridgeSettings, RigBridge, RigPort, SensorKind};
+use flexloop_scene::Scene;
+use flexloop_sim::emulator::{emulate, EmulatorReport, EmulatorSettings};
+use flexloop_sim::instruments::InstrumentSettings;
+use std::net::TcpListener;
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+
+/// An emulator serving one link in lockstep on a free loopback port.
+struct Emulator {
+    address: RigAddress,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<EmulatorReport>>,
+}
+
+impl Emulator {
+    /// Serves `scene`'s emulated world with `instruments`, in lockstep.
+    fn lockstep(scene: &Scene, instruments: Option<InstrumentSettings>) -> Emulator {
+        let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+        let address = RigAddress::Tcp(listener.local_addr().unwrap().to_string());
+        let stop = Arc::new(AtomicBool::new(false));
+        let rig = flexloop_run::emulated_world(scene).unwrap();
+        let mut settings = EmulatorSettings::new(scene.drive.joint_torque_per_amp());
+        settings.lockstep = true;
+        settings.realtime = false;
+        settings.instruments = instruments;
+        let s = stop.clone();
+        let thread = std::thread::spawn(move || {
+            let (stream, _) = listener.accept().unwrap();
+            stream.set_nodelay(true).unwrap();
+            let mut link = FdTransport::new(stream);
+            emulate(rig, settings, &mut link as &mut dyn Transport, &s).unwrap()
+        });
+        Emulator {
+            address,
+            stop,
+            thread: Some(thread),
+        }
+    }
+
+    /// The bridge to it for `robots` robots of the scene.
+    fn bridge(&self, scene: &Scene, robots: &[&str]) -> RigBridge {
+        let names: Vec<String> = robots.iter().map(|s| s.to_string()).collect();
+        RigBridge::connect(
+            &self.address,
+            joints_of(&scene.mechanism, &scene.drive, &names),
+            &scene.drive,
+            BridgeSettings::for_drive(&scene.drive),
+        )
+        .unwrap()
+    }
+
+    /// Stops it and returns what it counted.
+    fn report(mut self) -> EmulatorReport {
+        self.stop.store(true, Ordering::SeqCst);
+        self.thread.take().unwrap().join().unwrap()
+    }
+}
+
+fn scene(name: &str) -> Scene {
+    flexloop_scene::load(crate_path(&format!("scenes/{name}.toml"))).unwrap()
+}
+
+/// The prototype's rest configuration, as `scenes/paper-10r.toml` places its robot, rad.
+fn rest_q(scene: &Scene) -> Vec<f64> {
+    scene.robots[0].q.clone()
+}
+
+/// The paper's push: perpendicular to the ground link.
+const PUSH: Point = Point::new(0.0, 1.0);
+
+/// The probe of `point` through the emulated rig in lockstep, its log written to `dir`.
+fn rig_probe(scene: &Scene, point: ControlPointId, dir: &Path) -> ProbeMeasurement {
+    let q = rest_q(scene);
+    let instruments = flexloop_run::emulated_instruments(scene, Some((point, PUSH)));
+    let emulator = Emulator::lockstep(scene, instruments);
+    let mut rig = emulator.bridge(scene, &["robot0"]);
+    let name = format!("rig-probe-{point}");
+    let (m, _) = flexloop_run::with_recorders(&name, &scene.mechanism, Some(dir), None, |rec| {
+        let req = ProbeRequest {
+            mechanism: &scene.mechanism,
+            q: &q,
+            robot: 0,
+            point,
+            direction: PUSH,
+        };
+        Ok(run_probe(
+            scene,
+            &req,
+            &ProbeSettings::default(),
+            &mut rig,
+            rec,
+        )?)
+    })
+    .unwrap();
+    rig.shutdown().unwrap();
+    emulator.report();
+    m
+}
+
+/// The simulated probe of `point` (what `flexloop probe` runs on its default backend), its
+/// log written to `dir`.
+fn sim_probe(scene: &Scene, point: ControlPointId, dir: &Path) -> ProbeMeasurement {
+    let q = rest_q(scene);
+    let name = format!("sim-probe-{point}");
+    let (m, _) = flexloop_run::with_recorders(&name, &scene.mechanism, Some(dir), None, |rec| {
+        flexloop_run::simulate_probe(
+            scene,
+            &scene.drive,
+            &q,
+            point,
+            PUSH,
+            &ProbeSettings::default(),
+            rec,
+        )
+    })
+    .unwrap();
+    m
+}
+
+/// How far the emulated rig's probe may be from the simulated one: 1 %. Both push the same
+/// simulated gauge into the same world; they differ in what holds the joints (the rig core's
+/// servos on encoder counts, commanded at the rig's 1 kHz, against the simulated rig's servos
+/// at the scene's 4 kHz) and in what the probe reads (the protocol's 1 µm tracker steps, up to
+/// 2 % of the first 27 µm sample's displacement, which the cubic fit's slope at zero weighs
+/// most, and the gauge's 0.1 mN steps). Measured: P2 −0.67 %, P3 +0.50 %, P4 −0.71 %. The
+/// simulated probe itself comes within 0.03 % of the analytic value here, so 1 % still fails a
+/// gauge read with the wrong scale or zero, a deflection not subtracted (the gauge's own 20 000
+/// N/m in series is 6-12 % of these points) or a stage that lags its targets.
+const RIG_PROBE_AGREEMENT: f64 = 0.01;
+
+#[test]
+fn the_probe_through_the_rig_agrees_with_the_simulated_probe_at_p2_p3_p4() {
+    let scene = scene("paper-10r");
+    let dir = std::env::temp_dir().join(format!("flexloop-rig-probe-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for n in [2, 3, 4] {
+        let point = ControlPointId::new(n).unwrap();
+        let sim = sim_probe(&scene, point, &dir);
+        let rig = rig_probe(&scene, point, &dir);
+        let error =
+            (rig.measured_stiffness - sim.measured_stiffness).abs() / sim.measured_stiffness;
+        println!(
+            "{point}: rig {:.2} N/m, sim {:.2} N/m, analytic {:.2?} N/m: {:.3} % apart",
+            rig.measured_stiffness,
+            sim.measured_stiffness,
+            sim.analytic_stiffness,
+            100.0 * error
+        );
+        assert!(!rig.beyond_resolution && !rig.torque_saturated, "{rig:?}");
+        assert!(
+            error < RIG_PROBE_AGREEMENT,
+            "{point}: {:.3} %",
+            100.0 * error
+        );
+        // `flexloop compare` of the simulated probe's log (A) and the rig's (B).
+        let log = |kind: &str| dir.join(format!("{kind}-probe-{point}.mcap"));
+        let (a, b) = (log("sim"), log("rig"));
+        let (code, out, err) = flexloop(&["compare", a.to_str().unwrap(), b.to_str().unwrap()]);
+        assert_eq!(code, 0, "{err}");
+        let line = format!(
+            "probe stiffness: A {:.2} N/m, B {:.2} N/m",
+            sim.measured_stiffness, rig.measured_stiffness
+        );
+        assert!(out.contains(&line), "{line} in:\n{out}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_rig_without_a_gauge_refuses_the_probe_by_name() {
+    let scene = scene("paper-10r");
+    let q = rest_q(&scene);
+    let emulator = Emulator::lockstep(&scene, None);
+    let mut rig = emulator.bridge(&scene, &["robot0"]);
+    let point = ControlPointId::new(3).unwrap();
+    let req = ProbeRequest {
+        mechanism: &scene.mechanism,
+        q: &q,
+        robot: 0,
+        point,
+        direction: PUSH,
+    };
+    let mut rec = flexloop_experiment::NoRecorder;
+    let settings = ProbeSettings {
+        settle_max_time: 0.01,
+        ..ProbeSettings::default()
+    };
+    let e = run_probe(&scene, &req, &settings, &mut rig, &mut rec).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            ExperimentError::NoSensor {
+                sensor: SensorKind::ForceGauge,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(rig.gauge().is_none() && rig.pull().is_none());
+    rig.shutdown().unwrap();
+    emulator.report();
+}
