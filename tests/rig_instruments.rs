@@ -2,14 +2,17 @@
 //! gauge (the probe) or its load cell (the pull), served to the experiments by the bridge's
 //! `ForceGauge` and `PullActuator` ports. The stiffness experiment on the prototype at P2, P3
 //! and P4 through the emulated rig agrees with the simulated probe; `flexloop compare` of the
-//! two probe logs reports both stiffnesses; a rig without a gauge refuses the probe by name.
+//! two probe logs reports both stiffnesses; a rig without a gauge refuses the probe by name; a
+//! grasp runs whole through the emulated rig, its pull through the load cell, and its margin
+//! agrees with the simulated grasp's.
 //! Every emulator here runs in lockstep, so the machine's load cannot break the tests.
 
 mod common;
 
 use common::{crate_path, flexloop};
+use flexloop_experiment::grasp::{run_grasp, GraspPlan};
 use flexloop_experiment::probe::{run_probe, ProbeMeasurement, ProbeRequest, ProbeSettings};
-use flexloop_experiment::ExperimentError;
+use flexloop_experiment::{ExperimentError, NoRecorder};
 use flexloop_model::mechanism::{ControlPointId, Point};
 use flexloop_rig::transport::{FdTransport, RigAddress, Transport};
 use flexloop_rig::{joints_of, BridgeSettings, RigBridge, RigPort, SensorKind};
@@ -141,8 +144,8 @@ fn sim_probe(scene: &Scene, point: ControlPointId, dir: &Path) -> ProbeMeasureme
 /// 2 % of the first 27 µm sample's displacement, which the cubic fit's slope at zero weighs
 /// most, and the gauge's 0.1 mN steps). Measured: P2 −0.67 %, P3 +0.50 %, P4 −0.71 %. The
 /// simulated probe itself comes within 0.03 % of the analytic value here, so 1 % still fails a
-/// gauge read with the wrong scale or zero, a deflection not subtracted (the gauge's own 20 000
-/// N/m in series is 6-12 % of these points) or a stage that lags its targets.
+/// gauge read with the wrong scale or zero, a stage that stops short of its targets, or a
+/// force sample of another time than the point's reading.
 const RIG_PROBE_AGREEMENT: f64 = 0.01;
 
 #[test]
@@ -197,7 +200,7 @@ fn a_rig_without_a_gauge_refuses_the_probe_by_name() {
         point,
         direction: PUSH,
     };
-    let mut rec = flexloop_experiment::NoRecorder;
+    let mut rec = NoRecorder;
     let settings = ProbeSettings {
         settle_max_time: 0.01,
         ..ProbeSettings::default()
@@ -216,4 +219,53 @@ fn a_rig_without_a_gauge_refuses_the_probe_by_name() {
     assert!(rig.gauge().is_none() && rig.pull().is_none());
     rig.shutdown().unwrap();
     emulator.report();
+}
+
+/// How far the grasp margin through the emulated rig may be from the simulated grasp's: 2 %.
+/// The margin is friction-limited (the pads' 2 μ times the squeeze, which both share); the rig
+/// reads it on the load cell (1 mN steps) at the peak of a pull its bridge holds with a force
+/// loop through the cell's spring, commanded at 1 kHz against the simulated rig's force at the
+/// scene's 2 kHz, and tells the slip from its stage's travel and the tracker's 1 µm pads.
+/// Measured: 0.999 N against 1.002 N, 0.3 %; 2 % still fails a load cell read with the wrong
+/// scale, a slip told from the wrong end of the travel, or a pull that never reached the object.
+const RIG_MARGIN_AGREEMENT: f64 = 0.02;
+
+#[test]
+fn a_grasp_runs_whole_through_the_rig_and_its_pull_reports_the_margin() {
+    let scene = scene("grasp-octagon-ii");
+    let grasp = scene.grasp.clone().unwrap();
+    let sim = flexloop_run::simulate_grasp(&scene, &grasp, &mut NoRecorder).unwrap();
+    let sim_margin = sim.metrics.unwrap().grasp_margin_n;
+    let emulator = Emulator::lockstep(&scene, flexloop_run::emulated_instruments(&scene, None));
+    let mut rig = emulator.bridge(&scene, &flexloop_sim::GRASP_ROBOTS);
+    let plan = GraspPlan::new(&scene, &grasp).unwrap();
+    let run = run_grasp(&scene, &grasp, &plan, &mut rig, &mut NoRecorder).unwrap();
+    rig.shutdown().unwrap();
+    emulator.report();
+    assert!(run.metrics.is_none(), "a rig observes no contacts");
+    let pull = run.pull.expect("the rig's stage and load cell pull");
+    let error = (pull.grasp_margin_n - sim_margin).abs() / sim_margin;
+    println!(
+        "margin: rig {:.3} N (slip {:.2} mm), sim {sim_margin:.3} N: {:.2} % apart",
+        pull.grasp_margin_n,
+        pull.slip_m * 1e3,
+        100.0 * error
+    );
+    assert!(!pull.margin_capped, "{pull:?}");
+    assert!(pull.slip_m > grasp.slip_distance, "{pull:?}");
+    assert!(error < RIG_MARGIN_AGREEMENT, "{:.2} %", 100.0 * error);
+}
+
+#[test]
+fn a_rig_without_a_load_cell_runs_the_grasp_without_its_pull() {
+    let scene = scene("grasp-octagon-ii");
+    let grasp = scene.grasp.clone().unwrap();
+    let emulator = Emulator::lockstep(&scene, None);
+    let mut rig = emulator.bridge(&scene, &flexloop_sim::GRASP_ROBOTS);
+    assert!(rig.pull().is_none() && rig.gauge().is_none());
+    let plan = GraspPlan::new(&scene, &grasp).unwrap();
+    let run = run_grasp(&scene, &grasp, &plan, &mut rig, &mut NoRecorder).unwrap();
+    rig.shutdown().unwrap();
+    emulator.report();
+    assert!(run.metrics.is_none() && run.pull.is_none());
 }

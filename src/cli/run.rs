@@ -63,7 +63,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
             ran.with_context(running)?
         }
     };
-    if run.metrics.is_none() {
+    if run.metrics.is_none() && run.pull.is_none() {
         eprintln!(
             "warning: the pull was skipped: this rig measures neither the object's slip nor a pull (no observer, no load cell)"
         );
@@ -82,17 +82,26 @@ fn report(a: &RunArgs, name: &str, run: &flexloop_experiment::grasp::GraspRun) -
         record::write_run(dir, name, run)?;
     }
     let Some(m) = &run.metrics else {
-        // A rig without an observer measures no contacts: say what ran.
+        // A rig without an observer measures no contacts: say what ran, and what its pull
+        // measured through the load cell, where it has one.
         if a.json {
             println!(
                 "{}",
-                serde_json::json!({"scene": name, "ticks": run.ticks, "time_s": run.time_s, "metrics": null})
+                serde_json::json!({"scene": name, "ticks": run.ticks, "time_s": run.time_s, "metrics": null, "pull": run.pull})
             );
         } else {
             println!(
-                "{name}: {} control ticks, {:.2} s on the rig; it observes no contacts, so no grasp metrics",
+                "{name}: {} control ticks, {:.2} s on the rig; it observes no contacts, so no contact metrics",
                 run.ticks, run.time_s
             );
+            if let Some(p) = &run.pull {
+                println!(
+                    "pull through the load cell: grasp margin {:.3} N{}, slip {:.2} mm (the pulled point's travel against the tracked pads)",
+                    p.grasp_margin_n,
+                    if p.margin_capped { " (the pull's maximum)" } else { "" },
+                    p.slip_m * 1e3
+                );
+            }
         }
         return Ok(());
     };

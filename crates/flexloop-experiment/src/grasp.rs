@@ -296,6 +296,20 @@ impl GraspMetrics {
 /// in the bundled scenes).
 pub const SLIDE_RATE: f64 = 1e-3;
 
+/// What the pull measured on a rig that observes no contacts, through its pull actuator's load
+/// cell and travel and the tracker's pads.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct PullMeasurement {
+    /// The largest load the load cell read before the object slipped `slip_distance`
+    /// relative to the pads, N.
+    pub grasp_margin_n: f64,
+    /// Whether the pull reached its maximum without slip (the margin is then a lower bound).
+    pub margin_capped: bool,
+    /// The object's slip relative to the pads at the end of the pull, m: the pulled point's
+    /// travel against the pads' midpoint, as the tracker reads the pads.
+    pub slip_m: f64,
+}
+
 /// A finished grasp run.
 #[derive(Debug, Clone)]
 pub struct GraspRun {
@@ -303,6 +317,9 @@ pub struct GraspRun {
     pub planned_stiffness: Vec<PlannedStiffness>,
     /// The metrics; `None` on a rig without an observer.
     pub metrics: Option<GraspMetrics>,
+    /// On a rig without an observer but with a pull actuator and a tracker: what its pull
+    /// measured.
+    pub pull: Option<PullMeasurement>,
     /// Time series, one row per sample period (empty without an observer).
     pub series: Vec<SeriesRow>,
     /// The scene at the end of the hold, where the rig has an observer.

@@ -2,7 +2,7 @@
 //! scene asks for (a pull, a shake or a twist: [`Disturbance`]). Each phase is a small method of
 //! [`GraspRunState`], what they share; [`protocol`] runs them in order and gathers the metrics.
 
-use super::{GraspMetrics, GraspPlan, GraspRun, SLIDE_RATE};
+use super::{GraspMetrics, GraspPlan, GraspRun, PullMeasurement, SLIDE_RATE};
 use crate::contact_load::{centre_load, CentreLoad};
 use crate::{Driver, Event, ExperimentError, Phase, SeriesRow};
 use flexloop_model::mechanism::{wrap_angle, Mechanism, Point};
@@ -95,7 +95,8 @@ pub(super) fn protocol(
     run.close(&q_start, &q_grasp)?;
     let (before_hold, after_hold) = run.hold()?;
     let Some(hold) = run.assess_hold(mechanism, before_hold, after_hold) else {
-        return Ok(run.finish(plan, None));
+        let pulled = run.pull_unobserved()?;
+        return Ok(run.finish(plan, None, pulled));
     };
     let disturbed = if hold.held {
         run.disturb(after_hold.unwrap_or_else(Point::zeros))?
@@ -103,7 +104,7 @@ pub(super) fn protocol(
         Disturbed::default()
     };
     let metrics = run.metrics(&hold, &disturbed, link_friction);
-    Ok(run.finish(plan, Some((metrics, hold.snapshot))))
+    Ok(run.finish(plan, Some((metrics, hold.snapshot)), None))
 }
 
 impl GraspRunState<'_, '_> {
@@ -165,7 +166,14 @@ impl GraspRunState<'_, '_> {
         before: Option<Point>,
         after: Option<Point>,
     ) -> Option<HoldOutcome> {
+        // Where the rig can still pull and tell the slip, the pull runs without the observer.
+        let pulls_unobserved = matches!(self.spec.disturbance, Disturbance::Pull { .. })
+            && self.d.rig.tracker().is_some()
+            && self.d.rig.pull().is_some();
         let Some(observer) = self.d.rig.observer() else {
+            if pulls_unobserved {
+                return None;
+            }
             self.d.rec.event(&Event::Skipped {
                 time: self.d.rig.now(),
                 phase: Phase::Pull,
@@ -446,12 +454,99 @@ impl GraspRunState<'_, '_> {
         }
     }
 
-    /// The finished run, with its metrics and the hold's snapshot where the rig observed them.
-    fn finish(self, plan: &GraspPlan, observed: Option<(GraspMetrics, Snapshot)>) -> GraspRun {
+    /// The pull on a rig without an observer, where it has a pull actuator and a tracker: the
+    /// load grows at `load_rate` up to `load_max` until the object has slipped `slip_distance`
+    /// relative to the pads (the pulled point's travel, as the actuator tells it, against the
+    /// tracked pads' midpoint) or the load has stayed at its maximum for `overshoot_time`; the
+    /// margin is the largest load the load cell read before. `None` (the pull skipped, and
+    /// recorded so) where the rig lacks either, or the disturbance is not a pull.
+    fn pull_unobserved(&mut self) -> Result<Option<PullMeasurement>, ExperimentError> {
+        let Disturbance::Pull { direction } = self.spec.disturbance else {
+            return Ok(None);
+        };
+        if self.d.rig.tracker().is_none() || self.d.rig.pull().is_none() {
+            return Ok(None);
+        }
+        self.d.enter(Phase::Pull);
+        let spec = self.spec;
+        let period = self.d.rig.period();
+        let overshoot = self.d.ticks_for(spec.protocol.overshoot_time);
+        let rel0 = self.pulled_relative(direction)?;
+        let mut out = PullMeasurement {
+            grasp_margin_n: 0.0,
+            margin_capped: false,
+            slip_m: 0.0,
+        };
+        let (mut load, mut ticks, mut after_max) = (0.0f64, 0u64, 0u64);
+        loop {
+            load = (load + spec.load_rate * period).min(spec.load_max);
+            ticks += 1;
+            self.apply(load, ticks as f64 * period)?;
+            self.d.tick()?;
+            out.slip_m = rel0
+                .zip(self.pulled_relative(direction)?)
+                .map_or(f64::INFINITY, |(a, b)| (b - a).norm());
+            self.record(load, out.slip_m)?;
+            if out.slip_m > spec.slip_distance {
+                break;
+            }
+            out.grasp_margin_n = out.grasp_margin_n.max(self.load_cell()?);
+            if load >= spec.load_max {
+                after_max += 1;
+                if after_max > overshoot {
+                    out.margin_capped = true;
+                    break;
+                }
+            }
+        }
+        self.release()?;
+        Ok(Some(out))
+    }
+
+    /// The pulled point relative to the pads' midpoint, where the pull actuator tells its
+    /// travel along `direction` (none yet: the pull has not begun, and the point is where it
+    /// will begin) and the tracker the pads.
+    fn pulled_relative(&mut self, direction: Point) -> Result<Option<Point>, ExperimentError> {
+        let phase = self.d.phase;
+        let travel = match self.d.rig.pull() {
+            Some(p) => p
+                .travel()
+                .map_err(|source| ExperimentError::Rig { phase, source })?
+                .unwrap_or(0.0),
+            None => return Ok(None),
+        };
+        Ok(self
+            .pads()?
+            .map(|(lower, upper)| direction * travel - 0.5 * (lower + upper)))
+    }
+
+    /// The pull actuator's load cell, N.
+    fn load_cell(&mut self) -> Result<f64, ExperimentError> {
+        let phase = self.d.phase;
+        match self.d.rig.pull() {
+            Some(p) => p
+                .load()
+                .map_err(|source| ExperimentError::Rig { phase, source }),
+            None => Err(ExperimentError::NoSensor {
+                sensor: SensorKind::Pull,
+                needed_for: "grasp's pull",
+            }),
+        }
+    }
+
+    /// The finished run, with its metrics and the hold's snapshot where the rig observed them,
+    /// or what the pull measured where it did not.
+    fn finish(
+        self,
+        plan: &GraspPlan,
+        observed: Option<(GraspMetrics, Snapshot)>,
+        pull: Option<PullMeasurement>,
+    ) -> GraspRun {
         let (metrics, hold_snapshot) = observed.unzip();
         GraspRun {
             planned_stiffness: plan.planned_stiffness.clone(),
             metrics,
+            pull,
             series: self.series,
             hold_snapshot,
             ticks: self.d.ticks,
