@@ -546,7 +546,7 @@ fn a_probe_runs_log_carries_the_stiffness_it_measured() {
     let (code, out, err) = flexloop(&["compare", path(&log), path(&log)]);
     assert_eq!(code, 0, "{err}");
     assert!(
-        out.contains("probe stiffness: A") && out.contains("(+0.000 %)"),
+        out.contains("probe stiffness at P3: A") && out.contains("(+0.000 %)"),
         "{out}"
     );
     std::fs::remove_dir_all(&dir).unwrap();

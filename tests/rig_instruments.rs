@@ -15,7 +15,10 @@ use flexloop_experiment::probe::{run_probe, ProbeMeasurement, ProbeRequest, Prob
 use flexloop_experiment::{ExperimentError, NoRecorder};
 use flexloop_model::mechanism::{ControlPointId, Point};
 use flexloop_rig::transport::{FdTransport, RigAddress, Transport};
-use flexloop_rig::{joints_of, BridgeSettings, RigBridge, RigPort, SensorKind};
+use flexloop_rig::{
+    joints_of, BridgeSettings, JointCommand, RigBridge, RigError, RigPort, SensorKind,
+    DEFAULT_GAUGE_STIFFNESS,
+};
 use flexloop_scene::Scene;
 use flexloop_sim::emulator::{emulate, EmulatorReport, EmulatorSettings};
 use flexloop_sim::instruments::InstrumentSettings;
@@ -83,6 +86,10 @@ fn scene(name: &str) -> Scene {
 /// The prototype's rest configuration, as `scenes/paper-10r.toml` places its robot, rad.
 fn rest_q(scene: &Scene) -> Vec<f64> {
     scene.robots[0].q.clone()
+}
+
+fn path(p: &Path) -> &str {
+    p.to_str().unwrap()
 }
 
 /// The paper's push: perpendicular to the ground link.
@@ -175,13 +182,19 @@ fn the_probe_through_the_rig_agrees_with_the_simulated_probe_at_p2_p3_p4() {
         // `flexloop compare` of the simulated probe's log (A) and the rig's (B).
         let log = |kind: &str| dir.join(format!("{kind}-probe-{point}.mcap"));
         let (a, b) = (log("sim"), log("rig"));
-        let (code, out, err) = flexloop(&["compare", a.to_str().unwrap(), b.to_str().unwrap()]);
+        let (code, out, err) = flexloop(&["compare", path(&a), path(&b)]);
         assert_eq!(code, 0, "{err}");
         let line = format!(
-            "probe stiffness: A {:.2} N/m, B {:.2} N/m",
+            "probe stiffness at {point}: A {:.2} N/m, B {:.2} N/m",
             sim.measured_stiffness, rig.measured_stiffness
         );
         assert!(out.contains(&line), "{line} in:\n{out}");
+        let (code, out, err) = flexloop(&["compare", "--json", path(&a), path(&b)]);
+        assert_eq!(code, 0, "{err}");
+        let json: serde_json::Value = serde_json::from_str(&out).unwrap();
+        let probe = &json["probe_stiffness"];
+        assert_eq!(probe["points"], serde_json::json!([n, n]), "{probe}");
+        assert_eq!(probe["b_n_per_m"].as_f64(), Some(rig.measured_stiffness));
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -268,4 +281,47 @@ fn a_rig_without_a_load_cell_runs_the_grasp_without_its_pull() {
     rig.shutdown().unwrap();
     emulator.report();
     assert!(run.metrics.is_none() && run.pull.is_none());
+}
+
+#[test]
+fn the_rig_describes_its_stage_and_gauge_and_the_stage_follows_its_targets() {
+    let scene = scene("paper-10r");
+    let point = ControlPointId::new(3).unwrap();
+    let instruments = flexloop_run::emulated_instruments(&scene, Some((point, PUSH)));
+    let emulator = Emulator::lockstep(&scene, instruments);
+    let mut rig = emulator.bridge(&scene, &["robot0"]);
+    rig.configure().unwrap();
+    rig.activate().unwrap();
+    // The emulator's defaults (`InstrumentSettings::new`): ±20 mm at up to 20 mm/s, a 0.1 mN
+    // gauge sampled every 1 ms, no load cell on a probe.
+    let described = *rig.instruments();
+    let stage = described.stage.unwrap();
+    assert_eq!(
+        (stage.travel_min_um, stage.travel_max_um),
+        (-20_000, 20_000)
+    );
+    assert_eq!(stage.speed_limit_um_s, 20_000);
+    let gauge = described.gauge.unwrap();
+    assert_eq!((gauge.resolution_un, gauge.sample_period_us), (100, 1000));
+    assert!(described.load_cell.is_none() && rig.pull().is_none());
+    let hold = JointCommand::positions(rig.read().unwrap().positions());
+    let g = rig.gauge().unwrap();
+    assert_eq!(g.engage(0, point, PUSH).unwrap(), DEFAULT_GAUGE_STIFFNESS);
+    // 100 µm in 50 ticks of 1 ms (2 mm/s, the probe's stage speed), then held for 50 more.
+    for k in 1..=100u32 {
+        let target = 2e-6 * f64::from(k.min(50));
+        rig.gauge().unwrap().set_stage(target).unwrap();
+        rig.write(&hold).unwrap();
+        rig.tick().unwrap();
+    }
+    let reading = rig.instrument_readings().stage.unwrap();
+    assert_eq!(reading.position_um, 100);
+    assert!(!reading.moving && !reading.at_max_stop);
+    // Pushed 100 µm into a point of about 2400 N/m through the 20 000 N/m gauge: about 0.2 N.
+    let force = rig.gauge().unwrap().read().unwrap().force_n;
+    assert!((0.15..0.3).contains(&force), "{force} N");
+    let beyond = rig.gauge().unwrap().set_stage(0.03).unwrap_err();
+    assert!(matches!(beyond, RigError::StageTravel { .. }), "{beyond}");
+    rig.shutdown().unwrap();
+    emulator.report();
 }

@@ -4,8 +4,8 @@
 use super::args;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use flexloop_log::compare::{compare, read_bag, signals, Comparison};
-use flexloop_log::{read_log, OutcomeMsg, RunLog};
+use flexloop_log::compare::{compare, probe_stiffness, read_bag, signals, Comparison};
+use flexloop_log::{read_log, RunLog};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -167,10 +167,11 @@ pub fn compare_logs(a: &CompareArgs) -> Result<bool> {
                 .map(|(_, v)| format!("{} RMS {:.3e} > {v:.3e}", s.signal, s.rms))
         })
         .collect();
+    let probe = probe_stiffness(&la, &lb);
     if a.json {
         println!(
             "{}",
-            serde_json::json!({"comparison": cmp, "exceeded": exceeded})
+            serde_json::json!({"comparison": cmp, "exceeded": exceeded, "probe_stiffness": probe})
         );
     } else {
         println!(
@@ -192,18 +193,9 @@ pub fn compare_logs(a: &CompareArgs) -> Result<bool> {
                 println!("only in {which}: {}", only.join(", "));
             }
         }
-        // Probe runs: the stiffness each log measured.
-        let stiffness = |l: &RunLog| match l.outcome {
-            Some(OutcomeMsg::Probe {
-                measured_stiffness, ..
-            }) => Some(measured_stiffness),
-            _ => None,
-        };
-        if let (Some(ka), Some(kb)) = (stiffness(&la), stiffness(&lb)) {
-            println!(
-                "probe stiffness: A {ka:.2} N/m, B {kb:.2} N/m ({:+.3} %)",
-                100.0 * (kb - ka) / ka
-            );
+        // Probe runs: the stiffness each log measured at its point.
+        if let Some(p) = &probe {
+            println!("{p}");
         }
         for e in &exceeded {
             println!("exceeds --max: {e}");

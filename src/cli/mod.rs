@@ -39,7 +39,7 @@ enum Command {
     Modes(modes::ModesArgs),
     /// Plan actuator angles for a stiffness distribution while holding a main control point.
     Plan(plan::PlanArgs),
-    /// Measure a control point's stiffness with the simulated force gauge.
+    /// Measure a control point's stiffness with a force gauge on a linear stage (simulated, or a rig's).
     Probe(probe::ProbeArgs),
     /// Steps per second of a scene's simulation.
     Speed(speed::SpeedArgs),

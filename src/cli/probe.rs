@@ -1,5 +1,5 @@
-//! `flexloop probe`: the paper's force-gauge measurement in the simulation, against the
-//! analytic probe stiffness.
+//! `flexloop probe`: the paper's force-gauge measurement in the simulation, on the model rig or
+//! through a rig's linear stage and force gauge, against the analytic probe stiffness.
 
 use super::args;
 use anyhow::{bail, Result};

@@ -129,6 +129,72 @@ pub struct Comparison {
     pub only_in_b: Vec<String>,
 }
 
+/// Two probe runs' stiffnesses, as their outcomes record them.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct ProbeStiffness {
+    /// The control point each probed, counted from 1 (`None`: a log that does not say).
+    pub points: [Option<usize>; 2],
+    /// What A measured, N/m.
+    pub a_n_per_m: f64,
+    /// What B measured, N/m.
+    pub b_n_per_m: f64,
+    /// B's over A's, less 1.
+    pub relative_difference: f64,
+    /// The model's value, as A's outcome gives it, N/m.
+    pub analytic_n_per_m: Option<f64>,
+}
+
+/// The probe stiffness both logs measured, where both are probe runs.
+pub fn probe_stiffness(a: &RunLog, b: &RunLog) -> Option<ProbeStiffness> {
+    use super::log::OutcomeMsg;
+    let probe = |l: &RunLog| match &l.outcome {
+        Some(OutcomeMsg::Probe {
+            point,
+            measured_stiffness,
+            analytic_stiffness,
+            ..
+        }) => Some((*point, *measured_stiffness, *analytic_stiffness)),
+        _ => None,
+    };
+    let ((pa, ka, analytic), (pb, kb, _)) = (probe(a)?, probe(b)?);
+    Some(ProbeStiffness {
+        points: [pa, pb],
+        a_n_per_m: ka,
+        b_n_per_m: kb,
+        relative_difference: kb / ka - 1.0,
+        analytic_n_per_m: analytic,
+    })
+}
+
+impl std::fmt::Display for ProbeStiffness {
+    /// `probe stiffness at P3: A .. N/m, B .. N/m (+0.123 %); analytic .. N/m`, naming both
+    /// points where they differ.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let name =
+            |p: Option<usize>| p.map_or("an unrecorded point".to_string(), |p| format!("P{p}"));
+        match self.points {
+            [a, b] if a == b => write!(f, "probe stiffness at {}: ", name(a))?,
+            [a, b] => write!(
+                f,
+                "probe stiffness at {} (A) and {} (B): ",
+                name(a),
+                name(b)
+            )?,
+        }
+        write!(
+            f,
+            "A {:.2} N/m, B {:.2} N/m ({:+.3} %)",
+            self.a_n_per_m,
+            self.b_n_per_m,
+            100.0 * self.relative_difference
+        )?;
+        match self.analytic_n_per_m {
+            Some(k) => write!(f, "; analytic {k:.2} N/m"),
+            None => Ok(()),
+        }
+    }
+}
+
 /// Linear interpolation of a trace at `t`; `None` outside its span.
 pub fn value_at(trace: &Trace, t: f64) -> Option<f64> {
     at(trace, t)

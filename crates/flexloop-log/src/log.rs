@@ -107,6 +107,10 @@ pub enum OutcomeMsg {
     },
     /// A probe measurement.
     Probe {
+        /// The control point probed, counted from 1 (the paper's P`point`); absent in logs
+        /// written before it was recorded.
+        #[serde(default)]
+        point: Option<usize>,
         /// The stiffness the gauge measured, N/m.
         measured_stiffness: f64,
         /// The model's, N/m, where known.
@@ -140,6 +144,7 @@ impl OutcomeMsg {
                 time_s: r.time_s,
             },
             Outcome::Probe(m) => OutcomeMsg::Probe {
+                point: Some(m.point.number()),
                 measured_stiffness: m.measured_stiffness,
                 analytic_stiffness: m.analytic_stiffness,
                 beyond_resolution: m.beyond_resolution,

@@ -41,15 +41,6 @@ pub enum StageMount {
     },
 }
 
-impl StageMount {
-    /// The stage's axis (unit, world frame).
-    pub fn direction(&self) -> Point {
-        match *self {
-            StageMount::Probe { direction, .. } | StageMount::Pull { direction } => direction,
-        }
-    }
-}
-
 /// The emulated instruments' hardware.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct InstrumentSettings {
@@ -136,23 +127,32 @@ impl InstrumentSettings {
     }
 }
 
-/// Why a stage mount does not fit the emulated world.
+/// Whether the stage's mount fits the emulated world: the probed point exists, the pulled
+/// object is there.
 pub(crate) fn check_mount(rig: &SimRig, mount: &StageMount) -> Result<(), RigError> {
     let sim = rig.simulation();
-    let missing = |sensor| Err(RigError::NoSensor(sensor));
     match *mount {
         StageMount::Probe { robot, point, .. } => {
-            let exists = sim
+            let points = sim
                 .robots
                 .get(robot)
-                .is_some_and(|r| r.mechanism.control_point(point).is_some());
-            if exists {
-                Ok(())
-            } else {
-                missing(SensorKind::ForceGauge)
+                .map(|r| r.mechanism.control_points.len());
+            match points {
+                Some(n) if point.index() < n => Ok(()),
+                _ => Err(RigError::Mismatch {
+                    what: "probe's control point",
+                    rig: format!("{point} of robot {robot}"),
+                    scene: format!(
+                        "P1..P{} of robots 0..{}",
+                        points.unwrap_or(0),
+                        sim.robots.len()
+                    ),
+                }),
             }
         }
-        StageMount::Pull { .. } if rig.object_center().is_none() => missing(SensorKind::Pull),
+        StageMount::Pull { .. } if rig.object_center().is_none() => {
+            Err(RigError::NoSensor(SensorKind::Pull))
+        }
         StageMount::Pull { .. } => Ok(()),
     }
 }
