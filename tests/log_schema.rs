@@ -9,10 +9,13 @@
 //! (`additionalProperties: false`): no field the writer emits is missing from its schema. The
 //! other way round, every property the schema names for what a message is (the variant of a
 //! tagged union it takes, the branch of an optional it fills) is emitted by some message: no
-//! field in a schema that the writer never writes. A version 1 log's messages are valid against
+//! field in a schema that the writer never writes. A grasp on the emulated rig (in lockstep)
+//! adds the pull it measured through the load cell. A version 1 log's messages are valid against
 //! version 2's schemas, and docs/run-log.md names every field.
 
 mod common;
+#[path = "common/rig.rs"]
+mod rig;
 
 use common::{crate_path, flexloop};
 use flexloop_model::mechanism::Point;
@@ -87,7 +90,25 @@ fn logs(dir: &Path) -> Vec<PathBuf> {
     ];
     let (code, _, err) = flexloop(&learn);
     assert_eq!(code, 0, "{err}");
+    // A grasp on the emulated rig, in lockstep: its pull through the load cell.
+    let emulator = rig::Emulator::serve("scenes/grasp-octagon-ii.toml", &["--lockstep"]);
+    let backend = format!("rig={}", emulator.address);
+    let rig_dir = dir.join("rig");
+    std::fs::create_dir_all(&rig_dir).unwrap();
+    let grasp = crate_path("scenes/grasp-octagon-ii.toml");
+    let run = [
+        "run",
+        path(&grasp),
+        "--backend",
+        &backend,
+        "--out",
+        path(&rig_dir),
+    ];
+    let (code, _, err) = flexloop(&run);
+    assert_eq!(code, 0, "{err}");
+    emulator.report();
     vec![
+        rig_dir.join("grasp-octagon-ii.mcap"),
         pulled,
         twisted,
         dir.join("paper-10r-probe-P3.mcap"),

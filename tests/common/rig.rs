@@ -18,8 +18,13 @@ pub struct Emulator {
 impl Emulator {
     /// Serves `scenes/paper-10r.toml` with the extra `args` (faults).
     pub fn start(args: &[&str]) -> Emulator {
+        Self::serve("scenes/paper-10r.toml", args)
+    }
+
+    /// Serves `scene` (a path from the crate root) with the extra `args`.
+    pub fn serve(scene: &str, args: &[&str]) -> Emulator {
         let mut child = Command::new(env!("CARGO_BIN_EXE_flexloop"))
-            .args(["rig", "emulate", "scenes/paper-10r.toml"])
+            .args(["rig", "emulate", scene])
             .args(["--listen", "127.0.0.1:0", "--once"])
             .args(args)
             .current_dir(env!("CARGO_MANIFEST_DIR"))

@@ -16,7 +16,7 @@
 
 use super::cdr::{encode_joint_state, joint_state_schema, JointStateMsg};
 use super::meta::{RunMetadata, METADATA_NAME};
-use flexloop_experiment::grasp::{GraspMetrics, PlannedStiffness};
+use flexloop_experiment::grasp::{GraspMetrics, PlannedStiffness, PullMeasurement};
 use flexloop_experiment::TickRecord;
 use flexloop_experiment::{Event, Outcome, ProbeReading, Recorder, RunInfo, Sample, SeriesRow};
 use flexloop_model::mechanism::Point;
@@ -100,6 +100,10 @@ pub enum OutcomeMsg {
     Grasp {
         /// Its metrics (`null` on a rig without an observer).
         metrics: Option<GraspMetrics>,
+        /// What the pull measured through the rig's load cell, on a rig without an observer
+        /// (`null` otherwise, and absent in logs written before it was recorded).
+        #[serde(default)]
+        pull: Option<PullMeasurement>,
         /// The plan's stiffness targets and planned values.
         planned_stiffness: Vec<PlannedStiffness>,
         /// When it ended, s.
@@ -140,6 +144,7 @@ impl OutcomeMsg {
         match outcome {
             Outcome::Grasp(r) => OutcomeMsg::Grasp {
                 metrics: r.metrics.clone(),
+                pull: r.pull,
                 planned_stiffness: r.planned_stiffness.clone(),
                 time_s: r.time_s,
             },
