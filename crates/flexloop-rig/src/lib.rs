@@ -628,8 +628,9 @@ pub trait PullActuator {
     fn set_twist(&mut self, torque: f64) -> Result<(), RigError>;
     /// The force the load cell reads, N.
     fn load(&mut self) -> Result<f64, RigError>;
-    /// How far the pulled point has moved along the pull since the pull began, m, where the
-    /// actuator can tell (a stage's travel less its load cell's stretch); `None` otherwise.
+    /// How far the pulled point has moved along the pull since the pull began (0 before it
+    /// began), m, where the actuator can tell (a stage's travel less its load cell's stretch);
+    /// `None` where it cannot.
     fn travel(&mut self) -> Result<Option<f64>, RigError> {
         Ok(None)
     }

@@ -167,9 +167,7 @@ impl GraspRunState<'_, '_> {
         after: Option<Point>,
     ) -> Option<HoldOutcome> {
         // Where the rig can still pull and tell the slip, the pull runs without the observer.
-        let pulls_unobserved = matches!(self.spec.disturbance, Disturbance::Pull { .. })
-            && self.d.rig.tracker().is_some()
-            && self.d.rig.pull().is_some();
+        let pulls_unobserved = self.pulls_unobserved();
         let Some(observer) = self.d.rig.observer() else {
             if pulls_unobserved {
                 return None;
@@ -464,7 +462,7 @@ impl GraspRunState<'_, '_> {
         let Disturbance::Pull { direction } = self.spec.disturbance else {
             return Ok(None);
         };
-        if self.d.rig.tracker().is_none() || self.d.rig.pull().is_none() {
+        if !self.pulls_unobserved() {
             return Ok(None);
         }
         self.d.enter(Phase::Pull);
@@ -503,17 +501,30 @@ impl GraspRunState<'_, '_> {
         Ok(Some(out))
     }
 
+    /// Whether the grasp pulls without an observer: its disturbance is a pull, and the rig
+    /// tracks the pads and has a pull actuator that tells its travel.
+    fn pulls_unobserved(&mut self) -> bool {
+        matches!(self.spec.disturbance, Disturbance::Pull { .. })
+            && self.d.rig.tracker().is_some()
+            && self
+                .d
+                .rig
+                .pull()
+                .is_some_and(|p| matches!(p.travel(), Ok(Some(_))))
+    }
+
     /// The pulled point relative to the pads' midpoint, where the pull actuator tells its
-    /// travel along `direction` (none yet: the pull has not begun, and the point is where it
-    /// will begin) and the tracker the pads.
+    /// travel along `direction` and the tracker the pads.
     fn pulled_relative(&mut self, direction: Point) -> Result<Option<Point>, ExperimentError> {
         let phase = self.d.phase;
         let travel = match self.d.rig.pull() {
             Some(p) => p
                 .travel()
-                .map_err(|source| ExperimentError::Rig { phase, source })?
-                .unwrap_or(0.0),
-            None => return Ok(None),
+                .map_err(|source| ExperimentError::Rig { phase, source })?,
+            None => None,
+        };
+        let Some(travel) = travel else {
+            return Ok(None);
         };
         Ok(self
             .pads()?

@@ -210,7 +210,8 @@ impl PullActuator for RigBridge {
 
     fn travel(&mut self) -> Result<Option<f64>, RigError> {
         let Some(StageRole::Pull { .. }) = self.stage.role else {
-            return Ok(None);
+            // The stage stands where the pull will begin.
+            return Ok(Some(0.0));
         };
         let stretch = self.load()? / self.settings.load_cell_stiffness;
         Ok(Some(self.stage_travel() - stretch))
