@@ -2,8 +2,8 @@
 //! system allows them: a 1 kHz exchange on a host that also builds or simulates must not wait
 //! behind other work for a core, nor for a page to come back from swap.
 //!
-//! The thread asks for `SCHED_FIFO` at [`CONTROL_PRIORITY`] and the process for `mlockall` of
-//! its present and future pages. Either may be refused (an unprivileged user without an
+//! The thread asks for `SCHED_FIFO` at [`CONTROL_PRIORITY`] (reset in the processes it starts)
+//! and the process for `mlockall` of its present and future pages. Either may be refused (an unprivileged user without an
 //! `rtprio` or `memlock` limit, a container without the capability); the refusal is reported,
 //! not hidden, and the loop runs on with ordinary scheduling.
 
@@ -53,8 +53,11 @@ pub fn request_for_this_thread() -> RealTimeGrant {
     let param = libc::sched_param {
         sched_priority: CONTROL_PRIORITY,
     };
+    // Reset on fork: a process the thread starts (a simulator, QEMU, a tool) runs under ordinary
+    // scheduling, not as real-time work that would compete with this loop.
+    let policy = libc::SCHED_FIFO | libc::SCHED_RESET_ON_FORK;
     // SAFETY: `param` is valid for the call; pid 0 is the calling thread.
-    let scheduling = if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
+    let scheduling = if unsafe { libc::sched_setscheduler(0, policy, &param) } == 0 {
         Ok(CONTROL_PRIORITY)
     } else {
         Err(std::io::Error::last_os_error().to_string())
