@@ -400,10 +400,9 @@ fn a_grasp_without_the_observer_runs_to_the_hold_and_says_what_it_skipped() {
 
 #[test]
 fn expectations_may_compare_scenes_and_name_a_missing_one() {
-    // The octagon scenes with relations between them: (ii)'s margin above (i)'s (the paper's
-    // octagon ordering, which the present set-up does not give: a failing check), (i)'s
-    // squeeze above (ii)'s (true: its centre is stiffer), and one naming a scene that is not in
-    // the suite.
+    // The octagon scenes with relations between them: (ii)'s margin above its own (false by
+    // construction: a failing check), (i)'s squeeze above (ii)'s (true: its centre is stiffer),
+    // and one naming a scene that is not in the suite.
     let dir = temp_dir("relations");
     let text = |n: &str| std::fs::read_to_string(crate_path(&format!("scenes/{n}.toml"))).unwrap();
     write(
@@ -419,7 +418,7 @@ fn expectations_may_compare_scenes_and_name_a_missing_one() {
         "grasp-octagon-ii.toml",
         &text("grasp-octagon-ii").replace(
             "contact_points = { min = 2 }",
-            "contact_points = { min = 2 }\ngrasp_margin_n = [{ min = 0.5 }, { above = \"grasp-octagon-i\" }]",
+            "contact_points = { min = 2 }\ngrasp_margin_n = [{ min = 0.5 }, { above = \"grasp-octagon-ii\" }]",
         ),
     );
     let files = discover(&dir.join("scenes")).unwrap();
@@ -443,8 +442,8 @@ fn expectations_may_compare_scenes_and_name_a_missing_one() {
         !missing.pass && missing.got.contains("not in this suite"),
         "{missing:?}"
     );
-    let ordering = check("grasp-octagon-ii", "grasp_margin_n", "grasp-octagon-i");
-    assert!(!ordering.pass, "{ordering:?}");
+    let itself = check("grasp-octagon-ii", "grasp_margin_n", "grasp-octagon-ii");
+    assert!(!itself.pass, "{itself:?}");
     // The bound still holds, and a failing relation fails the scene.
     assert!(check("grasp-octagon-ii", "grasp_margin_n", "≥").pass);
     for s in &summary.scenes {
