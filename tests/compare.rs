@@ -6,6 +6,8 @@
 //! inputs are named.
 
 mod common;
+#[path = "common/in_process.rs"]
+mod in_process;
 
 use common::{crate_path, flexloop};
 use flexloop_log::compare::{compare, read_bag, signals, CompareError, Trace};
@@ -351,9 +353,7 @@ struct Mismatch {
 
 fn stiffer_rig_trial(dir: &Path) -> Mismatch {
     let rig_log = dir.join("rig.mcap");
-    use flexloop_rig::transport::{FdTransport, RigAddress, Transport};
     use flexloop_rig::{joints_of, BridgeSettings, RigBridge, RigPort};
-    use std::sync::atomic::AtomicBool;
     // The rig as built: every spring 10 % stiffer than the scene says.
     let scene = flexloop_scene::load(crate_path("scenes/paper-10r.toml")).unwrap();
     let mut built = scene.clone();
@@ -363,21 +363,12 @@ fn stiffer_rig_trial(dir: &Path) -> Mismatch {
         .spring_rates
         .iter_mut()
         .for_each(|k| *k *= 1.1);
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    let address = RigAddress::Tcp(listener.local_addr().unwrap().to_string());
     let world = flexloop_run::emulated_world(&built).unwrap();
     let settings =
         flexloop_sim::emulator::EmulatorSettings::new(scene.drive.joint_torque_per_amp());
-    let emulator = std::thread::spawn(move || {
-        let (stream, _) = listener.accept().unwrap();
-        stream.set_nodelay(true).unwrap();
-        let mut link = FdTransport::new(stream);
-        let stop = AtomicBool::new(false);
-        flexloop_sim::emulator::emulate(world, settings, &mut link as &mut dyn Transport, &stop)
-            .unwrap()
-    });
+    let emulator = in_process::Emulator::serve(world, settings);
     let mut rig = RigBridge::connect(
-        &address,
+        &emulator.address,
         joints_of(&scene.mechanism, &scene.drive, &["robot0".to_string()]),
         &scene.drive,
         BridgeSettings {
@@ -420,7 +411,7 @@ fn stiffer_rig_trial(dir: &Path) -> Mismatch {
     log.close().unwrap();
     rig.shutdown().unwrap();
     drop(rig);
-    emulator.join().unwrap();
+    emulator.join();
     // Replayed in the scene's simulation (springs as drawn), then compared.
     let (code, _, err) = flexloop(&[
         "replay",

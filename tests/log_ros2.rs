@@ -11,14 +11,14 @@
 //! tells a publish time on the rig's clock from one on the host's.
 
 mod common;
+#[path = "common/in_process.rs"]
+mod in_process;
 
 use common::{crate_path, flexloop, trajectory_from};
 use flexloop_model::mechanism::{ControlPointId, Point};
-use flexloop_rig::transport::{FdTransport, RigAddress, Transport};
 use flexloop_rig::{joints_of, BridgeSettings, RigBridge, RigPort};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::AtomicBool;
 
 /// The checks, in Python (see its docstring).
 const CHECK_PY: &str = include_str!("log_ros2.py");
@@ -164,24 +164,15 @@ fn a_simulated_runs_joint_channels_decode_as_ros_2_messages() {
 /// loopback TCP), logged to `log`.
 fn emulated_trial(log: &Path) {
     let scene = flexloop_scene::load(crate_path("scenes/paper-10r.toml")).unwrap();
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    let address = RigAddress::Tcp(listener.local_addr().unwrap().to_string());
     let world = flexloop_run::emulated_world(&scene).unwrap();
     // In lockstep: the rig's clock is its periods, apart from the host's, and a loaded
     // machine cannot end the trial.
     let mut settings =
         flexloop_sim::emulator::EmulatorSettings::new(scene.drive.joint_torque_per_amp());
     settings.lockstep = true;
-    let emulator = std::thread::spawn(move || {
-        let (stream, _) = listener.accept().unwrap();
-        stream.set_nodelay(true).unwrap();
-        let mut link = FdTransport::new(stream);
-        let stop = AtomicBool::new(false);
-        flexloop_sim::emulator::emulate(world, settings, &mut link as &mut dyn Transport, &stop)
-            .unwrap()
-    });
+    let emulator = in_process::Emulator::serve(world, settings);
     let mut rig = RigBridge::connect(
-        &address,
+        &emulator.address,
         joints_of(&scene.mechanism, &scene.drive, &["robot0".to_string()]),
         &scene.drive,
         BridgeSettings::for_drive(&scene.drive),
@@ -210,7 +201,7 @@ fn emulated_trial(log: &Path) {
     writer.close().unwrap();
     rig.shutdown().unwrap();
     drop(rig);
-    emulator.join().unwrap();
+    emulator.join();
 }
 
 #[test]

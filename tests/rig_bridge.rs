@@ -8,6 +8,8 @@
 //! at a time (the emulator is real time).
 
 mod common;
+#[path = "common/in_process.rs"]
+mod in_process;
 
 use common::crate_path;
 use flexloop_experiment::grasp::{run_grasp, GraspPlan};
@@ -21,7 +23,8 @@ use flexloop_rig::{
     RigStop, Tick,
 };
 use flexloop_scene::Scene;
-use flexloop_sim::emulator::{emulate, EmulatorReport, EmulatorSettings, FaultPlan};
+use flexloop_sim::emulator::{emulate, EmulatorSettings, FaultPlan};
+use in_process::Emulator;
 use std::net::TcpListener;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -31,51 +34,23 @@ use std::time::{Duration, Instant};
 /// One emulator at a time: they run in real time on a 2-core machine.
 static SERIAL: Mutex<()> = Mutex::new(());
 
-struct Emulator {
-    address: RigAddress,
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<EmulatorReport>>,
+/// Serves `scene`'s emulated world in real time with `faults`.
+fn real_time(scene: &Scene, faults: FaultPlan) -> Emulator {
+    serve(scene, faults, false)
 }
 
-impl Emulator {
-    /// Serves `scene`'s emulated world in real time on a free loopback port.
-    fn start(scene: &Scene, faults: FaultPlan) -> Emulator {
-        Self::serve(scene, faults, false)
-    }
+/// Serves `scene`'s emulated world in lockstep with `faults`: for the tests that need no
+/// timing, which a loaded machine then cannot break.
+fn lockstep(scene: &Scene, faults: FaultPlan) -> Emulator {
+    serve(scene, faults, true)
+}
 
-    /// Serves `scene`'s emulated world in lockstep on a free loopback port: for the tests that
-    /// need no timing, which a loaded machine then cannot break.
-    fn lockstep(scene: &Scene, faults: FaultPlan) -> Emulator {
-        Self::serve(scene, faults, true)
-    }
-
-    fn serve(scene: &Scene, faults: FaultPlan, lockstep: bool) -> Emulator {
-        let listener = TcpListener::bind("127.0.0.1:0").unwrap();
-        let address = RigAddress::Tcp(listener.local_addr().unwrap().to_string());
-        let stop = Arc::new(AtomicBool::new(false));
-        let rig = flexloop_run::emulated_world(scene).unwrap();
-        let mut settings = EmulatorSettings::new(scene.drive.joint_torque_per_amp());
-        settings.faults = faults;
-        settings.lockstep = lockstep;
-        let s = stop.clone();
-        let thread = std::thread::spawn(move || {
-            let (stream, _) = listener.accept().unwrap();
-            stream.set_nodelay(true).unwrap();
-            let mut link = FdTransport::new(stream);
-            emulate(rig, settings, &mut link as &mut dyn Transport, &s).unwrap()
-        });
-        Emulator {
-            address,
-            stop,
-            thread: Some(thread),
-        }
-    }
-
-    /// Stops it (if the link is still up) and returns what it counted.
-    fn report(mut self) -> EmulatorReport {
-        self.stop.store(true, Ordering::SeqCst);
-        self.thread.take().unwrap().join().unwrap()
-    }
+fn serve(scene: &Scene, faults: FaultPlan, lockstep: bool) -> Emulator {
+    let rig = flexloop_run::emulated_world(scene).unwrap();
+    let mut settings = EmulatorSettings::new(scene.drive.joint_torque_per_amp());
+    settings.faults = faults;
+    settings.lockstep = lockstep;
+    Emulator::serve(rig, settings)
 }
 
 fn scene(name: &str) -> Scene {
@@ -142,7 +117,7 @@ fn a_grasp_through_the_emulator_completes_with_its_log() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let scene = scene("grasp-octagon-i");
     let grasp = scene.grasp.clone().unwrap();
-    let emulator = Emulator::start(&scene, FaultPlan::default());
+    let emulator = real_time(&scene, FaultPlan::default());
     let plan = GraspPlan::new(&scene, &grasp).unwrap();
     let mut rig = bridge(
         &scene,
@@ -199,7 +174,7 @@ fn a_grasp_through_the_emulator_completes_with_its_log() {
 fn corrupt_and_lost_frames_are_dropped_counted_and_survived() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let scene = scene("paper-10r");
-    let emulator = Emulator::start(
+    let emulator = real_time(
         &scene,
         FaultPlan {
             corrupt: 0.03,
@@ -255,7 +230,7 @@ fn a_stalled_rig_trips_the_watchdogs_on_both_sides_in_time() {
     // about the stall: it is run again, at most three times.
     for attempt in 0..3 {
         let stall_at = 0.1;
-        let emulator = Emulator::start(
+        let emulator = real_time(
             &scene,
             FaultPlan {
                 stall_at: Some(stall_at),
@@ -326,7 +301,7 @@ fn a_rig_that_answers_again_before_its_watchdog_resumes_the_run() {
     let scene = scene("paper-10r");
     // Deaf for 5 ms: five commands lost, the state stale for two or three periods, and the
     // rig's 10 ms watchdog (which trips 2 periods early) not reached.
-    let emulator = Emulator::start(
+    let emulator = real_time(
         &scene,
         FaultPlan {
             deaf: Some((0.1, 0.005)),
@@ -358,7 +333,7 @@ fn a_rig_whose_watchdog_tripped_ends_the_run_saying_so() {
     // Deaf for 14 ms: the rig's 10 ms watchdog trips (2 periods early), and its answers resume
     // before the host gives it up (10 ms and 10 periods after its last answer).
     let (from, length) = (0.1, 0.014);
-    let emulator = Emulator::start(
+    let emulator = real_time(
         &scene,
         FaultPlan {
             deaf: Some((from, length)),
@@ -396,7 +371,7 @@ fn a_rig_side_emergency_stop_ends_the_run_at_once_naming_the_rig_time() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let scene = scene("paper-10r");
     let estop_at = 0.1;
-    let emulator = Emulator::start(
+    let emulator = real_time(
         &scene,
         FaultPlan {
             estop_at: Some(estop_at),
@@ -430,7 +405,7 @@ fn the_missed_reply_budget_ends_the_run() {
     let scene = scene("paper-10r");
     // Deaf for 30 ms: thirty commands in a row lost, the budget of 20 spent at the 21st, long
     // before the rig's watchdog (250 ms here) would make it silent.
-    let emulator = Emulator::start(
+    let emulator = real_time(
         &scene,
         FaultPlan {
             deaf: Some((0.1, 0.03)),
@@ -460,7 +435,7 @@ fn the_sponge_grasp_completes_through_the_emulator_in_lockstep() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let scene = scene("grasp-sponge-ii");
     let grasp = scene.grasp.clone().unwrap();
-    let emulator = Emulator::lockstep(&scene, FaultPlan::default());
+    let emulator = lockstep(&scene, FaultPlan::default());
     let plan = GraspPlan::new(&scene, &grasp).unwrap();
     let settings = BridgeSettings {
         // No real-time deadline: every command must be answered.
@@ -498,7 +473,7 @@ fn the_sponge_grasp_completes_through_the_emulator_in_lockstep() {
 fn a_sticking_joint_is_detected_and_named() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let scene = scene("paper-10r");
-    let emulator = Emulator::lockstep(
+    let emulator = lockstep(
         &scene,
         FaultPlan {
             stick: Some(("L1".into(), 0.1)),
@@ -537,7 +512,7 @@ fn a_sticking_joint_is_detected_and_named() {
 fn a_motor_at_its_torque_limit_reports_saturation() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let scene = scene("paper-10r");
-    let emulator = Emulator::lockstep(
+    let emulator = lockstep(
         &scene,
         FaultPlan {
             weak: Some(("L1".into(), 0.05)),
@@ -558,7 +533,7 @@ fn a_motor_at_its_torque_limit_reports_saturation() {
 fn limits_are_refused_before_anything_is_sent() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let scene = scene("paper-10r");
-    let emulator = Emulator::start(&scene, FaultPlan::default());
+    let emulator = real_time(&scene, FaultPlan::default());
     let mut rig = active(&scene, &emulator, tolerant(&scene));
     let q: Vec<f64> = rig.read().unwrap().positions();
     let sent = rig.stats().sent;
@@ -607,7 +582,7 @@ fn a_rig_that_does_not_match_the_scene_is_not_enabled() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     // The emulator serves one robot; a host expecting the grasp's two is refused.
     let scene = scene("paper-10r");
-    let emulator = Emulator::start(&scene, FaultPlan::default());
+    let emulator = real_time(&scene, FaultPlan::default());
     let mut rig = bridge(&scene, &emulator, &["lower", "upper"], tolerant(&scene));
     let e = rig.configure().unwrap_err();
     assert!(
@@ -625,7 +600,7 @@ fn a_rig_that_does_not_match_the_scene_is_not_enabled() {
     emulator.report();
 
     // Another encoder resolution.
-    let emulator = Emulator::start(&scene, FaultPlan::default());
+    let emulator = real_time(&scene, FaultPlan::default());
     let mut other = scene.clone();
     other.drive.encoder_pulses_per_rev = 1024;
     let mut rig = bridge(&other, &emulator, &["robot0"], tolerant(&other));
@@ -893,7 +868,7 @@ fn a_version_2_rigs_instruments_and_their_latest_readings_are_kept() {
 fn an_emergency_stop_latches_until_rearmed() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let scene = scene("paper-10r");
-    let emulator = Emulator::start(&scene, FaultPlan::default());
+    let emulator = real_time(&scene, FaultPlan::default());
     let mut rig = active(&scene, &emulator, tolerant(&scene));
     hold(&mut rig, 100).unwrap();
     // What Ctrl-C does: the flag, then the next tick or command stops the rig.
@@ -926,7 +901,7 @@ fn an_emergency_stop_latches_until_rearmed() {
 fn a_disconnected_rig_ends_the_run_with_a_lost_link() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let scene = scene("paper-10r");
-    let emulator = Emulator::start(
+    let emulator = real_time(
         &scene,
         FaultPlan {
             disconnect_at: Some(0.2),
@@ -993,7 +968,7 @@ fn learning_trials_run_on_the_emulated_rig() {
     use flexloop_experiment::learning::{run_trial, TrialSettings};
     let scene = scene("paper-10r");
     // The trial needs no timing: in lockstep a loaded machine cannot end it.
-    let emulator = Emulator::lockstep(&scene, FaultPlan::default());
+    let emulator = lockstep(&scene, FaultPlan::default());
     let q0 = scene.robots[0].q.clone();
     let trajectory = common::trajectory_from(
         &scene.mechanism,

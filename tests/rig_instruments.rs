@@ -8,75 +8,44 @@
 //! Every emulator here runs in lockstep, so the machine's load cannot break the tests.
 
 mod common;
+#[path = "common/in_process.rs"]
+mod in_process;
 
 use common::{crate_path, flexloop};
 use flexloop_experiment::grasp::{run_grasp, GraspPlan};
 use flexloop_experiment::probe::{run_probe, ProbeMeasurement, ProbeRequest, ProbeSettings};
 use flexloop_experiment::{ExperimentError, NoRecorder};
 use flexloop_model::mechanism::{ControlPointId, Point};
-use flexloop_rig::transport::{FdTransport, RigAddress, Transport};
 use flexloop_rig::{
     joints_of, BridgeSettings, JointCommand, RigBridge, RigError, RigPort, SensorKind,
     DEFAULT_GAUGE_STIFFNESS,
 };
 use flexloop_scene::Scene;
-use flexloop_sim::emulator::{emulate, EmulatorReport, EmulatorSettings};
+use flexloop_sim::emulator::EmulatorSettings;
 use flexloop_sim::instruments::InstrumentSettings;
-use std::net::TcpListener;
+use in_process::Emulator;
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
-use std::thread::JoinHandle;
 
-/// An emulator serving one link in lockstep on a free loopback port.
-struct Emulator {
-    address: RigAddress,
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<EmulatorReport>>,
+/// Serves `scene`'s emulated world with `instruments`, in lockstep.
+fn lockstep(scene: &Scene, instruments: Option<InstrumentSettings>) -> Emulator {
+    let rig = flexloop_run::emulated_world(scene).unwrap();
+    let mut settings = EmulatorSettings::new(scene.drive.joint_torque_per_amp());
+    settings.lockstep = true;
+    settings.realtime = false;
+    settings.instruments = instruments;
+    Emulator::serve(rig, settings)
 }
 
-impl Emulator {
-    /// Serves `scene`'s emulated world with `instruments`, in lockstep.
-    fn lockstep(scene: &Scene, instruments: Option<InstrumentSettings>) -> Emulator {
-        let listener = TcpListener::bind("127.0.0.1:0").unwrap();
-        let address = RigAddress::Tcp(listener.local_addr().unwrap().to_string());
-        let stop = Arc::new(AtomicBool::new(false));
-        let rig = flexloop_run::emulated_world(scene).unwrap();
-        let mut settings = EmulatorSettings::new(scene.drive.joint_torque_per_amp());
-        settings.lockstep = true;
-        settings.realtime = false;
-        settings.instruments = instruments;
-        let s = stop.clone();
-        let thread = std::thread::spawn(move || {
-            let (stream, _) = listener.accept().unwrap();
-            stream.set_nodelay(true).unwrap();
-            let mut link = FdTransport::new(stream);
-            emulate(rig, settings, &mut link as &mut dyn Transport, &s).unwrap()
-        });
-        Emulator {
-            address,
-            stop,
-            thread: Some(thread),
-        }
-    }
-
-    /// The bridge to it for `robots` robots of the scene.
-    fn bridge(&self, scene: &Scene, robots: &[&str]) -> RigBridge {
-        let names: Vec<String> = robots.iter().map(|s| s.to_string()).collect();
-        RigBridge::connect(
-            &self.address,
-            joints_of(&scene.mechanism, &scene.drive, &names),
-            &scene.drive,
-            BridgeSettings::for_drive(&scene.drive),
-        )
-        .unwrap()
-    }
-
-    /// Stops it and returns what it counted.
-    fn report(mut self) -> EmulatorReport {
-        self.stop.store(true, Ordering::SeqCst);
-        self.thread.take().unwrap().join().unwrap()
-    }
+/// The bridge to `emulator` for `robots` robots of the scene.
+fn bridge(emulator: &Emulator, scene: &Scene, robots: &[&str]) -> RigBridge {
+    let names: Vec<String> = robots.iter().map(|s| s.to_string()).collect();
+    RigBridge::connect(
+        &emulator.address,
+        joints_of(&scene.mechanism, &scene.drive, &names),
+        &scene.drive,
+        BridgeSettings::for_drive(&scene.drive),
+    )
+    .unwrap()
 }
 
 fn scene(name: &str) -> Scene {
@@ -99,8 +68,8 @@ const PUSH: Point = Point::new(0.0, 1.0);
 fn rig_probe(scene: &Scene, point: ControlPointId, dir: &Path) -> ProbeMeasurement {
     let q = rest_q(scene);
     let instruments = flexloop_run::emulated_instruments(scene, Some((point, PUSH)));
-    let emulator = Emulator::lockstep(scene, instruments);
-    let mut rig = emulator.bridge(scene, &["robot0"]);
+    let emulator = lockstep(scene, instruments);
+    let mut rig = bridge(&emulator, scene, &["robot0"]);
     let name = format!("rig-probe-{point}");
     let (m, _) = flexloop_run::with_recorders(&name, &scene.mechanism, Some(dir), None, |rec| {
         let req = ProbeRequest {
@@ -203,8 +172,8 @@ fn the_probe_through_the_rig_agrees_with_the_simulated_probe_at_p2_p3_p4() {
 fn a_rig_without_a_gauge_refuses_the_probe_by_name() {
     let scene = scene("paper-10r");
     let q = rest_q(&scene);
-    let emulator = Emulator::lockstep(&scene, None);
-    let mut rig = emulator.bridge(&scene, &["robot0"]);
+    let emulator = lockstep(&scene, None);
+    let mut rig = bridge(&emulator, &scene, &["robot0"]);
     let point = ControlPointId::new(3).unwrap();
     let req = ProbeRequest {
         mechanism: &scene.mechanism,
@@ -249,8 +218,8 @@ fn a_grasp_runs_whole_through_the_rig_and_its_pull_reports_the_margin() {
     let grasp = scene.grasp.clone().unwrap();
     let sim = flexloop_run::simulate_grasp(&scene, &grasp, &mut NoRecorder).unwrap();
     let sim_margin = sim.metrics.unwrap().grasp_margin_n;
-    let emulator = Emulator::lockstep(&scene, flexloop_run::emulated_instruments(&scene, None));
-    let mut rig = emulator.bridge(&scene, &flexloop_sim::GRASP_ROBOTS);
+    let emulator = lockstep(&scene, flexloop_run::emulated_instruments(&scene, None));
+    let mut rig = bridge(&emulator, &scene, &flexloop_sim::GRASP_ROBOTS);
     let plan = GraspPlan::new(&scene, &grasp).unwrap();
     let run = run_grasp(&scene, &grasp, &plan, &mut rig, &mut NoRecorder).unwrap();
     rig.shutdown().unwrap();
@@ -273,8 +242,8 @@ fn a_grasp_runs_whole_through_the_rig_and_its_pull_reports_the_margin() {
 fn a_rig_without_a_load_cell_runs_the_grasp_without_its_pull() {
     let scene = scene("grasp-octagon-ii");
     let grasp = scene.grasp.clone().unwrap();
-    let emulator = Emulator::lockstep(&scene, None);
-    let mut rig = emulator.bridge(&scene, &flexloop_sim::GRASP_ROBOTS);
+    let emulator = lockstep(&scene, None);
+    let mut rig = bridge(&emulator, &scene, &flexloop_sim::GRASP_ROBOTS);
     assert!(rig.pull().is_none() && rig.gauge().is_none());
     let plan = GraspPlan::new(&scene, &grasp).unwrap();
     let run = run_grasp(&scene, &grasp, &plan, &mut rig, &mut NoRecorder).unwrap();
@@ -288,8 +257,8 @@ fn the_rig_describes_its_stage_and_gauge_and_the_stage_follows_its_targets() {
     let scene = scene("paper-10r");
     let point = ControlPointId::new(3).unwrap();
     let instruments = flexloop_run::emulated_instruments(&scene, Some((point, PUSH)));
-    let emulator = Emulator::lockstep(&scene, instruments);
-    let mut rig = emulator.bridge(&scene, &["robot0"]);
+    let emulator = lockstep(&scene, instruments);
+    let mut rig = bridge(&emulator, &scene, &["robot0"]);
     rig.configure().unwrap();
     rig.activate().unwrap();
     // The emulator's defaults (`InstrumentSettings::new`): ±20 mm at up to 20 mm/s, a 0.1 mN
