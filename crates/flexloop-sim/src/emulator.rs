@@ -508,6 +508,17 @@ impl Emulated {
             .all(|(_, frame)| stalled || link.send(&frame).is_ok())
     }
 
+    /// Whether serving ends now, and why: asked to stop, or the injected disconnect's time.
+    fn asked_to_end(&mut self, stop: &AtomicBool) -> Option<EmulatorEnd> {
+        if stop.load(Ordering::SeqCst) {
+            Some(EmulatorEnd::Stopped)
+        } else if self.begun(self.settings.faults.disconnect_at) {
+            Some(EmulatorEnd::Disconnected)
+        } else {
+            None
+        }
+    }
+
     /// The report, with the core's counts.
     fn finish(mut self, end: EmulatorEnd) -> EmulatorReport {
         let c = self.core.counters();
@@ -554,11 +565,8 @@ fn serve_real_time(
     let mut buf = [0u8; 4096];
     let mut deadline = Instant::now();
     loop {
-        if stop.load(Ordering::SeqCst) {
-            return Ok(e.finish(EmulatorEnd::Stopped));
-        }
-        if e.begun(e.settings.faults.disconnect_at) {
-            return Ok(e.finish(EmulatorEnd::Disconnected));
+        if let Some(end) = e.asked_to_end(stop) {
+            return Ok(e.finish(end));
         }
         let stalled = e.begun(e.settings.faults.stall_at);
         // What came while this thread was away (descheduled on a loaded host) came in time: a
@@ -615,11 +623,8 @@ fn serve_lockstep(
     let mut splitter = FrameSplitter::default();
     let mut buf = [0u8; 4096];
     loop {
-        if stop.load(Ordering::SeqCst) {
-            return Ok(e.finish(EmulatorEnd::Stopped));
-        }
-        if e.begun(e.settings.faults.disconnect_at) {
-            return Ok(e.finish(EmulatorEnd::Disconnected));
+        if let Some(end) = e.asked_to_end(stop) {
+            return Ok(e.finish(end));
         }
         let stalled = e.begun(e.settings.faults.stall_at);
         let Ok(got) = link.recv(&mut buf, LOCKSTEP_POLL) else {
