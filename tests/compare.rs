@@ -9,7 +9,7 @@ mod common;
 #[path = "common/in_process.rs"]
 mod in_process;
 
-use common::{crate_path, flexloop};
+use common::{crate_path, flexloop, path, scratch};
 use flexloop_log::compare::{compare, read_bag, signals, CompareError, Trace};
 use flexloop_log::{read_log, OutcomeMsg, RunLogWriter};
 use flexloop_model::mechanism::ControlPointId;
@@ -23,17 +23,6 @@ static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
     ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn scratch(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("flexloop-cmp-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn path(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// Runs `scene` (file stem `stem`) into `dir`, replays its log in the same scene, and checks
@@ -70,7 +59,7 @@ fn replay_is_the_run(scene: &Path, stem: &str, dir: &Path) {
 #[test]
 fn a_simulated_runs_replay_is_the_run_again_to_the_bit() {
     let _serial = one_at_a_time();
-    let dir = scratch("replay");
+    let dir = scratch("cmp-replay");
     replay_is_the_run(
         &crate_path("scenes/grasp-octagon-i.toml"),
         "grasp-octagon-i",
@@ -84,7 +73,7 @@ fn a_twisted_runs_replay_is_the_run_again_to_the_bit() {
     // The octagon (i) scene with a twist about the object's axis instead of the pull: the
     // torque of every tick is logged with it and played back.
     let _serial = one_at_a_time();
-    let dir = scratch("replay-twist");
+    let dir = scratch("cmp-replay-twist");
     let text = std::fs::read_to_string(crate_path("scenes/grasp-octagon-i.toml")).unwrap();
     let materials = crate_path("assets/materials.toml");
     let mechanism = crate_path("scenes/mechanisms/prototype-10r.toml");
@@ -144,7 +133,7 @@ fn learning_log(dir: &Path) -> PathBuf {
 #[test]
 fn a_log_compared_with_itself_differs_nowhere_and_shifted_copies_give_their_shifts() {
     let _serial = one_at_a_time();
-    let dir = scratch("self");
+    let dir = scratch("cmp-self");
     let log = read_log(&learning_log(&dir)).unwrap();
     let a = signals(&log);
     let same = compare("a", &a, "a", &a, 2.0).unwrap();
@@ -212,7 +201,7 @@ fn a_log_compared_with_itself_differs_nowhere_and_shifted_copies_give_their_shif
 #[test]
 fn a_ros2_joint_state_bag_is_read_and_compared() {
     let _serial = one_at_a_time();
-    let dir = scratch("bag");
+    let dir = scratch("cmp-bag");
     let log_path = learning_log(&dir);
     let log = read_log(&log_path).unwrap();
     // The bag a ROS 2 rig would record: its own joint names, its own clock (0.5 s later).
@@ -324,7 +313,7 @@ fn bad_inputs_are_named() {
         Err(CompareError::NothingInCommon { .. })
     ));
     // A cut-off log is compared over the common span, with a warning.
-    let dir = scratch("cut");
+    let dir = scratch("cmp-cut");
     let full = learning_log(&dir);
     let bytes = std::fs::read(&full).unwrap();
     let cut = dir.join("cut.mcap");
@@ -456,7 +445,7 @@ fn stiffer_rig_trial(dir: &Path) -> Mismatch {
 #[test]
 fn an_emulated_rig_with_stiffer_springs_differs_where_springs_act() {
     let _serial = one_at_a_time();
-    let dir = scratch("mismatch");
+    let dir = scratch("cmp-mismatch");
     let rig_log = dir.join("rig.mcap");
     // Both follow the same commands (the replay's are the rig's), to the tick: the lag is the
     // offset of the two clocks (the rig's from the bridge's start, the replay's from zero), to
@@ -503,7 +492,7 @@ fn an_emulated_rig_with_stiffer_springs_differs_where_springs_act() {
 #[test]
 fn a_probe_runs_log_carries_the_stiffness_it_measured() {
     let _serial = one_at_a_time();
-    let dir = scratch("probe");
+    let dir = scratch("cmp-probe");
     let (code, out, err) = flexloop(&[
         "probe",
         path(&crate_path("scenes/paper-10r.toml")),

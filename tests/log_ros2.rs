@@ -14,11 +14,11 @@ mod common;
 #[path = "common/in_process.rs"]
 mod in_process;
 
-use common::{crate_path, flexloop, trajectory_from};
+use common::{crate_path, flexloop, path, scratch, trajectory_from};
 use flexloop_model::mechanism::{ControlPointId, Point};
 use flexloop_rig::{joints_of, BridgeSettings, RigBridge, RigPort};
 use serde_json::Value;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// The checks, in Python (see its docstring).
 const CHECK_PY: &str = include_str!("log_ros2.py");
@@ -26,17 +26,6 @@ const CHECK_PY: &str = include_str!("log_ros2.py");
 /// The trial: three trajectory points, each settled for 0.1 s (0.3 s of rig time at 1 kHz).
 const POINTS: usize = 3;
 const SETTLE_S: f64 = 0.1;
-
-fn scratch(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("flexloop-ros2-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn path(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// The Python that decodes: `FLEXLOOP_PYTHON`, with `mcap`, `mcap_ros2` and `yaml` importable.
 /// Either missing is a failure that says to run the tests through `tests/run`.
@@ -130,7 +119,7 @@ fn check(python: &str, log: &Path) -> f64 {
 #[test]
 fn a_simulated_runs_joint_channels_decode_as_ros_2_messages() {
     let python = python();
-    let dir = scratch("sim");
+    let dir = scratch("ros2-sim");
     let settle = SETTLE_S.to_string();
     let points = POINTS.to_string();
     let scene = crate_path("scenes/paper-10r.toml");
@@ -207,7 +196,7 @@ fn emulated_trial(log: &Path) {
 #[test]
 fn an_emulated_rigs_joint_channels_decode_as_ros_2_messages_on_the_hosts_clock() {
     let python = python();
-    let dir = scratch("rig");
+    let dir = scratch("ros2-rig");
     let log = dir.join("rig.mcap");
     emulated_trial(&log);
     let offset = check(&python, &log);

@@ -17,23 +17,12 @@ mod common;
 #[path = "common/rig.rs"]
 mod rig;
 
-use common::{crate_path, flexloop};
+use common::{crate_path, flexloop, path, scratch};
 use flexloop_model::mechanism::Point;
 use flexloop_scene::Disturbance;
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
-
-fn scratch(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("flexloop-schema-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn path(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// A simulated octagon grasp under `disturbance`, logged to `dir` under `name`.
 fn grasp_log(dir: &Path, name: &str, disturbance: Disturbance) -> PathBuf {
@@ -352,7 +341,7 @@ fn derived_schema(topic: &str) -> Value {
 
 #[test]
 fn every_field_a_log_writes_is_in_its_channels_schema_and_every_schema_field_is_written() {
-    let dir = scratch("fields");
+    let dir = scratch("schema-fields");
     let (schemas, messages) = json_messages(&logs(&dir));
     let closed_schemas: Vec<Value> = schemas.iter().map(|(_, s)| closed(s.clone())).collect();
     let errors = validate(&closed_schemas, &messages);

@@ -5,18 +5,11 @@
 
 mod common;
 
-use common::{crate_path, flexloop};
+use common::{crate_path, flexloop, path, scratch};
 use flexloop_log::cdr::{decode_joint_state, encode_joint_state, JointStateMsg};
 use flexloop_log::{read_log, LogReadError};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-
-fn scratch(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("flexloop-log-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 #[test]
 fn joint_state_is_encoded_as_ros2_cdr() {
@@ -68,7 +61,7 @@ fn joint_state_is_encoded_as_ros2_cdr() {
 
 /// Runs the sponge grasp with `--out` and returns the directory.
 fn logged_run(tag: &str) -> PathBuf {
-    let dir = scratch(tag);
+    let dir = scratch(&format!("log-{tag}"));
     let out = dir.to_str().unwrap();
     let (code, _, err) = flexloop(&[
         "run",
@@ -196,10 +189,6 @@ fn rerun_command() -> Option<String> {
         .filter(|s| !s.is_empty())
 }
 
-fn path(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
 fn run(cmd: &str, args: &[&str]) -> (bool, String) {
     let out = std::process::Command::new(cmd).args(args).output().unwrap();
     (
@@ -210,7 +199,7 @@ fn run(cmd: &str, args: &[&str]) -> (bool, String) {
 
 #[test]
 fn a_run_killed_halfway_leaves_a_log_readable_up_to_the_kill() {
-    let dir = scratch("killed");
+    let dir = scratch("log-killed");
     let log_path = dir.join("grasp-sponge-i.mcap");
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_flexloop"))
         .args([
@@ -390,7 +379,7 @@ fn a_version_1_log_reads_with_its_metadata_and_outcome() {
 
 #[test]
 fn bad_logs_are_refused_with_the_file_and_the_reason() {
-    let dir = scratch("bad");
+    let dir = scratch("log-bad");
     let text = dir.join("scene.mcap");
     std::fs::write(&text, "[scene]\nname = \"x\"\n").unwrap();
     let e = read_log(&text).unwrap_err();

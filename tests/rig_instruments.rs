@@ -11,7 +11,7 @@ mod common;
 #[path = "common/in_process.rs"]
 mod in_process;
 
-use common::{crate_path, flexloop};
+use common::{crate_path, flexloop, path};
 use flexloop_experiment::grasp::{run_grasp, GraspPlan};
 use flexloop_experiment::probe::{run_probe, ProbeMeasurement, ProbeRequest, ProbeSettings};
 use flexloop_experiment::{ExperimentError, NoRecorder};
@@ -55,10 +55,6 @@ fn scene(name: &str) -> Scene {
 /// The prototype's rest configuration, as `scenes/paper-10r.toml` places its robot, rad.
 fn rest_q(scene: &Scene) -> Vec<f64> {
     scene.robots[0].q.clone()
-}
-
-fn path(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// The paper's push: perpendicular to the ground link.

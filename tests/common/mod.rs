@@ -5,6 +5,20 @@ use flexloop_model::mechanism::Mechanism;
 use flexloop_scene::{self as scene, Scene};
 use std::path::PathBuf;
 
+/// An empty scratch folder for one test, `flexloop-{tag}-{pid}` in the temporary directory:
+/// emptied first, so a run starts clean; the tag names the test file and the test.
+pub fn scratch(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("flexloop-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A path as the command line's text (the tests' paths are UTF-8).
+pub fn path(p: &std::path::Path) -> &str {
+    p.to_str().unwrap()
+}
+
 /// Path of a file under the crate root.
 pub fn crate_path(rel: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
