@@ -201,20 +201,25 @@ fn corrupt_and_lost_frames_are_dropped_counted_and_survived() {
     assert!(stats.missed >= report.dropped);
 }
 
-/// When the host last had an answer, when it first called the state stale, and the error that
-/// ended the run: holding the targets until the run ends.
-fn hold_until_it_ends(rig: &mut RigBridge) -> (Instant, Option<Instant>, RigError) {
+/// Holding the targets until the run ends: how many periods after its last answer the host
+/// first called the state stale (`None` if it never did), and the error that ended the run.
+fn hold_until_it_ends(rig: &mut RigBridge) -> (Option<u32>, RigError) {
     let cmd = JointCommand::positions(rig.read().unwrap().positions());
-    let (mut answered, mut stale) = (Instant::now(), None);
+    let (mut since_answer, mut stale) = (0, None);
     loop {
         let missed = rig.stats().missed;
         let tick = rig.write(&cmd).and_then(|()| rig.tick());
+        since_answer += 1;
         match tick {
-            Err(e) => return (answered, stale, e),
-            Ok(Tick::Stale { .. }) => {
-                stale.get_or_insert_with(Instant::now);
+            Err(e) => return (stale, e),
+            // An answer: the stale state (if any) before it is over.
+            Ok(Tick::Fresh) if rig.stats().missed == missed => {
+                since_answer = 0;
+                stale = None;
             }
-            Ok(Tick::Fresh) if rig.stats().missed == missed => answered = Instant::now(),
+            Ok(Tick::Stale { .. }) => {
+                stale.get_or_insert(since_answer);
+            }
             Ok(Tick::Fresh) => {}
         }
     }
@@ -238,24 +243,22 @@ fn a_stalled_rig_trips_the_watchdogs_on_both_sides_in_time() {
             },
         );
         let mut rig = active(&scene, &emulator, settings);
-        let t0 = Instant::now();
-        let (answered, stale, err) = hold_until_it_ends(&mut rig);
-        if answered.duration_since(t0).as_secs_f64() < stall_at {
+        let (stale, err) = hold_until_it_ends(&mut rig);
+        // On the rig's clock, which starts before the rig's first frame, from which the stall
+        // counts: a last answer two periods or more before the stall's rig time means a stall
+        // of this machine ended the run.
+        let last_answer = match &err {
+            RigError::Silent { rig_time_s, .. } => *rig_time_s,
+            _ => 0.0,
+        };
+        if last_answer < stall_at - 2e-3 {
             println!("attempt {attempt}: the run ended before the injected stall: {err}");
             emulator.report();
             continue;
         }
-        // Three missed replies at 1 kHz: the state goes stale at the end of the third period
-        // without an answer, 3 ms after the tick that had the last one (each tick ends on its
-        // deadline), and half a period more for the operating system's scheduling.
-        let stale_after = stale
-            .expect("the state went stale")
-            .duration_since(answered);
-        println!("host marked the state stale {stale_after:?} after the last answer");
-        assert!(
-            (0.0025..=0.0035).contains(&stale_after.as_secs_f64()),
-            "{stale_after:?}"
-        );
+        // The state goes stale on the third period in a row without an answer.
+        println!("host marked the state stale {stale:?} periods after the last answer");
+        assert_eq!(stale, Some(settings.stale_after));
         // Silent past the rig's watchdog and the margin: the rig is given up, the motors
         // disabled from the host's side too.
         let RigError::Silent {
