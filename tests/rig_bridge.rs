@@ -958,7 +958,9 @@ fn the_serial_transport_works_through_a_pseudo_terminal_pair() {
     rig.shutdown().unwrap();
     stop.store(true, Ordering::SeqCst);
     let report = thread.join().unwrap();
-    assert_eq!(report.commands, 300);
+    // 300 answered periods, and the command held once more for each period the state was
+    // stale.
+    assert_eq!(report.commands, 300 + rig.stats().stale_periods);
     drop(slave);
 }
 
