@@ -38,6 +38,11 @@ pub const CLOCK_TOLERANCE: f64 = 0.02;
 pub const STUCK_SLACK_PERIODS: u32 = 50;
 /// Periods of the page's stuck rule.
 pub const STUCK_PERIODS: u32 = 50;
+/// Silences probed between the watchdog's bracket and its bound when the halvings leave the
+/// bound inside the bracket (each aims halfway from the longest enabled silence to the bound;
+/// six bring a 2 ms gap to 30 µs, below the stamps' jitter; the rest absorb probes that a loaded
+/// host lands off their aim, a silence costing only the watchdog's time).
+pub const DECIDING_PROBES: u32 = 12;
 
 /// What a conformance run asks of the rig.
 #[derive(Debug, Clone, PartialEq)]
@@ -1230,9 +1235,28 @@ impl Checker {
                 self.silent(Duration::from_secs_f64(((mid - overhead) * 1e-3).max(0.0)))?;
             note(g, &s, &mut lo, &mut hi);
         }
+        // The halvings place the trip but need not decide the bound: the probe of the full
+        // time is never measured shorter than `w` plus the exchange's overhead, so a rig that
+        // trips in time may still show no off state at `w` or less. Probe between the last
+        // enabled measure and `w` until one side of the bound is seen.
+        // Each aim corrects the sleep by the median overhead seen so far: on a loaded host the
+        // exchange's share varies by a period or more from one silence to the next.
+        let mut overheads = vec![overhead];
+        let mut deciding = 0;
+        while !lo.is_nan() && !hi.is_nan() && lo < w && hi > w && deciding < DECIDING_PROBES {
+            let aim = 0.5 * (lo + w);
+            overheads.sort_by(f64::total_cmp);
+            let sleep = (aim - overheads[overheads.len() / 2]).max(0.0);
+            let (g, s) = self.silent(Duration::from_secs_f64(sleep * 1e-3))?;
+            overheads.push(g - sleep);
+            note(g, &s, &mut lo, &mut hi);
+            deciding += 1;
+        }
+        let undecided = lo < w && hi > w;
         let ok = !early && not_zero.is_empty() && lo >= 0.5 * w && hi <= w;
         let figure = format!(
-            "watchdog {w:.0} ms: enabled after {g_half:.1} ms of silence; outputs zero (disabled) after {hi:.1} ms; trips between {lo:.1} and {hi:.1} ms (rig time){}",
+            "watchdog {w:.0} ms: enabled after {g_half:.1} ms of silence; outputs zero (disabled) after {hi:.1} ms; trips between {lo:.1} and {hi:.1} ms (rig time){}{}",
+            if undecided { format!("; undecided after {DECIDING_PROBES} probes below {w:.0} ms") } else { String::new() },
             if not_zero.is_empty() { String::new() } else { format!("; not zero: {}", not_zero.join(", ")) }
         );
         // Leave the motors on for the rows after.
