@@ -14,6 +14,7 @@ mod rig;
 mod run;
 mod speed;
 mod stiffness;
+mod study;
 
 use clap::{Parser, Subcommand};
 
@@ -47,6 +48,9 @@ enum Command {
     Run(run::RunArgs),
     /// Run every scene with an [expect] section and compare with the expectations.
     Regress(regress::RegressArgs),
+    /// A study over many plans or grasps (atlas, design, robustness), whole or one shard;
+    /// `study merge DIR…` makes the report of its shards.
+    Study(study::StudyArgs),
     /// Draw a scene's simulation state to PNG (offscreen, wgpu).
     Render(render::RenderArgs),
     /// Read run logs: `log info LOG`, `log export LOG --csv DIR`.
@@ -99,6 +103,7 @@ pub fn run() -> i32 {
             compare::compare_logs(&a).map(|ok| if ok { 0 } else { EXIT_FAILURE })
         }
         // A regression that ran but fell short exits 1.
+        Command::Study(a) => study::run(&a).map(|()| 0),
         Command::Regress(a) => regress::run(&a).map(|pass| if pass { 0 } else { EXIT_FAILURE }),
     };
     match result {

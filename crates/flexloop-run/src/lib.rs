@@ -45,8 +45,20 @@ pub fn simulate_grasp(
     grasp: &scene::GraspSpec,
     rec: &mut dyn Recorder,
 ) -> Result<flexloop_experiment::grasp::GraspRun, RunError> {
+    simulate_grasp_as_built((scene, grasp), (scene, grasp), rec)
+}
+
+/// As [`simulate_grasp`], with the world built from `built` (a scene and grasp as made: other
+/// spring rates, servo gains, friction, object or placement) while the plan and the protocol
+/// are those of `nominal`, as a lab's controller knows the robot: the robustness study's run.
+pub fn simulate_grasp_as_built(
+    nominal: (&scene::Scene, &scene::GraspSpec),
+    built: (&scene::Scene, &scene::GraspSpec),
+    rec: &mut dyn Recorder,
+) -> Result<flexloop_experiment::grasp::GraspRun, RunError> {
+    let (scene, grasp) = nominal;
     let plan = GraspPlan::new(scene, grasp)?;
-    let world = flexloop_sim::build_grasp_world(scene, grasp, &plan.q_start)?;
+    let world = flexloop_sim::build_grasp_world(built.0, built.1, &plan.q_start)?;
     let mut rig =
         flexloop_sim::SimRig::new(world, &flexloop_sim::GRASP_ROBOTS, 1.0 / scene.control_rate)?;
     Ok(run_grasp(scene, grasp, &plan, &mut rig, rec)?)

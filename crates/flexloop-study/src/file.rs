@@ -169,10 +169,13 @@ impl StudyFile {
 
     /// Builds the study of its kind.
     pub fn build(&self) -> Result<Box<dyn Study>, StudyError> {
-        Err(self.invalid(format!(
-            "a {} study cannot be run by this build of flexloop",
-            self.kind.name()
-        )))
+        match self.kind {
+            StudyKind::Robustness => Ok(Box::new(crate::robustness::RobustnessStudy::new(self)?)),
+            StudyKind::Atlas | StudyKind::Design => Err(self.invalid(format!(
+                "a {} study cannot be run by this build of flexloop",
+                self.kind.name()
+            ))),
+        }
     }
 }
 

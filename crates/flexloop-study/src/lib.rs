@@ -12,6 +12,7 @@
 
 mod file;
 mod output;
+pub mod robustness;
 mod shard;
 
 pub use file::{RunDice, StudyFile, StudyKind};
