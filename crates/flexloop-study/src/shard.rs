@@ -519,3 +519,68 @@ pub fn merge(dirs: &[PathBuf]) -> Result<(ShardHeader, Vec<Row>), StudyError> {
     let header0 = ShardHeader { shard: 0, ..header };
     Ok((header0, rows))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn env<'a>(vars: &'a [(&'a str, &'a str)]) -> impl Fn(&str) -> Option<String> + 'a {
+        move |k| {
+            vars.iter()
+                .find(|(n, _)| *n == k)
+                .map(|(_, v)| v.to_string())
+        }
+    }
+
+    #[test]
+    fn shards_cover_every_run_once() {
+        for n in 1..6 {
+            for run in 0..40 {
+                let owners = (0..n)
+                    .filter(|&k| Shard::new(k, n).unwrap().owns(run))
+                    .count();
+                assert_eq!(owners, 1, "run {run} of {n} shards");
+            }
+        }
+        assert!("3/3".parse::<Shard>().is_err());
+        assert!("0/0".parse::<Shard>().is_err());
+        assert!("a/2".parse::<Shard>().is_err());
+        assert_eq!(
+            "1/4".parse::<Shard>().unwrap(),
+            Shard { index: 1, count: 4 }
+        );
+    }
+
+    #[test]
+    fn the_shard_is_read_from_a_slurm_array_or_an_indexed_job() {
+        // An array submitted as --array=5-8: task ids 5..8, the shard is the id less the min.
+        let slurm = [
+            ("SLURM_ARRAY_TASK_ID", "7"),
+            ("SLURM_ARRAY_TASK_MIN", "5"),
+            ("SLURM_ARRAY_TASK_COUNT", "4"),
+        ];
+        assert_eq!(
+            ShardFromEnv::read(env(&slurm), None).unwrap(),
+            ShardFromEnv::Slurm(Shard { index: 2, count: 4 })
+        );
+        assert!(ShardFromEnv::read(env(&slurm), Some(3)).is_err());
+        let k8s = [("JOB_COMPLETION_INDEX", "2")];
+        assert_eq!(
+            ShardFromEnv::read(env(&k8s), Some(3)).unwrap(),
+            ShardFromEnv::Kubernetes(Shard { index: 2, count: 3 })
+        );
+        let e = ShardFromEnv::read(env(&k8s), None).unwrap_err().to_string();
+        assert!(e.contains("--shards"), "{e}");
+        assert!(ShardFromEnv::read(env(&k8s), Some(2)).is_err());
+        assert_eq!(
+            ShardFromEnv::read(env(&[]), None).unwrap(),
+            ShardFromEnv::Whole
+        );
+        assert!(ShardFromEnv::read(env(&[]), Some(3)).is_err());
+        let bad = [
+            ("SLURM_ARRAY_TASK_ID", "x"),
+            ("SLURM_ARRAY_TASK_COUNT", "2"),
+        ];
+        assert!(ShardFromEnv::read(env(&bad), None).is_err());
+    }
+}
