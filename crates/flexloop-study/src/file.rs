@@ -171,7 +171,8 @@ impl StudyFile {
     pub fn build(&self) -> Result<Box<dyn Study>, StudyError> {
         match self.kind {
             StudyKind::Robustness => Ok(Box::new(crate::robustness::RobustnessStudy::new(self)?)),
-            StudyKind::Atlas | StudyKind::Design => Err(self.invalid(format!(
+            StudyKind::Atlas => Ok(Box::new(crate::atlas::AtlasStudy::new(self)?)),
+            StudyKind::Design => Err(self.invalid(format!(
                 "a {} study cannot be run by this build of flexloop",
                 self.kind.name()
             ))),

@@ -10,9 +10,12 @@
 //! the report from the rows — the same bytes as the unsharded run, which is itself one shard
 //! merged.
 
+pub mod atlas;
+pub mod design;
 mod file;
 mod output;
 pub mod robustness;
+mod section;
 mod shard;
 
 pub use file::{RunDice, StudyFile, StudyKind};

@@ -1,0 +1,1 @@
+//! The design search (in progress).
