@@ -172,10 +172,7 @@ impl StudyFile {
         match self.kind {
             StudyKind::Robustness => Ok(Box::new(crate::robustness::RobustnessStudy::new(self)?)),
             StudyKind::Atlas => Ok(Box::new(crate::atlas::AtlasStudy::new(self)?)),
-            StudyKind::Design => Err(self.invalid(format!(
-                "a {} study cannot be run by this build of flexloop",
-                self.kind.name()
-            ))),
+            StudyKind::Design => Ok(Box::new(crate::design::DesignStudy::new(self)?)),
         }
     }
 }

@@ -98,6 +98,17 @@ impl<'a> Section<'a> {
         })
     }
 
+    /// A position `[x, y]`, m.
+    pub(crate) fn point_value(&self, key: &str) -> Result<Point, StudyError> {
+        let v = self
+            .get(key)
+            .ok_or_else(|| self.bad(key, "missing: write [x, y] in m"))?;
+        numbers(v)
+            .filter(|p| p.len() == 2)
+            .map(|p| Point::new(p[0], p[1]))
+            .ok_or_else(|| self.bad(key, format!("{} is not a position [x, y] in m", show(v))))
+    }
+
     /// A unit direction `[x, y]` (normalised here); `default` when absent.
     pub(crate) fn direction(&self, key: &str, default: Point) -> Result<Point, StudyError> {
         let Some(v) = self.get(key) else {
