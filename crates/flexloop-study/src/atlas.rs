@@ -224,7 +224,7 @@ impl AtlasStudy {
             range.push(pair);
         }
         let outline = self.outline(held, &range);
-        let inside = self.inside_range(&range, &outline);
+        let (best, far_alone) = self.best_range(&extremes, &outline);
         json!({
             "kind": "position",
             "index": index,
@@ -232,7 +232,8 @@ impl AtlasStudy {
             "y": held.y,
             "extremes": extremes,
             "outline": outline,
-            "others_inside_range": inside,
+            "range": best,
+            "far_targets_are_extremes": far_alone,
         })
     }
 
@@ -283,28 +284,66 @@ impl AtlasStudy {
         json!({ "centre_ln_s": centre, "vertices": vertices })
     }
 
-    /// Whether every plan of the run gives each point a stiffness within its range (the
-    /// extremes found are extremes among all plans made here), `None` if a plan failed.
-    fn inside_range(&self, range: &[[Vec<Option<f64>>; 2]], outline: &Value) -> Value {
-        let mut all: Vec<Vec<Option<f64>>> = range.iter().flat_map(|r| r.iter().cloned()).collect();
-        if let Some(vs) = outline.get("vertices").and_then(Value::as_array) {
-            for v in vs {
-                let s = v["ln_s"]
-                    .as_array()
-                    .map(|a| a.iter().map(|x| x.as_f64().map(f64::exp)).collect());
-                all.extend(s);
+    /// Each point's least and largest stiffness over every plan made at the position (the far
+    /// targets' and the outline's), with the plan that gave it and its binding rules; and
+    /// whether the far targets alone gave them (to [`RANGE_TOLERANCE`]), null if one failed.
+    fn best_range(&self, extremes: &[Value], outline: &Value) -> (Value, Value) {
+        let mut plans: Vec<(String, &Value)> = extremes
+            .iter()
+            .map(|e| {
+                (
+                    format!(
+                        "far target ({} at {})",
+                        e["extreme"].as_str().unwrap_or("?"),
+                        e["point"]
+                    ),
+                    e,
+                )
+            })
+            .collect();
+        for v in outline
+            .get("vertices")
+            .and_then(Value::as_array)
+            .into_iter()
+            .flatten()
+        {
+            if v.get("stiffness").is_some() {
+                plans.push((
+                    format!("outline {}°", v["angle_deg"].as_f64().unwrap_or(0.0)),
+                    v,
+                ));
             }
         }
-        let mut ok = true;
-        for (k, r) in range.iter().enumerate() {
-            let (Some(lo), Some(hi)) = (r[0][k], r[1][k]) else {
-                return Value::Null;
-            };
-            for s in all.iter().filter_map(|s| s.get(k).copied().flatten()) {
-                ok &= s >= lo * (1.0 - RANGE_TOLERANCE) && s <= hi * (1.0 + RANGE_TOLERANCE);
-            }
-        }
-        json!(ok)
+        let at = |v: &Value, k: usize| v["stiffness"].get(k).and_then(Value::as_f64);
+        let mut far_alone = Some(true);
+        let range: Vec<Value> = (0..self.points.len())
+            .map(|k| {
+                let mut entry = json!({ "point": self.points[k].number() });
+                for (m, word) in ["min", "max"].into_iter().enumerate() {
+                    let sign = if m == 0 { 1.0 } else { -1.0 };
+                    let best = plans
+                        .iter()
+                        .filter_map(|(l, v)| Some((at(v, k)?, l, *v)))
+                        .min_by(|a, b| (sign * a.0).total_cmp(&(sign * b.0)));
+                    let far = extremes.get(2 * k + m).and_then(|e| at(e, k));
+                    match (best, far) {
+                        (Some((s, label, v)), Some(f)) => {
+                            entry[word] = num(s);
+                            entry[format!("{word}_by")] = json!(label);
+                            entry[format!("{word}_binding")] = v["binding"].clone();
+                            let tol = 1.0 + sign * RANGE_TOLERANCE;
+                            far_alone = far_alone.map(|a| a && sign * f <= sign * s * tol);
+                        }
+                        _ => {
+                            entry[word] = Value::Null;
+                            far_alone = None;
+                        }
+                    }
+                }
+                entry
+            })
+            .collect();
+        (json!(range), far_alone.map_or(Value::Null, Value::Bool))
     }
 
     /// The paper check: each named distribution planned as the scene asks.
@@ -394,35 +433,36 @@ impl Study for AtlasStudy {
 
 /// The stiffness a row's extreme gave its own point, N/m.
 fn extreme(row: &Row, point: ControlPointId, max: bool) -> Option<f64> {
-    let want = if max { "max" } else { "min" };
-    row["extremes"]
-        .as_array()?
-        .iter()
-        .find(|e| e["point"].as_u64() == Some(point.number() as u64) && e["extreme"] == want)
-        .and_then(|e| get_f64(e, "value"))
+    range_entry(row, point).and_then(|e| get_f64(e, if max { "max" } else { "min" }))
 }
 
+fn range_entry(row: &Row, point: ControlPointId) -> Option<&Value> {
+    row["range"]
+        .as_array()?
+        .iter()
+        .find(|e| e["point"].as_u64() == Some(point.number() as u64))
+}
+
+/// The rules binding at an extreme, and the plan that found it when not its far target.
 fn binding_of(row: &Row, point: ControlPointId, max: bool) -> String {
-    let want = if max { "max" } else { "min" };
-    let e = row["extremes"].as_array().and_then(|a| {
-        a.iter()
-            .find(|e| e["point"].as_u64() == Some(point.number() as u64) && e["extreme"] == want)
-    });
-    match e {
-        Some(e) if !e["error"].is_null() => "plan failed".into(),
-        Some(e) => {
-            let b: Vec<&str> = e["binding"]
-                .as_array()
-                .map(|a| a.iter().filter_map(Value::as_str).collect())
-                .unwrap_or_default();
-            if b.is_empty() {
-                "none".into()
-            } else {
-                b.join(", ")
-            }
-        }
-        None => "–".into(),
+    let word = if max { "max" } else { "min" };
+    let Some(e) = range_entry(row, point).filter(|e| !e[word].is_null()) else {
+        return "plan failed".into();
+    };
+    let b: Vec<&str> = e[format!("{word}_binding")]
+        .as_array()
+        .map(|a| a.iter().filter_map(Value::as_str).collect())
+        .unwrap_or_default();
+    let by = e[format!("{word}_by")].as_str().unwrap_or("");
+    let mut text = if b.is_empty() {
+        "none".to_string()
+    } else {
+        b.join(", ")
+    };
+    if !by.starts_with("far target") {
+        text.push_str(&format!(" [{by}]"));
     }
+    text
 }
 
 impl AtlasStudy {
@@ -515,10 +555,49 @@ impl AtlasStudy {
         }
         let inside = grid
             .iter()
-            .filter(|r| r["others_inside_range"] == true)
+            .filter(|r| r["far_targets_are_extremes"] == true)
             .count();
-        md.push_str(&format!("At {inside} of {} positions every other plan made there (the other extremes and the outline's) gives each point a stiffness within the range its far targets found (to a share of {RANGE_TOLERANCE:e}).\n\n", grid.len()));
+        md.push_str(&format!("The ranges are the extremes over every plan made at a position. At {inside} of {} positions the far targets alone found them (to a share of {RANGE_TOLERANCE:e}); at the others an outline plan found a more extreme value (marked in the table): the planner is a multi-start local method, so a range is the widest found, not a proven bound.\n\n", grid.len()));
+        md.push_str(&self.mirror_statement(&grid));
         md
+    }
+
+    /// For a symmetric mechanism, main point and probe direction: how far the ranges at
+    /// mirrored positions and mirrored points disagree (they would agree for global extremes).
+    fn mirror_statement(&self, grid: &[&Row]) -> String {
+        let n = self.scene.mechanism.control_points.len() + 1;
+        let mirrored = crate::design::symmetric(&self.scene.mechanism)
+            && self.main_point.number() * 2 == n
+            && self.direction.x.abs() < 1e-12;
+        if !mirrored {
+            return String::new();
+        }
+        let mut worst = [0.0f64; 2];
+        for r in grid {
+            let (x, y) = (
+                get_f64(r, "x").unwrap_or(0.0),
+                get_f64(r, "y").unwrap_or(0.0),
+            );
+            let Some(m) = grid.iter().find(|m| {
+                (get_f64(m, "x").unwrap_or(f64::NAN) + x).abs() < 1e-12
+                    && (get_f64(m, "y").unwrap_or(f64::NAN) - y).abs() < 1e-12
+            }) else {
+                continue;
+            };
+            for &p in &self.points {
+                let Some(q) =
+                    ControlPointId::new(n - p.number()).filter(|q| self.points.contains(q))
+                else {
+                    continue;
+                };
+                for (i, max) in [false, true].into_iter().enumerate() {
+                    if let (Some(a), Some(b)) = (extreme(r, p, max), extreme(m, q, max)) {
+                        worst[i] = worst[i].max((a - b).abs() / a.max(b));
+                    }
+                }
+            }
+        }
+        format!("The mechanism is symmetric, so a point's range at (x, y) equals its mirror point's at (−x, y) for global extremes: the found minima differ by up to {:.2} % between mirrored positions, the maxima by up to {:.1} % (the maxima lie where the spring part nears a stiff, near-singular configuration, which the local solves do not always reach).\n\n", 100.0 * worst[0], 100.0 * worst[1])
     }
 
     fn figures(&self, rows: &[Row]) -> Vec<Figure> {

@@ -103,7 +103,9 @@ fn palindrome(v: &[f64]) -> bool {
     (0..n).all(|i| (v[i] - v[n - 1 - i]).abs() <= 1e-12 * v[i].abs().max(1.0))
 }
 
-fn symmetric(m: &Mechanism) -> bool {
+/// Whether the spring part's lengths, rates and rest angles read the same backwards and the
+/// chains have equal links: the mechanism is its own mirror image.
+pub(crate) fn symmetric(m: &Mechanism) -> bool {
     let s = &m.spring;
     palindrome(&s.link_lengths)
         && palindrome(&s.spring_rates)

@@ -71,8 +71,8 @@ fn far_targets_give_extremes_no_other_plan_and_no_nudge_exceeds() {
     let (file, study) = one();
     let row = study.run(0).expect("grid run");
     assert_eq!(
-        row["others_inside_range"], true,
-        "an outline plan left the range: {row:#}"
+        row["far_targets_are_extremes"], true,
+        "an outline plan found a stiffness beyond the far targets: {row:#}"
     );
     let paper = study.run(1).expect("paper run");
     let (p2, p4) = (
@@ -176,4 +176,37 @@ fn bad_atlas_sections_name_the_key_and_the_fix() {
     assert!(m.contains("`nz`") && m.contains("remove or rename"), "{m}");
     let m = invalid_message("atlas-impossible.toml");
     assert!(m.contains("points") && m.contains("P1..P5"), "{m}");
+}
+
+#[test]
+fn two_shards_merge_to_the_bytes_of_the_whole() {
+    use flexloop_study::{merge, run_shard, write_report, Shard};
+    let (file, study) = one();
+    let root = std::env::temp_dir().join(format!("flexloop-study-atlas-{}", std::process::id()));
+    let (whole, parts) = (root.join("whole"), root.join("parts"));
+    let quiet = |_: usize, _: usize| {};
+    run_shard(&file, &study, Shard::WHOLE, &whole, 1, &quiet).unwrap();
+    for k in 0..2 {
+        run_shard(&file, &study, Shard::new(k, 2).unwrap(), &parts, 1, &quiet).unwrap();
+    }
+    let reports: Vec<Vec<(String, Vec<u8>)>> = [&whole, &parts]
+        .iter()
+        .map(|dir| {
+            let (_, rows) = merge(&[dir.to_path_buf()]).unwrap();
+            let out = dir.join("report");
+            let written = write_report(&out, &file, &study.report(&rows).unwrap()).unwrap();
+            written
+                .files
+                .iter()
+                .map(|f| {
+                    (
+                        f.file_name().unwrap().to_string_lossy().into_owned(),
+                        std::fs::read(f).unwrap(),
+                    )
+                })
+                .collect()
+        })
+        .collect();
+    assert_eq!(reports[0], reports[1]);
+    std::fs::remove_dir_all(&root).ok();
 }
