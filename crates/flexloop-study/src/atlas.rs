@@ -559,6 +559,60 @@ impl AtlasStudy {
             .count();
         md.push_str(&format!("The ranges are the extremes over every plan made at a position. At {inside} of {} positions the far targets alone found them (to a share of {RANGE_TOLERANCE:e}); at the others an outline plan found a more extreme value (marked in the table): the planner is a multi-start local method, so a range is the widest found, not a proven bound.\n\n", grid.len()));
         md.push_str(&self.mirror_statement(&grid));
+        if let Some(r) = self.reference_row(rows) {
+            md.push_str(&self.targets_against_ranges(r));
+        }
+        md
+    }
+
+    /// Each distribution held where row `r` is: its targets at the mapped points against the
+    /// ranges found there.
+    fn targets_against_ranges(&self, r: &Row) -> String {
+        let at = Point::new(
+            get_f64(r, "x").unwrap_or(f64::NAN),
+            get_f64(r, "y").unwrap_or(f64::NAN),
+        );
+        let mut md = String::new();
+        for d in &self.scene.distributions {
+            if d.request.main_point != self.main_point || (d.request.main_target - at).norm() > 1e-9
+            {
+                continue;
+            }
+            for t in &d.request.targets {
+                let StiffnessTarget::Probe {
+                    point,
+                    direction,
+                    stiffness,
+                    ..
+                } = *t
+                else {
+                    continue;
+                };
+                let (Some(lo), Some(hi)) = (extreme(r, point, false), extreme(r, point, true))
+                else {
+                    continue;
+                };
+                if (direction - self.direction).norm() > 1e-12 {
+                    continue;
+                }
+                let place = if stiffness < lo {
+                    format!("below the least {point} reaches there ({} N/m): no weighting of the targets reaches it", cell(Some(lo)))
+                } else if stiffness > hi {
+                    format!("above the largest {point} reaches there ({} N/m): no weighting of the targets reaches it", cell(Some(hi)))
+                } else {
+                    format!(
+                        "within the range {point} reaches there ({} to {} N/m)",
+                        cell(Some(lo)),
+                        cell(Some(hi))
+                    )
+                };
+                md.push_str(&format!(
+                    "Distribution ({}) asks {} N/m at {point}, {place}.\n\n",
+                    d.name,
+                    cell(Some(stiffness))
+                ));
+            }
+        }
         md
     }
 
@@ -597,7 +651,7 @@ impl AtlasStudy {
                 }
             }
         }
-        format!("The mechanism is symmetric, so a point's range at (x, y) equals its mirror point's at (−x, y) for global extremes: the found minima differ by up to {:.2} % between mirrored positions, the maxima by up to {:.1} % (the maxima lie where the spring part nears a stiff, near-singular configuration, which the local solves do not always reach).\n\n", 100.0 * worst[0], 100.0 * worst[1])
+        format!("The mechanism is symmetric, so a point's range at (x, y) equals its mirror point's at (−x, y) for global extremes: the found minima differ by up to {:.2} % between mirrored positions, the maxima by up to {:.1} % (the local solves do not always reach the largest stiffness).\n\n", 100.0 * worst[0], 100.0 * worst[1])
     }
 
     fn figures(&self, rows: &[Row]) -> Vec<Figure> {

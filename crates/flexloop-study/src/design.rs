@@ -535,8 +535,10 @@ impl Study for DesignStudy {
                 .as_array()
                 .map(|a| a.iter().filter_map(Value::as_f64).collect())
                 .unwrap_or_default();
-            let text = designed_scene(&self.scene, &self.name, &self.mechanism(&x))?;
-            files.push((format!("design-{}.toml", self.name), text));
+            let file = self.scene_file_name();
+            let name = file.trim_end_matches(".toml");
+            let text = designed_scene(&self.scene, &self.name, name, &self.mechanism(&x))?;
+            files.push((file, text));
         } else {
             md.push_str("No start could be planned: no design is written.\n\n");
         }
@@ -635,19 +637,81 @@ impl DesignStudy {
             .first()
             .and_then(|r| get_f64(&r["initial"], "objective"));
         let after = get_f64(&best["final"], "objective");
-        let met = best["final"]["all_met"] == true;
         let tied = self.parameters.iter().any(|p| p.indices.len() > 1);
+        let missed: Vec<String> = best["final"]["targets"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter(|t| t["met"] != true)
+            .map(|t| {
+                format!(
+                    "P{} ({} N/m against {})",
+                    t["point"],
+                    cell(get_f64(t, "achieved")),
+                    cell(get_f64(t, "target"))
+                )
+            })
+            .collect();
+        let at_bound = self.parameters_at_bounds(best);
+        let verdict = if missed.is_empty() {
+            "meets every target".to_string()
+        } else {
+            format!("still misses {}", missed.join(" and "))
+        };
         format!(
-            "## Findings\n\nThe planned objective ½ Σ w (ln s − ln s_d)² for distribution ({}) goes from {} with the nominal design to {} with the best design ({} free parameters{}). With it the planner {} every target within the scene's tolerance of {:.0} %. The designed scene is `design-{}.toml` (this folder): `flexloop plan` and `flexloop run` read it.\n\n",
+            "## Findings\n\nDesign gradient by central differences of the planned objective. The planned objective ½ Σ w (ln s − ln s_d)² for distribution ({}) goes from {} with the nominal design to {} with the best design ({} free parameters{}). With it the planner {verdict} (tolerance {:.0} %). {at_bound} The designed scene is `{}` (this folder): `flexloop plan` and `flexloop run` read it.\n\n",
             self.target_name,
             cell(before),
             cell(after),
             self.parameters.len(),
             if tied { ", mirrored parameters tied: the mechanism is symmetric" } else { "" },
-            if met { "meets" } else { "still misses some of" },
             self.request.tolerance * 100.0,
-            self.name
+            self.scene_file_name()
         )
+    }
+
+    /// Which parameters of the best design sit at a bound (coordinate 0 or 1).
+    fn parameters_at_bounds(&self, best: &Row) -> String {
+        let x = best["x"].as_array().cloned().unwrap_or_default();
+        let names: Vec<String> = self
+            .parameters
+            .iter()
+            .zip(&x)
+            .filter_map(|(p, t)| {
+                let t = t.as_f64()?;
+                let side = if t <= 0.0 {
+                    "lower"
+                } else if t >= 1.0 {
+                    "upper"
+                } else {
+                    return None;
+                };
+                let symbol = match p.family {
+                    Family::Length => "s",
+                    Family::Rate => "k",
+                    Family::Rest => "θ0_",
+                };
+                let list: Vec<String> = p
+                    .indices
+                    .iter()
+                    .map(|i| format!("{symbol}{}", i + 1))
+                    .collect();
+                Some(format!("{} ({side})", list.join(" = ")))
+            })
+            .collect();
+        if names.is_empty() {
+            "No parameter sits at a bound.".into()
+        } else {
+            format!(
+                "At a bound (the bounds limit the design): {}.",
+                names.join(", ")
+            )
+        }
+    }
+
+    /// The designed scene's file name: `design-<scene>-<distribution>.toml`.
+    pub fn scene_file_name(&self) -> String {
+        format!("design-{}-{}.toml", self.scene.name, self.target_name)
     }
 }
 
@@ -712,8 +776,13 @@ fn history_figure(rows: &[Row]) -> Figure {
 
 /// The scene of a design: the original scene's text with its shared mechanism file inlined
 /// (so the scene loads from any folder) and the spring part's lengths, rates and rest angles
-/// replaced.
-pub fn designed_scene(scene: &Scene, study: &str, mech: &Mechanism) -> Result<String, StudyError> {
+/// replaced, named `new_name`.
+pub fn designed_scene(
+    scene: &Scene,
+    study: &str,
+    new_name: &str,
+    mech: &Mechanism,
+) -> Result<String, StudyError> {
     let s = &mech.spring;
     let list = |v: &[f64]| {
         format!(
@@ -737,6 +806,7 @@ pub fn designed_scene(scene: &Scene, study: &str, mech: &Mechanism) -> Result<St
             )
         ),
     ];
+    let name = format!("name = {new_name:?}");
     let header = format!("# Scene {} with the spring part found by the design study `{study}` (flexloop study):\n# the original scene's text, its mechanism inlined, the spring part's link lengths (m),\n# spring rates (N·m/rad) and rest angles (degrees) replaced.\n\n", scene.name);
     let body = match &scene.mechanism_file {
         Some(path) => {
@@ -744,7 +814,7 @@ pub fn designed_scene(scene: &Scene, study: &str, mech: &Mechanism) -> Result<St
                 path: path.clone(),
                 source,
             })?;
-            let scene_text = edit_section(&scene.text, "scene", &["mechanism"], &[]);
+            let scene_text = edit_section(&scene.text, "scene", &["mechanism", "name"], &[name]);
             format!(
                 "{scene_text}\n# The mechanism, from {}, with the designed spring part.\n{}",
                 path.file_name()
@@ -763,7 +833,7 @@ pub fn designed_scene(scene: &Scene, study: &str, mech: &Mechanism) -> Result<St
             )
         }
         None => edit_section(
-            &scene.text,
+            &edit_section(&scene.text, "scene", &["name"], &[name]),
             "mechanism.spring_part",
             &[
                 "link_lengths",
