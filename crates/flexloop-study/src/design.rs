@@ -659,7 +659,7 @@ impl DesignStudy {
             format!("still misses {}", missed.join(" and "))
         };
         format!(
-            "## Findings\n\nDesign gradient by central differences of the planned objective. The planned objective ½ Σ w (ln s − ln s_d)² for distribution ({}) goes from {} with the nominal design to {} with the best design ({} free parameters{}). With it the planner {verdict} (tolerance {:.0} %). {at_bound} The designed scene is `{}` (this folder): `flexloop plan` and `flexloop run` read it.\n\n",
+            "## Findings\n\nDesign gradient by central differences of the planned objective. The planned objective ½ Σ w (ln s − ln s_d)² for distribution ({}) goes from {} with the nominal design to {} with the best design ({} free parameters{}). With it the planner {verdict} (tolerance {:.0} %). {at_bound} The designed scene is `{}` (this folder): `flexloop plan` reads it, and `flexloop run` does when the scene has a `[grasp]`.\n\n",
             self.target_name,
             cell(before),
             cell(after),
