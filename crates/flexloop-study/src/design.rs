@@ -528,7 +528,7 @@ impl Study for DesignStudy {
         let mut md = self.starts_table(rows);
         let mut files = Vec::new();
         if let Some(b) = best {
-            md.push_str(&self.parameter_table(rows, b));
+            md.push_str(&self.parameter_table(b));
             md.push_str(&target_table(rows, b));
             md.push_str(&self.findings(rows, b));
             let x: Vec<f64> = b["x"]
@@ -588,9 +588,8 @@ impl DesignStudy {
         md
     }
 
-    fn parameter_table(&self, rows: &[Row], best: &Row) -> String {
+    fn parameter_table(&self, best: &Row) -> String {
         let nominal = self.design_json(&self.nominal());
-        let _ = rows;
         let mut md = format!("## The best design (start {})\n\n| parameter | nominal | designed | bounds |\n|---|---:|---:|---|\n", best["start"]);
         let n = &self.scene.mechanism.spring;
         let (lo, hi) = (self.rate_factor[0], self.rate_factor[1]);
