@@ -1,0 +1,324 @@
+//! A study on a real Slurm cluster: tests/slurm/cluster starts a one-node cluster in a scratch
+//! folder (installing munge and Slurm with apt when missing), scenes/studies/jobs/submit sends
+//! the small robustness study as a job array of 4 shards (study-array.sbatch, one CPU each) and
+//! the merge depending on it (study-merge.sbatch, afterok), and the merged report must equal the
+//! unsharded run's byte for byte. The daemons are stopped by their PIDs whatever happened (a
+//! guard's drop). The cluster needs no accounting: the test polls `squeue` and the files.
+//!
+//! Not root and no sudo, with the packages missing, the test fails naming them (it is never
+//! skipped); tests/run installs them first.
+
+mod common;
+
+use common::{crate_path, path, scratch};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+const STUDY: &str = "tests/data/study-robustness-small.toml";
+const KIND: &str = "robustness";
+/// The array's tasks: the shard count.
+const SHARDS: usize = 4;
+/// How long the array and the merge may take, from their submission.
+const JOBS_TIMEOUT: Duration = Duration::from_secs(90);
+
+/// The variables a shard command reads, cleared for the unsharded run and the submission (the
+/// test may itself run inside a Slurm job or a pod).
+/// The states of a job not yet done (squeue may also list jobs just ended, in theirs).
+const ACTIVE: [&str; 7] = [
+    "PENDING",
+    "CONFIGURING",
+    "RUNNING",
+    "COMPLETING",
+    "SUSPENDED",
+    "REQUEUED",
+    "RESIZING",
+];
+
+const SHARD_VARS: [&str; 5] = [
+    "SLURM_ARRAY_TASK_ID",
+    "SLURM_ARRAY_TASK_MIN",
+    "SLURM_ARRAY_TASK_COUNT",
+    "SLURM_CPUS_PER_TASK",
+    "JOB_COMPLETION_INDEX",
+];
+
+/// The test cluster in `dir`, stopped (its daemons killed by their recorded PIDs) on drop.
+struct Cluster {
+    dir: PathBuf,
+}
+
+impl Cluster {
+    fn script() -> PathBuf {
+        crate_path("tests/slurm/cluster")
+    }
+
+    /// Starts the cluster; the guard exists before the start, so a half-started cluster (one
+    /// daemon up, the next failing) is stopped too.
+    fn start(dir: &Path) -> Cluster {
+        let cluster = Cluster {
+            dir: dir.to_path_buf(),
+        };
+        let out = Command::new(Self::script())
+            .arg("start")
+            .arg(dir)
+            .output()
+            .expect("tests/slurm/cluster runs (bash)");
+        assert!(
+            out.status.success(),
+            "tests/slurm/cluster start {} failed ({}):\n{}{}",
+            dir.display(),
+            out.status,
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        cluster
+    }
+
+    fn conf(&self) -> PathBuf {
+        self.dir.join("etc/slurm.conf")
+    }
+
+    /// A Slurm client command for this cluster (never the machine's own configuration).
+    fn command(&self, program: &str) -> Command {
+        let mut c = Command::new(program);
+        c.env("SLURM_CONF", self.conf());
+        for v in SHARD_VARS {
+            c.env_remove(v);
+        }
+        c
+    }
+
+    /// The tail of the daemons' logs, for a failure's message.
+    fn logs(&self) -> String {
+        tails(&self.dir.join("log"), 30)
+    }
+}
+
+impl Drop for Cluster {
+    fn drop(&mut self) {
+        let t = Instant::now();
+        match Command::new(Self::script())
+            .arg("stop")
+            .arg(&self.dir)
+            .output()
+        {
+            Ok(o) if o.status.success() => {
+                eprintln!("cluster stop: {:.1} s", t.elapsed().as_secs_f64())
+            }
+            Ok(o) => eprintln!(
+                "tests/slurm/cluster stop {} failed: {}",
+                self.dir.display(),
+                String::from_utf8_lossy(&o.stderr)
+            ),
+            Err(e) => eprintln!("tests/slurm/cluster stop: {e}"),
+        }
+    }
+}
+
+/// The last `n` lines of every file in `dir`, each headed by its name.
+fn tails(dir: &Path, n: usize) -> String {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map(|d| d.filter_map(|e| e.ok().map(|e| e.path())).collect())
+        .unwrap_or_default();
+    files.sort();
+    let mut s = String::new();
+    for f in files.iter().filter(|f| f.is_file()) {
+        let text = std::fs::read_to_string(f).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().collect();
+        s += &format!("--- {}\n", f.display());
+        for l in &lines[lines.len().saturating_sub(n)..] {
+            s += l;
+            s += "\n";
+        }
+    }
+    s
+}
+
+fn text(out: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    )
+}
+
+/// The report's files in `dir` (every visible file but the shard files), by name.
+fn report_files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    std::fs::read_dir(dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.is_file())
+        .filter_map(|p| {
+            let name = p.file_name()?.to_str()?.to_string();
+            (!name.starts_with('.') && !name.contains("-shard-"))
+                .then(|| (name, std::fs::read(&p).unwrap()))
+        })
+        .collect()
+}
+
+#[test]
+fn slurm_array_of_shards_and_dependent_merge_equal_the_unsharded_run() {
+    let whole_test = Instant::now();
+    let root = scratch("study_slurm");
+
+    // The unsharded run, for reference.
+    let whole = root.join("whole");
+    let t = Instant::now();
+    let mut c = Command::new(env!("CARGO_BIN_EXE_flexloop"));
+    c.args(["study", STUDY, "--out", path(&whole)])
+        .current_dir(env!("CARGO_MANIFEST_DIR"));
+    for v in SHARD_VARS {
+        c.env_remove(v);
+    }
+    let out = c.output().expect("the flexloop binary runs");
+    assert!(out.status.success(), "the unsharded study:\n{}", text(&out));
+    let unsharded_s = t.elapsed().as_secs_f64();
+
+    let t = Instant::now();
+    let cluster = Cluster::start(&root.join("cluster"));
+    let start_s = t.elapsed().as_secs_f64();
+
+    // The array (one CPU per task, overriding the script's 4) and the merge after it.
+    let results = root.join("results");
+    let t = Instant::now();
+    let out = cluster
+        .command(path(&crate_path("scenes/studies/jobs/submit")))
+        .args(["--cpus-per-task=1", STUDY, path(&results)])
+        .arg(SHARDS.to_string())
+        .env("FLEXLOOP", env!("CARGO_BIN_EXE_flexloop"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("scenes/studies/jobs/submit runs");
+    assert!(
+        out.status.success(),
+        "submit:\n{}\n{}",
+        text(&out),
+        cluster.logs()
+    );
+    let ids: Vec<String> = String::from_utf8_lossy(&out.stdout)
+        .split_whitespace()
+        .map(String::from)
+        .collect();
+    assert_eq!(ids.len(), 2, "submit prints ARRAY MERGE:\n{}", text(&out));
+    let (array, merge) = (&ids[0], &ids[1]);
+
+    // Wait until neither job is queued or running (squeue lists no finished job), then for the
+    // report.
+    let logs = results.join("logs");
+    let failure = |what: String| -> String {
+        format!(
+            "{what}\n=== job logs\n{}=== daemons\n{}",
+            tails(&logs, 40),
+            cluster.logs()
+        )
+    };
+    let deadline = t + JOBS_TIMEOUT;
+    let mut array_done_s = None;
+    loop {
+        let q = cluster
+            .command("squeue")
+            .args(["-h", "-o", "%i %T %r", "-j", &format!("{array},{merge}")])
+            .output()
+            .expect("squeue runs");
+        let listed = String::from_utf8_lossy(&q.stdout).into_owned();
+        let state = |l: &str| l.split_whitespace().nth(1).unwrap_or("").to_string();
+        let active: Vec<&str> = listed
+            .lines()
+            .filter(|l| ACTIVE.contains(&state(l).as_str()))
+            .collect();
+        let ended_badly: Vec<&str> = listed
+            .lines()
+            .filter(|l| !ACTIVE.contains(&state(l).as_str()) && state(l) != "COMPLETED")
+            .collect();
+        assert!(
+            ended_badly.is_empty() && !listed.contains("DependencyNeverSatisfied"),
+            "{}",
+            failure(format!(
+                "a job failed (or a shard did, cancelling the merge):\n{listed}"
+            ))
+        );
+        if array_done_s.is_none()
+            && !active
+                .iter()
+                .any(|l| l.starts_with(&format!("{array}_")) || l.starts_with(&format!("{array} ")))
+        {
+            array_done_s = Some(t.elapsed().as_secs_f64());
+        }
+        // squeue refuses ids it no longer knows (all finished and purged): as good as done; a
+        // controller gone says so below, the report missing.
+        if active.is_empty() {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "{}",
+            failure(format!(
+                "the array and the merge were not done {} s after their submission:\n{listed}",
+                JOBS_TIMEOUT.as_secs()
+            ))
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let jobs_s = t.elapsed().as_secs_f64();
+    let report = results.join(format!("{KIND}.md"));
+    assert!(
+        report.is_file(),
+        "{}",
+        failure(format!(
+            "the jobs ended but the merge wrote no {}",
+            report.display()
+        ))
+    );
+
+    // Every task ran its own shard, on the one CPU asked for.
+    for k in 0..SHARDS {
+        let shard = results.join(format!("{KIND}-shard-{k}-of-{SHARDS}.jsonl"));
+        assert!(
+            shard.is_file(),
+            "{}",
+            failure(format!("no {}", shard.display()))
+        );
+        let log = std::fs::read_to_string(logs.join(format!("shard-{k}.out"))).unwrap_or_default();
+        assert!(
+            log.contains(&format!("shard {k} of {SHARDS}")) && log.contains(", 1 CPUs:"),
+            "{}",
+            failure(format!(
+                "task {k}'s log does not say shard {k} of {SHARDS} on 1 CPU:\n{log}"
+            ))
+        );
+    }
+    let merge_log = std::fs::read_to_string(logs.join("merge.out")).unwrap_or_default();
+    assert!(
+        merge_log.contains("merging the shards"),
+        "{}",
+        failure("the merge job's log".into())
+    );
+
+    // The merged report is the unsharded run's, byte for byte.
+    let (got, want) = (report_files(&results), report_files(&whole));
+    assert_eq!(
+        got.keys().collect::<Vec<_>>(),
+        want.keys().collect::<Vec<_>>(),
+        "the merged report's files are the unsharded run's"
+    );
+    for (name, bytes) in &want {
+        assert!(
+            got[name] == *bytes,
+            "{name}: the merge's bytes differ from the unsharded run's ({} vs {})",
+            results.join(name).display(),
+            whole.join(name).display()
+        );
+    }
+    for ext in ["md", "json", "html"] {
+        assert!(want.contains_key(&format!("{KIND}.{ext}")));
+    }
+
+    drop(cluster);
+    eprintln!(
+        "unsharded run {unsharded_s:.1} s; cluster start {start_s:.1} s; array of {SHARDS} done {:.1} s after submission, merge done {jobs_s:.1} s after; whole test {:.1} s",
+        array_done_s.unwrap_or(jobs_s),
+        whole_test.elapsed().as_secs_f64()
+    );
+}
