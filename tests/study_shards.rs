@@ -150,6 +150,8 @@ struct Fixture {
     cut_kept: usize,
     /// The cut shard's file after its rerun.
     rerun_shard: String,
+    /// What the rerun printed.
+    rerun_said: String,
 }
 
 fn fixture() -> &'static Fixture {
@@ -212,10 +214,11 @@ fn fixture() -> &'static Fixture {
         }
         let (cut_partial, cut_kept) = cut.expect("the cut index ran");
         // Kubernetes runs the cut index again (a new pod for the same index).
-        succeeded(
+        let rerun = succeeded(
             &format!("index {CUT} run again"),
             output(&mut pod(CUT, &results)),
         );
+        let rerun_said = String::from_utf8_lossy(&rerun.stdout).into_owned();
         eprintln!(
             "{N} shards out of order, one cut and run again: {:.1} s",
             t.elapsed().as_secs_f64()
@@ -228,6 +231,7 @@ fn fixture() -> &'static Fixture {
             cut_partial,
             cut_kept,
             rerun_shard,
+            rerun_said,
         }
     })
 }
@@ -259,6 +263,13 @@ fn indexed_job_shards_out_of_order_with_a_cut_merge_to_the_unsharded_report() {
         f.rerun_shard
     );
     assert!(done.iter().all(|l| l.ends_with('\n')));
+    assert!(
+        f.rerun_said
+            .contains(&format!("{} kept from an earlier attempt", f.cut_kept)),
+        "the rerun says it kept the cut's {} runs:\n{}",
+        f.cut_kept,
+        f.rerun_said
+    );
     assert!(
         !f.results.join(partial_name(CUT)).exists(),
         "the partial file is renamed into place"
