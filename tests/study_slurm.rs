@@ -3,7 +3,9 @@
 //! the small robustness study as a job array of 4 shards (study-array.sbatch, one CPU each) and
 //! the merge depending on it (study-merge.sbatch, afterok), and the merged report must equal the
 //! unsharded run's byte for byte. The daemons are stopped by their PIDs whatever happened (a
-//! guard's drop). The cluster needs no accounting: the test polls `squeue` and the files.
+//! guard's drop). The cluster needs no accounting: the test polls `squeue` and the files. One
+//! shard is then run again as a job of its own (`study-array.sbatch STUDY OUT K/N`), the same
+//! bytes.
 //!
 //! Not root and no sudo, with the packages missing, the test fails naming them (it is never
 //! skipped); tests/run installs them first.
@@ -88,6 +90,30 @@ impl Cluster {
             c.env_remove(v);
         }
         c
+    }
+
+    /// The jobs `ids` as squeue lists them: all its lines, those of jobs not yet done, and
+    /// those of jobs ended otherwise than completed. squeue lists no job that has ended a while
+    /// (and refuses ids it no longer knows): none active then.
+    fn jobs(&self, ids: &[&str]) -> (String, Vec<String>, Vec<String>) {
+        let q = self
+            .command("squeue")
+            .args(["-h", "-o", "%i %T %r", "-j", &ids.join(",")])
+            .output()
+            .expect("squeue runs");
+        let listed = String::from_utf8_lossy(&q.stdout).into_owned();
+        let state = |l: &str| l.split_whitespace().nth(1).unwrap_or("").to_string();
+        let active = listed
+            .lines()
+            .filter(|l| ACTIVE.contains(&state(l).as_str()))
+            .map(String::from)
+            .collect();
+        let ended_badly = listed
+            .lines()
+            .filter(|l| !ACTIVE.contains(&state(l).as_str()) && state(l) != "COMPLETED")
+            .map(String::from)
+            .collect();
+        (listed, active, ended_badly)
     }
 
     /// The tail of the daemons' logs, for a failure's message.
@@ -202,7 +228,7 @@ fn slurm_array_of_shards_and_dependent_merge_equal_the_unsharded_run() {
         .map(String::from)
         .collect();
     assert_eq!(ids.len(), 2, "submit prints ARRAY MERGE:\n{}", text(&out));
-    let (array, merge) = (&ids[0], &ids[1]);
+    let (array, merge) = (ids[0].as_str(), ids[1].as_str());
 
     // Wait until neither job is queued or running (squeue lists no finished job), then for the
     // report.
@@ -217,21 +243,7 @@ fn slurm_array_of_shards_and_dependent_merge_equal_the_unsharded_run() {
     let deadline = t + JOBS_TIMEOUT;
     let mut array_done_s = None;
     loop {
-        let q = cluster
-            .command("squeue")
-            .args(["-h", "-o", "%i %T %r", "-j", &format!("{array},{merge}")])
-            .output()
-            .expect("squeue runs");
-        let listed = String::from_utf8_lossy(&q.stdout).into_owned();
-        let state = |l: &str| l.split_whitespace().nth(1).unwrap_or("").to_string();
-        let active: Vec<&str> = listed
-            .lines()
-            .filter(|l| ACTIVE.contains(&state(l).as_str()))
-            .collect();
-        let ended_badly: Vec<&str> = listed
-            .lines()
-            .filter(|l| !ACTIVE.contains(&state(l).as_str()) && state(l) != "COMPLETED")
-            .collect();
+        let (listed, active, ended_badly) = cluster.jobs(&[array, merge]);
         assert!(
             ended_badly.is_empty() && !listed.contains("DependencyNeverSatisfied"),
             "{}",
@@ -282,10 +294,13 @@ fn slurm_array_of_shards_and_dependent_merge_equal_the_unsharded_run() {
         );
         let log = std::fs::read_to_string(logs.join(format!("shard-{k}.out"))).unwrap_or_default();
         assert!(
-            log.contains(&format!("shard {k} of {SHARDS}")) && log.contains(", 1 CPUs:"),
+            log.contains(&format!("shard {k} of {SHARDS}"))
+                && log.contains(", 1 CPUs:")
+                && log.contains(&format!("shard {k}/{SHARDS} ("))
+                && log.contains(" on 1 threads"),
             "{}",
             failure(format!(
-                "task {k}'s log does not say shard {k} of {SHARDS} on 1 CPU:\n{log}"
+                "task {k}'s log does not say shard {k} of {SHARDS} on 1 CPU (and the binary 1 thread):\n{log}"
             ))
         );
     }
@@ -315,9 +330,64 @@ fn slurm_array_of_shards_and_dependent_merge_equal_the_unsharded_run() {
         assert!(want.contains_key(&format!("{KIND}.{ext}")));
     }
 
+    // One shard run again as a job of its own (as after Slurm forgot a failed array), naming
+    // its shard: the same bytes as the array's task wrote.
+    let again = format!("{KIND}-shard-1-of-{SHARDS}.jsonl");
+    let first = std::fs::read(results.join(&again)).unwrap();
+    std::fs::remove_file(results.join(&again)).unwrap();
+    let t = Instant::now();
+    let out = cluster
+        .command("sbatch")
+        .args(["--parsable", "--cpus-per-task=1"])
+        .arg(format!(
+            "--output={}",
+            path(&logs.join("shard-1-again.out"))
+        ))
+        .arg(crate_path("scenes/studies/jobs/study-array.sbatch"))
+        .args([path(&crate_path(STUDY)), path(&results)])
+        .arg(format!("1/{SHARDS}"))
+        .env("FLEXLOOP", env!("CARGO_BIN_EXE_flexloop"))
+        .output()
+        .expect("sbatch runs");
+    assert!(
+        out.status.success(),
+        "sbatch of shard 1 again:\n{}",
+        text(&out)
+    );
+    let id = String::from_utf8_lossy(&out.stdout).trim().to_string();
+    let id = id.split(';').next().unwrap_or("").to_string();
+    loop {
+        let (listed, active, ended_badly) = cluster.jobs(&[&id]);
+        assert!(
+            ended_badly.is_empty(),
+            "{}",
+            failure(format!("shard 1's job failed:\n{listed}"))
+        );
+        if active.is_empty() {
+            break;
+        }
+        assert!(
+            t.elapsed() < JOBS_TIMEOUT,
+            "{}",
+            failure(format!(
+                "shard 1's job not done in {} s:\n{listed}",
+                JOBS_TIMEOUT.as_secs()
+            ))
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let rerun_s = t.elapsed().as_secs_f64();
+    assert!(
+        std::fs::read(results.join(&again)).ok() == Some(first),
+        "{}",
+        failure(format!(
+            "shard 1 run again as a job of its own is not the array's {again}"
+        ))
+    );
+
     drop(cluster);
     eprintln!(
-        "unsharded run {unsharded_s:.1} s; cluster start {start_s:.1} s; array of {SHARDS} done {:.1} s after submission, merge done {jobs_s:.1} s after; whole test {:.1} s",
+        "unsharded run {unsharded_s:.1} s; cluster start {start_s:.1} s; array of {SHARDS} done {:.1} s after submission, merge done {jobs_s:.1} s after; one shard again as a job {rerun_s:.1} s; whole test {:.1} s",
         array_done_s.unwrap_or(jobs_s),
         whole_test.elapsed().as_secs_f64()
     );
