@@ -143,6 +143,30 @@ impl Drop for Cluster {
     }
 }
 
+/// Stops the clusters of earlier runs of this test whose process is gone without its guard's
+/// drop (killed): `flexloop-study_slurm-PID/cluster` in the temporary folder, PID not running.
+/// The script stops only daemons whose command line names that folder.
+fn stop_abandoned_clusters() {
+    let Ok(entries) = std::fs::read_dir(std::env::temp_dir()) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(pid) = name.strip_prefix("flexloop-study_slurm-") else {
+            continue;
+        };
+        let cluster = e.path().join("cluster");
+        let gone = !Path::new("/proc").join(pid).exists();
+        let recorded = std::fs::read_dir(cluster.join("run")).is_ok_and(|d| {
+            d.flatten()
+                .any(|f| f.file_name().to_string_lossy().ends_with(".pid"))
+        });
+        if gone && recorded {
+            drop(Cluster { dir: cluster });
+        }
+    }
+}
+
 /// The last `n` lines of every file in `dir`, each headed by its name.
 fn tails(dir: &Path, n: usize) -> String {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
@@ -202,6 +226,7 @@ fn slurm_array_of_shards_and_dependent_merge_equal_the_unsharded_run() {
     assert!(out.status.success(), "the unsharded study:\n{}", text(&out));
     let unsharded_s = t.elapsed().as_secs_f64();
 
+    stop_abandoned_clusters();
     let t = Instant::now();
     let cluster = Cluster::start(&root.join("cluster"));
     let start_s = t.elapsed().as_secs_f64();
