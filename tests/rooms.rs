@@ -14,7 +14,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::process::Command;
 
 /// The architecture, bottom to top: each crate may use only crates before it.
-const ORDER: [&str; 13] = [
+const ORDER: [&str; 14] = [
     "flexloop-model",
     "flexloop-control",
     "flexloop-rig-protocol",
@@ -27,11 +27,14 @@ const ORDER: [&str; 13] = [
     "flexloop-viz",
     "flexloop-run",
     "flexloop-regress",
+    "flexloop-study",
     "flexloop",
 ];
 
 /// Edges the order would allow but the architecture forbids: (crate, must not use).
-const FORBIDDEN: [(&str, &str); 4] = [
+const FORBIDDEN: [(&str, &str); 5] = [
+    // The studies and the regression suite are siblings over the runs.
+    ("flexloop-study", "flexloop-regress"),
     ("flexloop-experiment", "flexloop-sim"),
     ("flexloop-log", "flexloop-sim"),
     ("flexloop-scene", "flexloop-rig"),

@@ -25,8 +25,13 @@ pub fn write_report(
         || file.path.display().to_string(),
         |n| n.to_string_lossy().into_owned(),
     );
+    let article = if kind.starts_with(['a', 'e', 'i', 'o', 'u']) {
+        "an"
+    } else {
+        "a"
+    };
     let intro = format!(
-        "Study `{}` ({study_name}, a {kind} study of scene `{}`), {} runs; written by `flexloop study {study_name}` and, the same bytes, by `flexloop study merge` of its shards.\n\n",
+        "Study `{}` ({study_name}, {article} {kind} study of scene `{}`), {} runs; written by `flexloop study {study_name}` and, the same bytes, by `flexloop study merge` of its shards.\n\n",
         file.name, file.scene.name, run_count(report)
     );
     let md = format!("# {}\n\n{intro}{}", report.title, report.markdown);
