@@ -16,10 +16,9 @@ use flexloop_model::mechanism::{
 };
 use nalgebra::{Matrix2, Vector2};
 use serde::de::DeserializeOwned;
-use spec::{
-    ActuatorSpec, ChainSpec, MechanismFile, MechanismSpec, SceneFile, SpringPartSpec,
-    DEFAULT_MATERIALS,
-};
+/// The materials file a grasp scene reads when it names none, relative to its folder.
+pub use spec::DEFAULT_MATERIALS;
+use spec::{ActuatorSpec, ChainSpec, MechanismFile, MechanismSpec, SceneFile, SpringPartSpec};
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 use thiserror::Error;

@@ -21,6 +21,7 @@ use flexloop_control::{Plan, PlanError, PlanRequest, Planner, StiffnessTarget};
 use flexloop_model::mechanism::{Mechanism, Point};
 use flexloop_scene::Scene;
 use serde_json::{json, Value};
+use std::path::Path;
 
 /// The keys of `[design]`.
 const KEYS: [&str; 12] = [
@@ -537,8 +538,10 @@ impl Study for DesignStudy {
                 .unwrap_or_default();
             let file = self.scene_file_name();
             let name = file.trim_end_matches(".toml");
-            let text = designed_scene(&self.scene, &self.name, name, &self.mechanism(&x))?;
+            let (text, materials) =
+                designed_scene(&self.scene, &self.name, name, &self.mechanism(&x))?;
             files.push((file, text));
+            files.extend(materials);
         } else {
             md.push_str("No start could be planned: no design is written.\n\n");
         }
@@ -775,8 +778,40 @@ fn history_figure(rows: &[Row]) -> Figure {
 
 /// The scene of a design: the original scene's text with its shared mechanism file inlined
 /// (so the scene loads from any folder) and the spring part's lengths, rates and rest angles
-/// replaced, named `new_name`.
+/// replaced, named `new_name`; for a grasp scene also its materials file, `(file name, text)`,
+/// to be written beside it (the scene names it so).
 pub fn designed_scene(
+    scene: &Scene,
+    study: &str,
+    new_name: &str,
+    mech: &Mechanism,
+) -> Result<(String, Option<(String, String)>), StudyError> {
+    let text = designed_scene_text(scene, study, new_name, mech)?;
+    if scene.grasp.is_none() {
+        return Ok((text, None));
+    }
+    let table: toml::Table = scene.text.parse().unwrap_or_default();
+    let named = table
+        .get("grasp")
+        .and_then(|g| g.get("materials"))
+        .and_then(toml::Value::as_str)
+        .unwrap_or(flexloop_scene::DEFAULT_MATERIALS);
+    let path = scene.path.parent().unwrap_or(Path::new(".")).join(named);
+    let materials = std::fs::read_to_string(&path).map_err(|source| StudyError::Read {
+        path: path.clone(),
+        source,
+    })?;
+    let file = format!("{new_name}-materials.toml");
+    let text = edit_section(
+        &text,
+        "grasp",
+        &["materials"],
+        &[format!("materials = {file:?}")],
+    );
+    Ok((text, Some((file, materials))))
+}
+
+fn designed_scene_text(
     scene: &Scene,
     study: &str,
     new_name: &str,

@@ -134,3 +134,34 @@ fn bad_design_sections_name_the_key_and_the_fix() {
         "{m}"
     );
 }
+
+/// A designed grasp scene runs as a grasp (`flexloop run`'s path) from the folder its report is
+/// written to: the mechanism inlined, the materials file written beside it.
+#[test]
+fn a_designed_grasp_scene_runs_from_its_own_folder() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/design-grasp.toml");
+    let (_, study) = flexloop_study::load(&path).unwrap();
+    let row = study.run(0).unwrap();
+    assert!(row["error"].is_null(), "{row:#}");
+    let report = study.report(std::slice::from_ref(&row)).unwrap();
+    assert_eq!(report.files.len(), 2, "the scene and its materials");
+    let dir = std::env::temp_dir().join(format!(
+        "flexloop-study-design-grasp-{}",
+        std::process::id()
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    for (name, text) in &report.files {
+        std::fs::write(dir.join(name), text).unwrap();
+    }
+    let scene = flexloop_scene::load(dir.join(&report.files[0].0)).expect("designed scene loads");
+    let grasp = scene.grasp.clone().expect("a grasp scene");
+    let run = flexloop_run::simulate_grasp(&scene, &grasp, &mut flexloop_experiment::NoRecorder)
+        .expect("the designed grasp runs");
+    let m = run.metrics.expect("the simulation observes the grasp");
+    assert!(
+        m.grasp_margin_n.is_finite() && m.squeeze_force_n > 0.0,
+        "{m:?}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
