@@ -728,7 +728,7 @@ impl AtlasStudy {
         Some(Figure {
             file: "atlas-outline.svg".into(),
             caption: format!("Outline of the probe stiffness {a} and {b} reach together (log10 N/m) with {} held at ({x:.4}, {y:.4}) m, and the scene's distributions' targets (crosses)", self.main_point),
-            svg: flexloop_viz::plot::line_plot_svg(&format!("{a} and {b} together, main point at ({x:.3}, {y:.3})"), &format!("log10 s at {a}, N/m"), &format!("log10 s at {b}, N/m"), &series),
+            svg: flexloop_viz::plot::line_plot_svg_fitted(&format!("{a} and {b} together, main point at ({x:.3}, {y:.3})"), &format!("log10 s at {a}, N/m"), &format!("log10 s at {b}, N/m"), &series),
         })
     }
 }

@@ -14,12 +14,35 @@ pub fn esc(s: &str) -> String {
 /// One series of a line plot: name, SVG colour, `(x, y)` points.
 pub type Series<'a> = (&'a str, &'a str, Vec<(f64, f64)>);
 
-/// A line plot of `(x, y)` series as SVG, with labelled axes and four ticks each.
+/// A line plot of `(x, y)` series as SVG, with labelled axes and four ticks each; the y axis
+/// starts at 0 (or below, for negative values).
 pub fn line_plot_svg(title: &str, x_label: &str, y_label: &str, series: &[Series<'_>]) -> String {
+    plot_svg(title, x_label, y_label, series, 0.0)
+}
+
+/// As [`line_plot_svg`], the y axis fitted to the values (for quantities far from 0, such as
+/// logarithms of stiffness).
+pub fn line_plot_svg_fitted(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series<'_>],
+) -> String {
+    plot_svg(title, x_label, y_label, series, f64::INFINITY)
+}
+
+/// The plot, its y axis reaching down to `y_floor` at least.
+fn plot_svg(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series<'_>],
+    y_floor: f64,
+) -> String {
     let (w, h, ml, mr, mt, mb) = (460.0, 260.0, 60.0, 20.0, 30.0, 45.0);
     let pts = series.iter().flat_map(|s| s.2.iter().copied());
     let (mut x0, mut x1, mut y0, mut y1) =
-        (f64::INFINITY, f64::NEG_INFINITY, 0.0f64, f64::NEG_INFINITY);
+        (f64::INFINITY, f64::NEG_INFINITY, y_floor, f64::NEG_INFINITY);
     for (x, y) in pts {
         x0 = x0.min(x);
         x1 = x1.max(x);
@@ -29,6 +52,9 @@ pub fn line_plot_svg(title: &str, x_label: &str, y_label: &str, series: &[Series
     if x1.is_nan() || x1 <= x0 {
         x0 = if x0.is_finite() { x0 } else { 0.0 };
         x1 = x0 + 1.0;
+    }
+    if !y0.is_finite() {
+        y0 = 0.0;
     }
     if y1.is_nan() || y1 <= y0 {
         y1 = y0 + 1.0;
