@@ -196,3 +196,29 @@ fn every_command_that_needs_a_scene_takes_it_as_an_argument() {
     let (_, out, _) = flexloop(&["compare", "--help"]);
     assert!(out.contains("--scene"), "{out}");
 }
+
+/// A reader that closes the pipe before the command prints (`flexloop … | head`, `| true`)
+/// ends it quietly by SIGPIPE, as it ends `ls`; Rust's default would panic in `println!`.
+#[cfg(unix)]
+#[test]
+fn a_closed_pipe_ends_the_command_without_a_panic() {
+    use std::os::unix::process::ExitStatusExt;
+    use std::process::{Command, Stdio};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_flexloop"))
+        .arg("run")
+        .arg(common::crate_path("scenes/grasp-octagon-ii.toml"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The grasp takes a second to simulate: the pipe is closed long before the first line.
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(
+        out.status.success() || out.status.signal() == Some(libc::SIGPIPE),
+        "{:?}: {stderr}",
+        out.status
+    );
+}
