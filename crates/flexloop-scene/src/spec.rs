@@ -219,6 +219,8 @@ pub struct SimulationSpec {
     pub contact_frequency_hz: Positive,
     /// Damping ratio of the soft contacts (1).
     pub contact_damping_ratio: NonNegative,
+    /// rapier's contact-recycling window, m (absent: rapier's, 5 mm; 0: every step).
+    pub contact_recycle_distance: Option<NonNegative>,
     /// Proportional gain of the simulated servos' position loop, 1/s (40).
     pub servo_position_gain: Positive,
     /// Integral gain of the simulated servos' position loop, 1/s² (400).
@@ -236,6 +238,7 @@ impl Default for SimulationSpec {
             link_friction: NonNegative(0.5),
             contact_frequency_hz: Positive(400.0),
             contact_damping_ratio: NonNegative(1.0),
+            contact_recycle_distance: None,
             servo_position_gain: Positive(40.0),
             servo_integral_gain: NonNegative(400.0),
             servo_velocity_gain: Positive(5.0),

@@ -23,7 +23,7 @@ mod sponge;
 
 pub use contacts::{contact_forces, ContactForce};
 pub use grasp::{build_grasp_world, grasp_placements, GRASP_ROBOTS};
-pub use object::{insert_object, ObjectShape};
+pub use object::{collider as object_collider, insert_object, ObjectShape};
 pub use probe::GaugeSpec;
 pub use rig::SimRig;
 pub use robot::{
@@ -151,6 +151,10 @@ impl Simulation {
         world.gravity = Vector::ZERO;
         world.integration_parameters.dt = settings.timestep;
         world.integration_parameters.length_unit = settings.length_unit;
+        world
+            .integration_parameters
+            .normalized_contact_recycle_distance =
+            settings.contact_recycle_distance / settings.length_unit;
         world.integration_parameters.num_solver_iterations = settings.solver_iterations;
         world.integration_parameters.num_internal_pgs_iterations = settings.pgs_iterations;
         world
