@@ -336,37 +336,48 @@ fn a_rig_whose_watchdog_tripped_ends_the_run_saying_so() {
     // Deaf for 14 ms: the rig's 10 ms watchdog trips (2 periods early), and its answers resume
     // before the host gives it up (10 ms and 10 periods after its last answer).
     let (from, length) = (0.1, 0.014);
-    let emulator = real_time(
-        &scene,
-        FaultPlan {
-            deaf: Some((from, length)),
-            ..FaultPlan::default()
-        },
-    );
-    let settings = BridgeSettings {
-        missed_reply_budget: u64::MAX,
-        ..BridgeSettings::for_drive(&scene.drive)
-    };
-    let mut rig = active(&scene, &emulator, settings);
-    let first = rig.read().unwrap().rig_time;
-    let err = hold(&mut rig, 5_000).unwrap_err();
-    let report = emulator.report();
-    println!("{err}");
-    let RigError::StoppedByRig {
-        stop: RigStop::Disabled,
-        rig_time_s,
-    } = err
-    else {
-        panic!("{err}")
-    };
-    assert_eq!(report.watchdog_trips, 1);
-    assert_eq!(rig.lifecycle(), flexloop_rig::Lifecycle::Inactive);
-    // The STATE that said so came after the deaf window, before the host would give up (10 ms
-    // and 10 periods after its last answer). The window counts from the rig's first frame,
-    // which comes before the first state by the handshake (four round trips of 100 µs and
-    // the host's scheduling: within 2 ms).
-    let t = rig_time_s - first;
-    assert!(t >= from + length - 2e-3 && t <= from + 0.02 + 1e-3, "{t}");
+    // A stall of this machine's host thread over the rig's 10 ms watchdog (see
+    // `a_stalled_rig_trips_the_watchdogs_on_both_sides_in_time`) trips it before the deaf
+    // window: measured by the trip's rig time, such a run says nothing about the window and
+    // is run again, at most three times.
+    for attempt in 1..=3 {
+        let emulator = real_time(
+            &scene,
+            FaultPlan {
+                deaf: Some((from, length)),
+                ..FaultPlan::default()
+            },
+        );
+        let settings = BridgeSettings {
+            missed_reply_budget: u64::MAX,
+            ..BridgeSettings::for_drive(&scene.drive)
+        };
+        let mut rig = active(&scene, &emulator, settings);
+        let first = rig.read().unwrap().rig_time;
+        let err = hold(&mut rig, 5_000).unwrap_err();
+        let report = emulator.report();
+        println!("{err}");
+        let RigError::StoppedByRig {
+            stop: RigStop::Disabled,
+            rig_time_s,
+        } = err
+        else {
+            panic!("{err}")
+        };
+        // The STATE that said so came after the deaf window, before the host would give up
+        // (10 ms and 10 periods after its last answer). The window counts from the rig's first
+        // frame, which comes before the first state by the handshake (four round trips of
+        // 100 µs and the host's scheduling: within 2 ms).
+        let t = rig_time_s - first;
+        if t < from - 2e-3 && attempt < 3 {
+            println!("attempt {attempt}: the watchdog tripped at {t:.3} s, before the deaf window at {from} s: a stall of this machine; again");
+            continue;
+        }
+        assert_eq!(report.watchdog_trips, 1);
+        assert_eq!(rig.lifecycle(), flexloop_rig::Lifecycle::Inactive);
+        assert!(t >= from + length - 2e-3 && t <= from + 0.02 + 1e-3, "{t}");
+        return;
+    }
 }
 
 #[test]
