@@ -2,18 +2,14 @@
 //! held position, nudging the largest stiffness's plan along the main-point manifold within the
 //! rules does not raise it, rows are finite and the same on every run, bad sections are refused.
 
+mod common;
+
+use common::{data, invalid_message};
 use flexloop_control::constraints::slacks;
 use flexloop_model::statics::{self, null_space_basis, sensitivity_for, SolveOptions, Start};
 use flexloop_study::atlas::AtlasStudy;
-use flexloop_study::{Study, StudyError, StudyFile};
+use flexloop_study::{Study, StudyFile};
 use nalgebra::DVector;
-use std::path::PathBuf;
-
-fn data(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data")
-        .join(name)
-}
 
 /// Relative slack allowed when comparing another plan's stiffness with the extremes: the
 /// planner ends within its barrier's last weight (10⁻⁶) of a rule, and `ln s` of a far target
@@ -158,16 +154,6 @@ fn rows_are_finite_deterministic_and_reported() {
         report.markdown
     );
     assert!(report.figures.iter().all(|f| f.svg.starts_with("<svg")));
-}
-
-fn invalid_message(name: &str) -> String {
-    match StudyFile::load(&data(name)).and_then(|f| f.build().map(|_| ())) {
-        Err(StudyError::Invalid { path, message }) => {
-            assert!(path.ends_with(name));
-            message
-        }
-        other => panic!("{name}: expected Invalid, got {other:?}"),
-    }
 }
 
 #[test]

@@ -3,16 +3,12 @@
 //! parameters keep their bounds, the accepted steps decrease the objective, the design
 //! gradient predicts the objective's change, and bad sections are refused.
 
+mod common;
+
+use common::{data, invalid_message};
 use flexloop_control::Planner;
 use flexloop_study::design::DesignStudy;
-use flexloop_study::{Study, StudyError, StudyFile};
-use std::path::PathBuf;
-
-fn data(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data")
-        .join(name)
-}
+use flexloop_study::{Study, StudyFile};
 
 fn rates() -> (StudyFile, DesignStudy) {
     let file = StudyFile::load(&data("design-rates.toml")).expect("test study loads");
@@ -112,16 +108,6 @@ fn design_gradient_predicts_the_planned_change() {
         (planned - predicted).abs() <= PREDICTION * predicted.abs(),
         "planned {planned}, predicted {predicted}"
     );
-}
-
-fn invalid_message(name: &str) -> String {
-    match StudyFile::load(&data(name)).and_then(|f| f.build().map(|_| ())) {
-        Err(StudyError::Invalid { path, message }) => {
-            assert!(path.ends_with(name));
-            message
-        }
-        other => panic!("{name}: expected Invalid, got {other:?}"),
-    }
 }
 
 #[test]

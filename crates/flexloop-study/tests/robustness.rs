@@ -1,14 +1,11 @@
 //! The robustness study against physics: the margin's slope over friction is Coulomb's, a run
 //! is a function of its index alone, and a bad section is refused naming the key and the fix.
 
-use flexloop_study::{self as study, StudyError};
-use std::path::{Path, PathBuf};
+mod common;
 
-fn data(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data")
-        .join(name)
-}
+use common::data;
+use flexloop_study::{self as study, StudyError};
+use std::path::Path;
 
 /// With friction alone drawn, the margin of a flat-pad grasp is Coulomb's 2μN: its slope over
 /// μ is twice the squeeze, times the grasp's Coulomb ratio (margin over 2μN). The regression
