@@ -7,8 +7,7 @@
 
 mod common;
 
-use common::{path, scratch};
-use std::collections::BTreeMap;
+use common::{assert_same_report, path, scratch};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::OnceLock;
@@ -80,46 +79,6 @@ fn shard_name(k: usize) -> String {
 
 fn partial_name(k: usize) -> String {
     format!(".{}.partial", shard_name(k))
-}
-
-/// The report's files in `dir` (every visible file but the shard files), by name.
-fn report_files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
-    std::fs::read_dir(dir)
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.is_file())
-        .filter_map(|p| {
-            let name = p.file_name()?.to_str()?.to_string();
-            (!name.starts_with('.') && !name.contains("-shard-"))
-                .then(|| (name, std::fs::read(&p).unwrap()))
-        })
-        .collect()
-}
-
-/// Asserts that `dir` holds the report of `reference`, every file byte for byte.
-fn assert_same_report(dir: &Path, reference: &Path) {
-    let (got, want) = (report_files(dir), report_files(reference));
-    assert_eq!(
-        got.keys().collect::<Vec<_>>(),
-        want.keys().collect::<Vec<_>>(),
-        "the merged report's files ({}) are the unsharded run's ({})",
-        dir.display(),
-        reference.display()
-    );
-    for (name, bytes) in &want {
-        assert!(
-            got[name] == *bytes,
-            "{name}: the merge's bytes differ from the unsharded run's ({} vs {})",
-            dir.join(name).display(),
-            reference.join(name).display()
-        );
-    }
-    for kind_file in ["md", "json", "html"] {
-        assert!(
-            want.contains_key(&format!("{KIND}.{kind_file}")),
-            "{KIND}.{kind_file} written"
-        );
-    }
 }
 
 /// Kills the child on drop, whatever happened.
@@ -321,7 +280,7 @@ fn indexed_job_shards_out_of_order_with_a_cut_merge_to_the_unsharded_report() {
         output(&mut flexloop(&["study", "merge", path(&f.results)])),
     );
     eprintln!("merge: {:.1} s", t.elapsed().as_secs_f64());
-    assert_same_report(&f.results, &f.whole);
+    assert_same_report(&f.results, &f.whole, KIND);
     // --out puts the report elsewhere, the same bytes.
     let elsewhere = f.root.join("report-elsewhere");
     succeeded(
@@ -334,7 +293,7 @@ fn indexed_job_shards_out_of_order_with_a_cut_merge_to_the_unsharded_report() {
             path(&elsewhere),
         ])),
     );
-    assert_same_report(&elsewhere, &f.whole);
+    assert_same_report(&elsewhere, &f.whole, KIND);
 }
 
 /// A folder named `name` under the fixture's root holding copies of the shards `ks` from

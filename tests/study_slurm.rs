@@ -12,8 +12,7 @@
 
 mod common;
 
-use common::{crate_path, path, scratch};
-use std::collections::BTreeMap;
+use common::{assert_same_report, crate_path, path, scratch};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
@@ -194,20 +193,6 @@ fn text(out: &Output) -> String {
     )
 }
 
-/// The report's files in `dir` (every visible file but the shard files), by name.
-fn report_files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
-    std::fs::read_dir(dir)
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.is_file())
-        .filter_map(|p| {
-            let name = p.file_name()?.to_str()?.to_string();
-            (!name.starts_with('.') && !name.contains("-shard-"))
-                .then(|| (name, std::fs::read(&p).unwrap()))
-        })
-        .collect()
-}
-
 #[test]
 fn slurm_array_of_shards_and_dependent_merge_equal_the_unsharded_run() {
     let whole_test = Instant::now();
@@ -337,23 +322,7 @@ fn slurm_array_of_shards_and_dependent_merge_equal_the_unsharded_run() {
     );
 
     // The merged report is the unsharded run's, byte for byte.
-    let (got, want) = (report_files(&results), report_files(&whole));
-    assert_eq!(
-        got.keys().collect::<Vec<_>>(),
-        want.keys().collect::<Vec<_>>(),
-        "the merged report's files are the unsharded run's"
-    );
-    for (name, bytes) in &want {
-        assert!(
-            got[name] == *bytes,
-            "{name}: the merge's bytes differ from the unsharded run's ({} vs {})",
-            results.join(name).display(),
-            whole.join(name).display()
-        );
-    }
-    for ext in ["md", "json", "html"] {
-        assert!(want.contains_key(&format!("{KIND}.{ext}")));
-    }
+    assert_same_report(&results, &whole, KIND);
 
     // One shard run again as a job of its own (as after Slurm forgot a failed array), naming
     // its shard: the same bytes as the array's task wrote.

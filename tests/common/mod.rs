@@ -190,3 +190,44 @@ pub fn squeezing_plates(
         )
         .0
 }
+
+/// A study report's files in `dir` (every visible file but the shard files), by name.
+pub fn report_files(dir: &std::path::Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    std::fs::read_dir(dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.is_file())
+        .filter_map(|p| {
+            let name = p.file_name()?.to_str()?.to_string();
+            (!name.starts_with('.') && !name.contains("-shard-"))
+                .then(|| (name, std::fs::read(&p).unwrap()))
+        })
+        .collect()
+}
+
+/// Asserts that `dir` holds the report of the `kind` study in `reference` (its `.md`, `.json`
+/// and `.html` among them), every file byte for byte.
+pub fn assert_same_report(dir: &std::path::Path, reference: &std::path::Path, kind: &str) {
+    let (got, want) = (report_files(dir), report_files(reference));
+    assert_eq!(
+        got.keys().collect::<Vec<_>>(),
+        want.keys().collect::<Vec<_>>(),
+        "the merged report's files ({}) are the unsharded run's ({})",
+        dir.display(),
+        reference.display()
+    );
+    for (name, bytes) in &want {
+        assert!(
+            got[name] == *bytes,
+            "{name}: the merge's bytes differ from the unsharded run's ({} vs {})",
+            dir.join(name).display(),
+            reference.join(name).display()
+        );
+    }
+    for ext in ["md", "json", "html"] {
+        assert!(
+            want.contains_key(&format!("{kind}.{ext}")),
+            "{kind}.{ext} written"
+        );
+    }
+}
