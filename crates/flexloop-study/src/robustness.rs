@@ -205,14 +205,8 @@ fn distribution(
     };
     let t = value.as_table().filter(|t| t.len() == 1).ok_or_else(bad)?;
     let (kind, pair) = t.iter().next().ok_or_else(bad)?;
-    let pair: Vec<f64> = pair
-        .as_array()
-        .filter(|a| a.len() == 2)
-        .ok_or_else(bad)?
-        .iter()
-        .map(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
-        .collect::<Option<Vec<f64>>>()
-        .filter(|v| v.iter().all(|x| x.is_finite()))
+    let pair = crate::section::numbers(pair)
+        .filter(|v| v.len() == 2)
         .ok_or_else(bad)?;
     let d = match kind.as_str() {
         "uniform" if pair[0] < pair[1] => Distribution::Uniform {
@@ -399,6 +393,14 @@ struct Spread {
     max: f64,
 }
 
+/// The mean and the sample standard deviation of `v` (0 for fewer than two values).
+fn mean_sd(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+    (mean, sd)
+}
+
 impl Spread {
     fn of(mut v: Vec<f64>) -> Option<Spread> {
         if v.is_empty() {
@@ -406,8 +408,7 @@ impl Spread {
         }
         v.sort_by(f64::total_cmp);
         let n = v.len() as f64;
-        let mean = v.iter().sum::<f64>() / n;
-        let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+        let (mean, sd) = mean_sd(&v);
         // Percentiles by linear interpolation between order statistics.
         let q = |p: f64| {
             let r = p * (n - 1.0);
@@ -455,15 +456,9 @@ impl RobustnessStudy {
             })
             .collect();
         let y: Vec<f64> = margins.iter().map(|m| m.1).collect();
-        let stats = |v: &[f64]| {
-            let n = v.len().max(1) as f64;
-            let m = v.iter().sum::<f64>() / n;
-            let sd = (v.iter().map(|a| (a - m).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
-            (m, sd)
-        };
-        let (ym, ysd) = stats(&y);
+        let (ym, ysd) = mean_sd(&y);
         let cols: Vec<(f64, f64)> = (0..keys.len())
-            .map(|j| stats(&x.iter().map(|r| r[j]).collect::<Vec<_>>()))
+            .map(|j| mean_sd(&x.iter().map(|r| r[j]).collect::<Vec<_>>()))
             .collect();
         let z = DMatrix::from_fn(y.len(), keys.len(), |i, j| {
             (x[i][j] - cols[j].0) / cols[j].1
