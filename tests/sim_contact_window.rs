@@ -51,7 +51,7 @@ fn worst_normal_error(window: f64) -> f64 {
     ))
     .unwrap();
     let mut settings = scene.simulation;
-    settings.contact_recycle_distance = window;
+    settings.contact_recycle_distance = Some(window);
     let mut sim = Simulation::new(settings);
     let shape = ObjectShape::RegularPolygon {
         sides: 8,
@@ -117,12 +117,14 @@ fn a_contact_feature_within_the_recycling_window_is_seen_only_with_a_small_windo
         "/scenes/grasp-octagon-ii.toml"
     ))
     .unwrap();
-    let window = scene.simulation.contact_recycle_distance;
     assert_eq!(
-        window,
-        flexloop_scene::RAPIER_RECYCLE_SHARE * scene.simulation.length_unit,
+        scene.simulation.contact_recycle_distance, None,
         "the scenes keep rapier's window"
     );
+    let window = Simulation::new(scene.simulation)
+        .world
+        .integration_parameters
+        .contact_recycle_distance();
     // The normal turns 45° over the corner's arc of r − δ = 3.9 mm; between two fresh
     // determinations the ball travels at most the window plus a step (0.15 mm), so the normal
     // the solver uses lags a fresh one by at most 0.15 / 3.9 rad = 2.2°: 3° allows for the
@@ -162,7 +164,10 @@ fn a_scene_sets_its_recycling_window() {
     let path = dir.join("window.toml");
     std::fs::write(&path, text).unwrap();
     let scene = flexloop_scene::load(&path).unwrap();
-    assert_eq!(scene.simulation.contact_recycle_distance, SMALL_WINDOW);
+    assert_eq!(
+        scene.simulation.contact_recycle_distance,
+        Some(SMALL_WINDOW)
+    );
     let sim = Simulation::new(scene.simulation);
     let p = &sim.world.integration_parameters;
     assert!((p.normalized_contact_recycle_distance * p.length_unit - SMALL_WINDOW).abs() < 1e-15);

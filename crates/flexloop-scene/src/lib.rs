@@ -25,7 +25,7 @@ use thiserror::Error;
 use toml::Spanned;
 pub use world::{
     GraspObject, GraspProtocol, GraspSpec, ObjectShape, ServoGains, Setting, SimSettings,
-    SpongeSpec, RAPIER_RECYCLE_SHARE, STANDARD_GRAVITY,
+    SpongeSpec, STANDARD_GRAVITY,
 };
 
 /// A scene read from a file.
@@ -275,9 +275,7 @@ fn simulation(sim: &spec::SimulationSpec) -> SimSettings {
         link_friction: sim.link_friction.0,
         contact_frequency_hz: sim.contact_frequency_hz.0,
         contact_damping_ratio: sim.contact_damping_ratio.0,
-        contact_recycle_distance: sim
-            .contact_recycle_distance
-            .map_or(SimSettings::default().contact_recycle_distance, |d| d.0),
+        contact_recycle_distance: sim.contact_recycle_distance.map(|d| d.0),
         servo: ServoGains {
             position_gain: sim.servo_position_gain.0,
             integral_gain: sim.servo_integral_gain.0,

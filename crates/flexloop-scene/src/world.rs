@@ -23,9 +23,9 @@ pub struct SimSettings {
     /// How far a touching pair may move relative to each other before rapier looks for its
     /// contact features again, m (rapier's contact recycling: within it a pair keeps its
     /// contact points, so a new feature — an edge, a vertex, another face — is not seen; 0
-    /// looks every step). Default [`RAPIER_RECYCLE_SHARE`] of the length unit, rapier's own:
-    /// 5 mm, as long as the grasps' slip criterion (docs/simulation.md, "Contact recycling").
-    pub contact_recycle_distance: f64,
+    /// looks every step). `None`: rapier's own, 0.05 of the length unit — 5 mm, as long as the
+    /// grasps' slip criterion (docs/simulation.md, "Contact recycling").
+    pub contact_recycle_distance: Option<f64>,
     /// Friction coefficient of the link colliders.
     pub link_friction: f64,
     /// Natural frequency of rapier's soft contacts, Hz. rapier's default (30 Hz, ζ = 10) lets a
@@ -38,10 +38,6 @@ pub struct SimSettings {
     /// The simulated servos' loop gains (the firmware's; the real rig has its own).
     pub servo: ServoGains,
 }
-
-/// rapier's contact-recycling window as a share of its length unit (its
-/// `normalized_contact_recycle_distance` default).
-pub const RAPIER_RECYCLE_SHARE: f64 = 0.05;
 
 /// Gains of the simulated position servos: a PI position loop on the encoder reading commands a
 /// joint velocity, which a velocity loop tracks with the drive's torque limit.
@@ -76,7 +72,7 @@ impl Default for SimSettings {
             solver_iterations: 1,
             pgs_iterations: 4,
             length_unit: 0.1,
-            contact_recycle_distance: RAPIER_RECYCLE_SHARE * 0.1,
+            contact_recycle_distance: None,
             link_friction: 0.5,
             contact_frequency_hz: 400.0,
             contact_damping_ratio: 1.0,

@@ -151,10 +151,11 @@ impl Simulation {
         world.gravity = Vector::ZERO;
         world.integration_parameters.dt = settings.timestep;
         world.integration_parameters.length_unit = settings.length_unit;
-        world
-            .integration_parameters
-            .normalized_contact_recycle_distance =
-            settings.contact_recycle_distance / settings.length_unit;
+        if let Some(d) = settings.contact_recycle_distance {
+            world
+                .integration_parameters
+                .normalized_contact_recycle_distance = d / settings.length_unit;
+        }
         world.integration_parameters.num_solver_iterations = settings.solver_iterations;
         world.integration_parameters.num_internal_pgs_iterations = settings.pgs_iterations;
         world
